@@ -1,0 +1,177 @@
+"""The noise model shared by the particle filter and the UKF.
+
+``step_sd`` (19,) is the standard deviation of the random walk's step per frame, per
+DOF (radians): the diagonal of the paper's Sigma_theta. ``obs_cov`` (36, 36) is the
+full covariance of the observed coordinates (square metres): the paper's Sigma_y.
+
+File format (TOML, read with stdlib ``tomllib``)::
+
+    # jointbench noise model
+    [noise]
+    step_sd_deg = [19 floats, DOF_NAMES order, degrees]
+    obs_sd_mm = [36 floats, POINTS order x/y/z per point, millimetres]
+    obs_corr = [[36 floats] x 36]   # optional; identity when absent
+    source = "free text"            # optional
+
+Axes are the body frame (x forward, y up, z right).
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from jointbench.models.skeleton import DOF_NAMES, JOINTS, N_DOF, N_OBS, POINTS
+
+
+class NoiseModelError(ValueError):
+    """A noise model or its file is not valid; the message says where and why."""
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Random-walk step SDs (19,) in radians and observation covariance (36, 36) in m^2."""
+
+    step_sd: np.ndarray
+    obs_cov: np.ndarray
+    source: str = ""
+    _chol: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        step = np.array(self.step_sd, dtype=float).reshape(-1)
+        cov = np.array(self.obs_cov, dtype=float)
+        if step.shape != (N_DOF,):
+            raise NoiseModelError(f"step_sd must have {N_DOF} values, got {step.shape}")
+        if not np.all(np.isfinite(step)) or np.any(step < 0):
+            raise NoiseModelError("step_sd must be finite and non-negative")
+        if cov.shape != (N_OBS, N_OBS):
+            raise NoiseModelError(f"obs_cov must be {N_OBS}x{N_OBS}, got {cov.shape}")
+        if not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T, atol=1e-12):
+            raise NoiseModelError("obs_cov must be finite and symmetric")
+        try:
+            chol = np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            raise NoiseModelError("obs_cov must be positive definite") from None
+        for a in (step, cov, chol):
+            a.setflags(write=False)
+        object.__setattr__(self, "step_sd", step)
+        object.__setattr__(self, "obs_cov", cov)
+        object.__setattr__(self, "_chol", chol)
+
+    @property
+    def obs_chol(self) -> np.ndarray:
+        """Lower Cholesky factor of ``obs_cov``, (36, 36)."""
+        return self._chol
+
+    @property
+    def obs_sd(self) -> np.ndarray:
+        return np.sqrt(np.diag(self.obs_cov))
+
+    def scaled(self, step: float = 1.0, obs: float = 1.0) -> NoiseModel:
+        """The same model with SDs multiplied by ``step`` and ``obs``."""
+        return NoiseModel(self.step_sd * step, self.obs_cov * obs**2, self.source)
+
+    # --- the paper's Table 1 ------------------------------------------------------
+
+    @classmethod
+    def paper(cls) -> NoiseModel:
+        """De Rosario et al. (2014), Table 1: the same SDs left and right, diagonal Sigma_y.
+
+        The paper's x/y/z of Sigma_y are the camera's (x lateral, y up, z depth) with the
+        subject facing the camera; they are mapped to body axes as forward <- depth,
+        up <- y, right <- lateral. Its Sigma_theta axes are taken as the model's x/y/z
+        (the paper does not say which frame they are in).
+        """
+        step_deg = {
+            "trunk": (1.60, 2.44, 1.16),
+            "shoulder": (2.88, 5.64, 2.8),
+            "elbow": (2.44,),
+            "hip": (2.76, 3.28, 3.36),
+            "knee": (1.31,),
+        }
+        obs_mm = {  # camera x, y, z
+            "shoulder": (9.1, 6.7, 12.7),
+            "elbow": (29.8, 25.2, 20.3),
+            "hand": (151.5, 181.7, 14.5),
+            "hip": (6.0, 6.5, 10.1),
+            "knee": (8.8, 16.8, 35.1),
+            "foot": (19.8, 25.2, 38.1),
+        }
+        step = np.concatenate([step_deg[name.split("_")[-1]] for name, _ in JOINTS])
+        sd = np.concatenate(
+            [np.array(obs_mm[p.split("_")[-1]])[[2, 1, 0]] for p in POINTS]
+        )  # body x <- camera z (depth), body y <- camera y, body z <- camera x
+        return cls(
+            step_sd=np.deg2rad(step),
+            obs_cov=np.diag((sd / 1000.0) ** 2),
+            source="De Rosario et al. 2014, Table 1",
+        )
+
+    # --- file I/O -----------------------------------------------------------------
+
+    @classmethod
+    def load(cls, path: str | Path) -> NoiseModel:
+        path = Path(path)
+        try:
+            with path.open("rb") as f:
+                doc = tomllib.load(f)
+        except FileNotFoundError:
+            raise NoiseModelError(f"{path}: no such noise-model file") from None
+        except tomllib.TOMLDecodeError as e:
+            raise NoiseModelError(f"{path}: not valid TOML: {e}") from None
+        return cls.from_mapping(doc, where=str(path))
+
+    @classmethod
+    def from_mapping(cls, doc: dict, where: str = "noise model") -> NoiseModel:
+        table = doc.get("noise", doc)
+        allowed = {"step_sd_deg", "obs_sd_mm", "obs_corr", "source"}
+        unknown = set(table) - allowed
+        if unknown:
+            raise NoiseModelError(
+                f"{where}: unknown key(s) {sorted(unknown)}; allowed: {sorted(allowed)}"
+            )
+        for key in ("step_sd_deg", "obs_sd_mm"):
+            if key not in table:
+                raise NoiseModelError(f"{where}: missing key '{key}'")
+        try:
+            step = np.deg2rad(np.array(table["step_sd_deg"], dtype=float))
+            sd = np.array(table["obs_sd_mm"], dtype=float) / 1000.0
+            corr = np.array(table.get("obs_corr", np.eye(N_OBS)), dtype=float)
+        except (TypeError, ValueError):
+            raise NoiseModelError(f"{where}: noise values must be numbers") from None
+        if sd.shape != (N_OBS,) or np.any(~np.isfinite(sd)) or np.any(sd <= 0):
+            raise NoiseModelError(f"{where}: obs_sd_mm must be {N_OBS} positive numbers")
+        if corr.shape != (N_OBS, N_OBS):
+            raise NoiseModelError(f"{where}: obs_corr must be {N_OBS}x{N_OBS}")
+        try:
+            return cls(step, corr * np.outer(sd, sd), str(table.get("source", "")))
+        except NoiseModelError as e:
+            raise NoiseModelError(f"{where}: {e}") from None
+
+    def to_toml(self) -> str:
+        sd = self.obs_sd
+        corr = self.obs_cov / np.outer(sd, sd)
+
+        def row(values: np.ndarray) -> str:
+            return "[" + ", ".join(repr(float(v)) for v in values) + "]"
+
+        lines = [
+            "# jointbench noise model (format: jointbench/estimators/noise.py)",
+            f"# step_sd_deg order: {', '.join(DOF_NAMES)}",
+            "# obs_sd_mm order: x, y, z of " + ", ".join(POINTS) + " (body axes)",
+            "[noise]",
+            f"source = {json.dumps(self.source)}",
+            f"step_sd_deg = {row(np.rad2deg(self.step_sd))}",
+            f"obs_sd_mm = {row(sd * 1000.0)}",
+            "obs_corr = [",
+            *[f"  {row(r)}," for r in corr],
+            "]",
+        ]
+        return "\n".join(lines) + "\n"
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(self.to_toml())
