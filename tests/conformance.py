@@ -33,13 +33,13 @@ def smooth_motion(n_frames: int = 60) -> np.ndarray:
         theta[:, JOINT_SLICES[f"{side}_shoulder"]] = np.stack(
             [deg(10) * s, sign * deg(8) * c, deg(-20) + deg(10) * s], -1
         )
-        theta[:, JOINT_SLICES[f"{side}_elbow"]] = deg(40) + deg(20) * c
+        theta[:, JOINT_SLICES[f"{side}_elbow"].start] = deg(40) + deg(20) * c
         # Hip: flexion about z grows with the motion; small adduction and rotation.
         hip_angles = np.stack([deg(20) + deg(15) * c, deg(4) * s, deg(6) * s], -1)
         side_name = "right" if side == "r" else "left"
         hip = rotations.log(rotations.from_anatomical(hip_angles, side_name))
         theta[:, JOINT_SLICES[f"{side}_hip"]] = hip
-        theta[:, JOINT_SLICES[f"{side}_knee"]] = deg(25) + deg(20) * c
+        theta[:, JOINT_SLICES[f"{side}_knee"].start] = deg(25) + deg(20) * c
     return theta
 
 

@@ -9,8 +9,11 @@ vectors (axis times angle, radians, Woltring 1994). Conventions (CONVENTIONS.md)
   the 1-DOF joints. ``integrate`` and ``difference`` act on the right (in the child's
   local frame), like Pinocchio: ``integrate(q, difference(q, p)) == p``.
 * Anatomical angles of a hip or knee are the intrinsic Cardan sequence Z-X'-Y''
-  (flexion, adduction, internal rotation) of Wu et al. (2002), positive as named on
-  both sides: the left side is mirrored through the sagittal plane first.
+  (flexion, adduction, internal rotation) of Wu et al. (2002), the same signs on both
+  sides: the left side is mirrored through the sagittal plane first. Flexion is read in
+  the hip's sense (about +z, the distal end forward). The knee flexes the other way
+  (about -z, foot backward), so a knee's anatomical flexion is *minus* the first angle;
+  its adduction and internal rotation read as named.
 
 Nothing outside this module does ``a - b`` on attitude vectors.
 """
@@ -52,6 +55,27 @@ def log(matrix: np.ndarray) -> np.ndarray:
     matrix = np.asarray(matrix, dtype=float)
     flat = matrix.reshape(-1, 3, 3)
     return Rotation.from_matrix(flat).as_rotvec().reshape(*matrix.shape[:-2], 3)
+
+
+def rotvec_to_quaternion(rotvec: np.ndarray) -> np.ndarray:
+    """Unit quaternions, scalar last ``(x, y, z, w)`` as Pinocchio and scipy, (..., 3) -> (..., 4).
+
+    The sign is chosen with ``w >= 0``.
+    """
+    rotvec = np.asarray(rotvec, dtype=float)
+    flat = rotvec.reshape(-1, 3)
+    quat = Rotation.from_rotvec(flat).as_quat(canonical=True)
+    return quat.reshape(*rotvec.shape[:-1], 4)
+
+
+def quaternion_to_rotvec(quat: np.ndarray) -> np.ndarray:
+    """Rotation vectors (angle in [0, pi]) of quaternions ``(x, y, z, w)``, (..., 4) -> (..., 3).
+
+    The quaternions are normalised first; ``q`` and ``-q`` give the same rotation vector.
+    """
+    quat = np.asarray(quat, dtype=float)
+    flat = quat.reshape(-1, 4)
+    return Rotation.from_quat(flat).as_rotvec().reshape(*quat.shape[:-1], 3)
 
 
 def compose_rotvec(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -199,6 +223,7 @@ def anatomical_angles(matrix: np.ndarray, side: str) -> np.ndarray:
     -------
     array, shape (..., 3)
         Intrinsic Z-X'-Y'' Cardan angles: flexion (+), adduction (+), internal rotation (+).
+        Flexion in the hip's sense (distal end forward): negate it for a knee.
     """
     m = _mirror(np.asarray(matrix, float), side)
     flat = m.reshape(-1, 3, 3)

@@ -182,6 +182,21 @@ class Skeleton:
         """``TRUNK_ATTACHMENTS`` stacked, shape (4, 3), metres, trunk frame."""
         return self._arrays["attachments"]
 
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Skeleton):
+            return NotImplemented
+        return self.segment_lengths == other.segment_lengths and all(
+            np.array_equal(self.attachments[k], other.attachments[k]) for k in TRUNK_ATTACHMENTS
+        )
+
+    def __hash__(self) -> int:
+        return hash(
+            (
+                tuple(sorted(self.segment_lengths.items())),
+                tuple(tuple(self.attachments[k]) for k in TRUNK_ATTACHMENTS),
+            )
+        )
+
     def to_dict(self) -> dict:
         return {
             "segment_lengths": dict(self.segment_lengths),
