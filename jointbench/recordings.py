@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from jointbench.models.sensors import SensorLayout
+from jointbench.models.skeleton import N_DOF, Skeleton
 
 
 class RecordingError(ValueError):
@@ -84,12 +85,17 @@ class GoldStandard:
         (``r_hip``, ``l_knee``...), NaN where a component is not given.
     convention : str
         One of ``GOLD_CONVENTIONS``: how ``angles`` are defined.
+    markers : dict[str, array (Tg, 3)]
+        Raw motion-capture marker positions in metres, in the capture system's own lab
+        frame (the reader says which), NaN where a marker dropped out. Empty when the
+        source has none. Not used for scoring; there for checks and custom models.
     """
 
     time: np.ndarray
     rotations: dict[str, np.ndarray] = field(default_factory=dict)
     angles: dict[str, np.ndarray] = field(default_factory=dict)
     convention: str = "jointbench"
+    markers: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         tg = len(self.time)
@@ -103,6 +109,9 @@ class GoldStandard:
         for k, v in self.angles.items():
             if v.shape != (tg, 3):
                 raise RecordingError(f"gold angles {k} must be ({tg}, 3), got {v.shape}")
+        for k, v in self.markers.items():
+            if v.shape != (tg, 3):
+                raise RecordingError(f"marker {k} must be ({tg}, 3), got {v.shape}")
         if tg and np.any(np.diff(self.time) <= 0):
             raise RecordingError("gold-standard timestamps must be strictly increasing")
 
@@ -116,15 +125,56 @@ class TrialMeta:
     subject: str
     exercise: str
     repetition: int = 1
-    side: str = "right"  # the side doing the exercise
+    side: str = "right"  # the side doing the exercise: "right", "left" or "both"
     source: str = ""  # file or generator that produced the trial
 
 
 @dataclass(frozen=True)
+class GroundTruth:
+    """What a synthetic trial was made from: known exactly, so tests can compare.
+
+    Attributes
+    ----------
+    states : array, shape (T, 19)
+        The true state at each sensor frame (``skeleton.DOF_NAMES`` order, radians).
+    skeleton : Skeleton
+        The true body model (segment lengths, trunk attachments).
+    sensor_R_body : array, shape (3, 3)
+        The subject's body axes in the sensor frame at the start (``sensor_R_body @ v_body
+        = v_sensor``).
+    gold_lag : float
+        Seconds: the gold standard's clock reads ``t + gold_lag`` at sensor time ``t``.
+    """
+
+    states: np.ndarray
+    skeleton: Skeleton
+    sensor_R_body: np.ndarray
+    gold_lag: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.states.ndim != 2 or self.states.shape[1] != N_DOF:
+            raise RecordingError(f"true states must be (T, {N_DOF}), got {self.states.shape}")
+        if np.shape(self.sensor_R_body) != (3, 3):
+            raise RecordingError("sensor_R_body must be 3x3")
+
+
+@dataclass(frozen=True)
 class Trial:
-    """One recording: sensor stream, gold standard (optional) and metadata."""
+    """One recording: sensor stream, gold standard (optional) and metadata.
+
+    ``truth`` is set only by the synthetic generator (:class:`GroundTruth`, aligned with
+    the sensor frames); recorded trials have None.
+    """
 
     id: str
     sensor: SensorStream
     gold: GoldStandard | None
     meta: TrialMeta
+    truth: GroundTruth | None = None
+
+    def __post_init__(self) -> None:
+        if self.truth is not None and len(self.truth.states) != len(self.sensor.time):
+            raise RecordingError(
+                f"trial {self.id}: {len(self.truth.states)} true states for "
+                f"{len(self.sensor.time)} sensor frames"
+            )
