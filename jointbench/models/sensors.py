@@ -2,11 +2,28 @@
 
 A :class:`SensorLayout` names a sensor's joints and says which of them is each model
 point (trunk joint + ``skeleton.POINTS``) and whose orientation is each model segment.
+:func:`model_points`, :func:`sensor_segment_rotations` and :func:`to_observations` turn
+a :class:`~jointbench.recordings.SensorStream` into the model's terms, the last with the
+sensor-to-body transform found at calibration.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from jointbench.models.skeleton import MODEL_POINTS, SEGMENT_NAMES
+
+if TYPE_CHECKING:
+    from jointbench.estimators.base import Observations
+    from jointbench.models.calibration import Calibration
+    from jointbench.recordings import SensorStream
+
+
+class SensorMappingError(ValueError):
+    """A sensor layout does not map onto the model; the message names the layout."""
 
 
 @dataclass(frozen=True)
@@ -95,3 +112,103 @@ KINECT_V2_PARENTS: tuple[int, ...] = (
 )  # fmt: skip
 
 LAYOUTS: dict[str, SensorLayout] = {NITE.name: NITE, KINECT_V2.name: KINECT_V2}
+
+
+# --- from a sensor stream to the model's points, segments and observations ---------
+
+
+def model_points(stream: SensorStream) -> tuple[np.ndarray, np.ndarray]:
+    """The model's 13 points picked out of a sensor stream, in the sensor frame.
+
+    Parameters
+    ----------
+    stream : SensorStream
+        Positions in metres, sensor frame, with the stream's layout.
+
+    Returns
+    -------
+    points : array, shape (T, 13, 3)
+        ``skeleton.MODEL_POINTS`` order (trunk joint, then ``skeleton.POINTS``), metres,
+        sensor frame; NaN where not tracked.
+    tracked : array of bool, shape (T, 13)
+        Tracked by the sensor and finite.
+    """
+    layout = stream.layout
+    missing = [p for p in MODEL_POINTS if p not in layout.model_points]
+    if missing:
+        raise SensorMappingError(f"layout {layout.name!r} maps no sensor joint to {missing}")
+    idx = [layout.index(layout.model_points[p]) for p in MODEL_POINTS]
+    points = np.array(stream.positions[:, idx], dtype=float)
+    tracked = np.asarray(stream.tracked[:, idx], bool) & np.all(np.isfinite(points), axis=-1)
+    points[~tracked] = np.nan
+    return points, tracked
+
+
+def sensor_segment_rotations(stream: SensorStream) -> np.ndarray | None:
+    """The sensor's own global orientation of each model segment, sensor frame.
+
+    Parameters
+    ----------
+    stream : SensorStream
+        Its ``orientations`` are global joint orientations in the sensor frame (readers
+        turn NITE's global matrices and Kinect v2's hierarchical ones into these).
+
+    Returns
+    -------
+    array, shape (T, 9, 3, 3), or None
+        ``skeleton.SEGMENT_NAMES`` order; a matrix with any non-finite entry is NaN as a
+        whole. None when the stream or its layout has no orientations.
+    """
+    layout = stream.layout
+    if stream.orientations is None or not layout.segment_joints:
+        return None
+    missing = [s for s in SEGMENT_NAMES if s not in layout.segment_joints]
+    if missing:
+        raise SensorMappingError(f"layout {layout.name!r} maps no sensor joint to {missing}")
+    idx = [layout.index(layout.segment_joints[s]) for s in SEGMENT_NAMES]
+    rots = np.array(stream.orientations[:, idx], dtype=float)
+    bad = ~np.all(np.isfinite(rots), axis=(-2, -1))
+    rots[bad] = np.nan
+    return rots
+
+
+def to_observations(stream: SensorStream, calibration: Calibration) -> Observations:
+    """A sensor stream in model terms: what estimators consume.
+
+    Points become positions relative to the trunk joint in body axes,
+    ``body_R_sensor @ (p - p_trunk)``; a frame whose trunk joint is not tracked has
+    every point untracked (there is nothing to measure them from). Segment orientations
+    become ``body_R_sensor @ R_sensor @ segment_alignment``.
+
+    Parameters
+    ----------
+    stream : SensorStream
+    calibration : Calibration
+        Its ``body_R_sensor`` and ``segment_alignment``.
+
+    Returns
+    -------
+    Observations
+        ``segment_rotations`` is None when the stream has no orientations or the
+        calibration no ``segment_alignment``; NaN where the sensor gave none.
+    """
+    # Imported here: the estimator contract sits above models/ in the package layers.
+    from jointbench.estimators.base import Observations
+
+    points, tracked = model_points(stream)
+    body_r_sensor = np.asarray(calibration.body_R_sensor, float)
+    relative = points[:, 1:] - points[:, :1]
+    body_points = relative @ body_r_sensor.T
+    body_tracked = tracked[:, 1:] & tracked[:, :1]
+    body_points[~body_tracked] = np.nan
+    rotations = None
+    sensor_rots = sensor_segment_rotations(stream)
+    if sensor_rots is not None and calibration.segment_alignment is not None:
+        # NaN matrices stay NaN through the products.
+        rotations = body_r_sensor @ sensor_rots @ np.asarray(calibration.segment_alignment)
+    return Observations(
+        time=np.array(stream.time, dtype=float),
+        points=body_points,
+        tracked=body_tracked,
+        segment_rotations=rotations,
+    )

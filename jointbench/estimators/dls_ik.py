@@ -1,0 +1,174 @@
+"""Damped least-squares inverse kinematics, frame by frame (the ``dls-ik`` estimator)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar, Literal
+
+import numpy as np
+
+from jointbench.estimators.base import Estimate, Estimator, Frame
+from jointbench.models.fitting import NumpyKinematics, PoseKinematics, Whitener, fit_pose
+from jointbench.models.skeleton import N_OBS, Skeleton
+
+if TYPE_CHECKING:
+    from jointbench.estimators.noise import NoiseModel
+    from jointbench.models.calibration import Calibration
+
+#: Kinematics backends of the solver.
+BACKENDS = ("pinocchio", "numpy")
+#: Where the ranges of motion are enforced (``models/limits.py``).
+ROM_SPACES = ("attitude", "anatomical")
+
+
+@dataclass(kw_only=True)
+class DampedLeastSquaresIK(Estimator):
+    """Per-frame inverse kinematics by damped least squares (Levenberg–Marquardt).
+
+    Algorithm: every frame, :func:`jointbench.models.fitting.fit_pose` minimises
+    ``1/2 |Σy^{-1/2} (K(θ) - y)|²`` over the tracked coordinates (``Σy^{-1/2}`` from the
+    Cholesky factor of the observed block of the noise model's ``Σy``) by
+    Levenberg–Marquardt steps with adaptive damping (Madsen, Nielsen & Tingleff 2004,
+    Algorithm 3.16), warm-started from the previous frame's estimate (``θ0`` on the first
+    frame), each step projected onto the ranges of motion (``joint_limits``). This is
+    the classic inverse-kinematics alternative the paper argues against: no motion
+    model, so unobservable directions (the axial rotation of a straight limb) and noise
+    go straight into the angles.
+
+    Missing points: the fit uses the tracked ones only. A frame with no tracked point
+    holds the previous estimate (``partial=True``).
+
+    Hyperparameters
+    ---------------
+    damping : float
+        Initial Levenberg–Marquardt damping, relative to the largest diagonal entry of
+        the whitened ``JᵀJ`` (Madsen et al.'s τ; dimensionless), > 0. Adapted per step.
+    max_iterations : int
+        Most iterations per frame, >= 1.
+    tolerance : float
+        Stop when the step is below ``tolerance * (|θ| + tolerance)`` radians or the
+        largest gradient component below ``tolerance``, > 0.
+    joint_limits : bool
+        Project every step onto the healthy-adult ranges of motion.
+    rom_space : str
+        ``"attitude"`` or ``"anatomical"``: where the ranges are enforced
+        (:meth:`jointbench.models.limits.RangeOfMotion.clamp`).
+    backend : str
+        ``"pinocchio"`` (default): :class:`jointbench.models.pinocchio_model.PinocchioKinematics`;
+        ``"numpy"``: :mod:`jointbench.models.kinematics` (the batched kernel of the
+        filters). They agree to 1e-9 m (tested); Pinocchio is the default because one
+        state at a time it is faster (about 0.1 ms against 0.5-1 ms per forward
+        kinematics or Jacobian here): a frame takes 2-3 times less time.
+
+    Diagnostics (every frame)
+    -------------------------
+    iterations : int
+        Levenberg–Marquardt iterations taken (0 when nothing was tracked).
+    residual : float
+        Final whitened residual norm ``|Σy^{-1/2} (K(θ) - y)|`` (dimensionless; NaN when
+        nothing was tracked).
+    converged : bool
+        Whether a stopping test was met within ``max_iterations``.
+    observed : int
+        Tracked points fitted.
+    """
+
+    name: ClassVar[str] = "dls-ik"
+    # On noiseless data with bent limbs the least-squares optimum is the true state, and
+    # the warm start keeps each frame's fit in its basin: only the solver's tolerance
+    # remains, so the allowance is tight (0.5 deg RMS).
+    recovery_tolerance: ClassVar[float] = float(np.deg2rad(0.5))
+
+    damping: float = 1e-3
+    max_iterations: int = 50
+    tolerance: float = 1e-6
+    joint_limits: bool = True
+    rom_space: str = "attitude"
+    backend: Literal["pinocchio", "numpy"] = "pinocchio"
+
+    def check_params(self) -> None:
+        if not isinstance(self.damping, int | float) or not self.damping > 0:
+            raise ValueError(f"damping must be a positive number, got {self.damping!r}")
+        if not isinstance(self.max_iterations, int) or self.max_iterations < 1:
+            raise ValueError(
+                f"max_iterations must be a positive integer, got {self.max_iterations!r}"
+            )
+        if not isinstance(self.tolerance, int | float) or not self.tolerance > 0:
+            raise ValueError(f"tolerance must be a positive number, got {self.tolerance!r}")
+        if self.rom_space not in ROM_SPACES:
+            raise ValueError(
+                f"rom_space must be one of {', '.join(map(repr, ROM_SPACES))}, "
+                f"got {self.rom_space!r}"
+            )
+        if self.backend not in BACKENDS:
+            raise ValueError(
+                f"backend must be one of {', '.join(map(repr, BACKENDS))}, got {self.backend!r}"
+            )
+
+    def reset(
+        self,
+        model: Skeleton,
+        calibration: Calibration,
+        noise_model: NoiseModel,
+        rng: np.random.Generator,
+    ) -> None:
+        self.check_params()
+        self.kinematics_ = _backend(self.backend, model)
+        self.whitener_ = Whitener(noise_model.obs_cov)
+        self.project_ = _projection(self.rom_space) if self.joint_limits else None
+        self.state_ = np.array(calibration.theta0, dtype=float)
+
+    def step(self, frame: Frame) -> Estimate:
+        y = np.asarray(frame.observation, dtype=float).reshape(N_OBS)
+        tracked = np.asarray(frame.tracked, bool)
+        observed = np.repeat(tracked, 3) & np.isfinite(y)
+        partial = not bool(observed.all())
+        if not observed.any():
+            return Estimate(
+                state=self.state_.copy(),
+                partial=True,
+                diagnostics=_diagnostics(0, np.nan, False, 0),
+            )
+        fit = fit_pose(
+            self.kinematics_,
+            y,
+            observed,
+            self.state_,
+            self.whitener_,
+            damping=self.damping,
+            max_iterations=self.max_iterations,
+            tolerance=self.tolerance,
+            project=self.project_,
+        )
+        self.state_ = fit.state
+        return Estimate(
+            state=fit.state.copy(),
+            partial=partial,
+            diagnostics=_diagnostics(
+                fit.iterations, fit.residual_norm, fit.converged, fit.n_observed // 3
+            ),
+        )
+
+
+def _diagnostics(iterations: int, residual: float, converged: bool, observed: int) -> dict:
+    return {
+        "iterations": int(iterations),
+        "residual": float(residual),
+        "converged": bool(converged),
+        "observed": int(observed),
+    }
+
+
+def _backend(name: str, skeleton: Skeleton) -> PoseKinematics:
+    if name == "numpy":
+        return NumpyKinematics(skeleton)
+    from jointbench.models.pinocchio_model import PinocchioKinematics
+
+    return PinocchioKinematics(skeleton)
+
+
+def _projection(space: str) -> Callable[[np.ndarray], np.ndarray]:
+    from jointbench.models.calibration import range_of_motion_projection
+
+    return range_of_motion_projection(space)

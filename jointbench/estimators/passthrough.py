@@ -1,0 +1,200 @@
+"""The sensor's own joint orientations as joint angles (the ``passthrough`` estimator)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+
+from jointbench.estimators.base import Estimate, Estimator, Frame
+from jointbench.models import rotations
+from jointbench.models.kinematics import segment_rotations
+from jointbench.models.skeleton import (
+    BONE_DIRECTIONS,
+    JOINT_SLICES,
+    LIMBS,
+    N_DOF,
+    SEGMENT_NAMES,
+    Skeleton,
+)
+
+if TYPE_CHECKING:
+    from jointbench.estimators.noise import NoiseModel
+    from jointbench.models.calibration import Calibration
+
+_SEGMENT_INDEX = {name: i for i, name in enumerate(SEGMENT_NAMES)}
+#: Indices (in SEGMENT_NAMES) of the limb segments, the ones whose flips are corrected.
+_LIMB_INDEX = np.array([_SEGMENT_INDEX[s] for s in SEGMENT_NAMES[1:]])
+#: Half-turn about each limb segment's long axis, in its own frame (9, 3, 3); identity
+#: for the trunk, whose flips are not corrected.
+_HALF_TURNS = np.stack(
+    [np.eye(3)]
+    + [rotations.axis_angle(BONE_DIRECTIONS[s], np.array(np.pi)) for s in SEGMENT_NAMES[1:]]
+)
+#: How far from orthonormal a sensor matrix may be (float32 middleware output is ~1e-7);
+#: anything worse is not an orientation and counts as missing.
+_ORTHONORMAL_TOLERANCE = 1e-3
+#: (joint, parent segment or None, child segment) for every joint, in state order.
+_JOINT_SEGMENTS: tuple[tuple[str, str | None, str], ...] = (
+    ("trunk", None, "trunk"),
+    *(
+        pair
+        for prox, rev, upper, lower in LIMBS
+        for pair in ((prox, "trunk", upper), (rev, upper, lower))
+    ),
+)
+
+
+@dataclass(kw_only=True)
+class SensorPassthrough(Estimator):
+    """The sensor middleware's segment orientations turned into joint attitude vectors.
+
+    The paper's "NITE" baseline (De Rosario et al. 2014): "the output of NITE, given as
+    rotation matrices, was transformed into attitude vectors"; "as data analysis
+    revealed frequent axial flips of the limbs, as if an axial rotation of 180° along
+    their long axes had been added, an opposite rotation was introduced at such
+    discontinuities".
+
+    Algorithm, per frame, from ``Frame.segment_rotations`` (the sensor's global
+    orientations mapped to body axes and the model's segment frames by the calibration's
+    ``segment_alignment``; readers turn NITE's global matrices and Kinect v2's
+    hierarchical orientations alike into global ones):
+
+    1. Flip correction (``correct_flips``), per limb segment: a half-turn ``H`` about
+       the segment's long axis is kept on or off. With ``R`` the orientation with the
+       current ``H`` applied and ``P`` the last corrected orientation (at the start: the
+       model's at ``θ0``), when ``angle(Pᵀ R) > flip_threshold_deg`` and
+       ``angle(Pᵀ R H) < 180° - flip_threshold_deg`` (the jump is, to within the
+       threshold, a half-turn about the long axis: a jump of the long axis itself is
+       not a flip), the flip is toggled: the half-turn is undone and stays undone until
+       the sensor flips back. The trunk is not corrected (the paper corrects the limbs).
+       On the 140 UI-PRMD Kinect v2 repetitions of s01–s02 the default threshold toggles
+       35 times (thighs and shanks of m02, m03, m06), 150° toggles 16 times.
+    2. Joints: trunk ``log(R_trunk)``; a 3-DOF joint ``log(R_parentᵀ R_child)``; a 1-DOF
+       joint the twist of ``R_parentᵀ R_child`` about its axis
+       (:func:`jointbench.models.rotations.revolute_angle`).
+
+    A joint whose segments' orientations are missing (NaN, or not a rotation matrix)
+    holds its last value
+    (``partial=True``); while some joint has never been seen the estimate is not valid
+    (NaN state). ``partial`` is also set when the frame has untracked points: the
+    sensor's orientations of those joints rest on the same failed tracking. Positions
+    are not used otherwise.
+
+    Hyperparameters
+    ---------------
+    correct_flips : bool
+        Undo the axial flips (the paper's correction).
+    flip_threshold_deg : float
+        Smallest frame-to-frame rotation of a segment, degrees, taken for a
+        discontinuity, in (0, 180). At 30 Hz real segments turn a few degrees per frame.
+
+    Diagnostics (every frame)
+    -------------------------
+    flips : int
+        Flips toggled at this frame.
+    flipped_segments : int
+        Limb segments whose half-turn correction is on after this frame.
+    missing_segments : int
+        Segments without an orientation in this frame.
+    """
+
+    name: ClassVar[str] = "passthrough"
+    needs_orientations: ClassVar[bool] = True
+    # Exact orientations give the exact state: only the round trip through rotation
+    # vectors and matrices remains (1e-6 rad leaves room for float error, nothing else).
+    recovery_tolerance: ClassVar[float] = 1e-6
+
+    correct_flips: bool = True
+    flip_threshold_deg: float = 90.0
+
+    def check_params(self) -> None:
+        if not isinstance(self.flip_threshold_deg, int | float) or not (
+            0.0 < self.flip_threshold_deg < 180.0
+        ):
+            raise ValueError(
+                f"flip_threshold_deg must be in (0, 180) degrees, got {self.flip_threshold_deg!r}"
+            )
+
+    def reset(
+        self,
+        model: Skeleton,
+        calibration: Calibration,
+        noise_model: NoiseModel,
+        rng: np.random.Generator,
+    ) -> None:
+        self.check_params()
+        theta0 = np.asarray(calibration.theta0, float)
+        self.previous_ = segment_rotations(model, theta0[None])[0]
+        self.flipped_ = np.zeros(len(SEGMENT_NAMES), bool)
+        self.state_ = np.full(N_DOF, np.nan)
+        self.seen_ = {joint: False for joint, _, _ in _JOINT_SEGMENTS}
+        self.threshold_ = float(np.deg2rad(self.flip_threshold_deg))
+
+    def step(self, frame: Frame) -> Estimate:
+        n_seg = len(SEGMENT_NAMES)
+        if frame.segment_rotations is None:
+            rots = np.full((n_seg, 3, 3), np.nan)
+        else:
+            rots = np.array(frame.segment_rotations, dtype=float).reshape(n_seg, 3, 3)
+        present = _is_rotation(rots)
+        rots[self.flipped_ & present] = (
+            rots[self.flipped_ & present] @ _HALF_TURNS[self.flipped_ & present]
+        )
+        flips = 0
+        if self.correct_flips:
+            flips = self._correct_flips(rots, present)
+        self.previous_[present] = rots[present]
+
+        computed = 0
+        for joint, parent, child in _JOINT_SEGMENTS:
+            c = _SEGMENT_INDEX[child]
+            p = None if parent is None else _SEGMENT_INDEX[parent]
+            if not present[c] or (p is not None and not present[p]):
+                continue
+            relative = rots[c] if p is None else rots[p].T @ rots[c]
+            s = JOINT_SLICES[joint]
+            if s.stop - s.start == 3:
+                self.state_[s] = rotations.log(relative)
+            else:
+                self.state_[s] = rotations.revolute_angle(joint, relative)
+            self.seen_[joint] = True
+            computed += 1
+
+        untracked = not bool(np.all(frame.tracked))
+        partial = computed < len(_JOINT_SEGMENTS) or untracked
+        diagnostics = {
+            "flips": int(flips),
+            "flipped_segments": int(self.flipped_.sum()),
+            "missing_segments": int(n_seg - present.sum()),
+        }
+        if not all(self.seen_.values()):
+            return Estimate(
+                state=np.full(N_DOF, np.nan), valid=False, partial=True, diagnostics=diagnostics
+            )
+        return Estimate(state=self.state_.copy(), partial=partial, diagnostics=diagnostics)
+
+    def _correct_flips(self, rots: np.ndarray, present: np.ndarray) -> int:
+        """Toggle the half-turn of limb segments that jumped by one; returns how many."""
+        idx = _LIMB_INDEX[present[_LIMB_INDEX]]
+        if len(idx) == 0:
+            return 0
+        prev_t = np.swapaxes(self.previous_[idx], -1, -2)
+        jump = rotations.rotation_angle(prev_t @ rots[idx])
+        turned = rots[idx] @ _HALF_TURNS[idx]
+        jump_turned = rotations.rotation_angle(prev_t @ turned)
+        toggle = (jump > self.threshold_) & (jump_turned < np.pi - self.threshold_)
+        hit = idx[toggle]
+        rots[hit] = turned[toggle]
+        self.flipped_[hit] = ~self.flipped_[hit]
+        return int(toggle.sum())
+
+
+def _is_rotation(matrices: np.ndarray) -> np.ndarray:
+    """Which of (..., 3, 3) are finite rotation matrices, to within sensor rounding."""
+    finite = np.all(np.isfinite(matrices), axis=(-2, -1))
+    safe = np.where(finite[..., None, None], matrices, np.eye(3))
+    gram = np.swapaxes(safe, -1, -2) @ safe
+    orthonormal = np.all(np.abs(gram - np.eye(3)) < _ORTHONORMAL_TOLERANCE, axis=(-2, -1))
+    return finite & orthonormal & (np.linalg.det(safe) > 0)

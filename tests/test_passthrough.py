@@ -1,0 +1,222 @@
+"""The sensor passthrough: exact orientations, flip correction, missing data, layouts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jointbench.estimators import registry
+from jointbench.estimators.base import Observations, run
+from jointbench.estimators.noise import NoiseModel
+from jointbench.models import rotations
+from jointbench.models.calibration import Calibration, calibrate_stream
+from jointbench.models.kinematics import forward_kinematics, segment_rotations
+from jointbench.models.sensors import KINECT_V2, NITE, SensorLayout, to_observations
+from jointbench.models.skeleton import (
+    BONE_DIRECTIONS,
+    JOINT_SLICES,
+    MODEL_POINTS,
+    N_DOF,
+    N_POINTS,
+    SEGMENT_NAMES,
+    Skeleton,
+)
+from jointbench.recordings import SensorStream
+
+SKELETON = Skeleton.default()
+R_THIGH = SEGMENT_NAMES.index("r_thigh")
+L_FOREARM = SEGMENT_NAMES.index("l_forearm")
+
+
+def motion(n: int) -> np.ndarray:
+    """Smooth motion (n, 19), starting at the T-posture with slightly bent limbs."""
+    t = np.arange(n) / 30.0
+    c = 1 - np.cos(2 * np.pi * t / 2.0)
+    theta = np.zeros((n, N_DOF))
+    theta[:, JOINT_SLICES["trunk"]] = np.stack([0.03 * c, 0.1 * c, -0.02 * c], -1)
+    for side, sign in (("r", 1.0), ("l", -1.0)):
+        theta[:, JOINT_SLICES[f"{side}_shoulder"]] = np.stack(
+            [sign * 0.5 * c, 0.2 * c, sign * (0.1 + 0.3 * c)], -1
+        )
+        theta[:, JOINT_SLICES[f"{side}_elbow"]] = (0.2 + 0.5 * c)[:, None]
+        theta[:, JOINT_SLICES[f"{side}_hip"]] = np.stack([sign * 0.05 * c, 0.1 * c, 0.4 * c], -1)
+        theta[:, JOINT_SLICES[f"{side}_knee"]] = (0.1 + 0.6 * c)[:, None]
+    return theta
+
+
+def observations(theta: np.ndarray) -> Observations:
+    n = len(theta)
+    return Observations(
+        time=np.arange(n) / 30.0,
+        points=forward_kinematics(SKELETON, theta).reshape(n, N_POINTS, 3),
+        tracked=np.ones((n, N_POINTS), bool),
+        segment_rotations=segment_rotations(SKELETON, theta),
+    )
+
+
+def calibration(theta0: np.ndarray) -> Calibration:
+    return Calibration(
+        skeleton=SKELETON,
+        theta0=theta0,
+        body_R_sensor=np.eye(3),
+        segment_alignment=np.broadcast_to(np.eye(3), (9, 3, 3)).copy(),
+    )
+
+
+def run_passthrough(obs: Observations, theta0: np.ndarray, **params):
+    est = registry.build("passthrough", params)
+    return run(est, obs, calibration(theta0), NoiseModel.paper(), np.random.default_rng(0))
+
+
+def half_turn(segment: int) -> np.ndarray:
+    return rotations.axis_angle(BONE_DIRECTIONS[SEGMENT_NAMES[segment]], np.array(np.pi))
+
+
+def with_flips(obs: Observations, segment: int, frames: slice) -> Observations:
+    """The sensor's segment turned by 180 deg about its long axis in ``frames``."""
+    rots = obs.segment_rotations.copy()
+    rots[frames, segment] = rots[frames, segment] @ half_turn(segment)
+    return Observations(obs.time, obs.points, obs.tracked, rots)
+
+
+def test_exact_orientations_give_the_exact_state() -> None:
+    truth = motion(40)
+    traj = run_passthrough(observations(truth), truth[0])
+    np.testing.assert_allclose(rotations.difference(truth, traj.states), 0.0, atol=1e-9)
+    assert traj.valid.all() and not traj.partial.any()
+    assert traj.diagnostics["flips"].sum() == 0
+
+
+def test_a_simulated_flip_is_undone_until_it_flips_back() -> None:
+    truth = motion(40)
+    flipped = with_flips(
+        with_flips(observations(truth), R_THIGH, slice(10, 25)), L_FOREARM, slice(30, None)
+    )
+    traj = run_passthrough(flipped, truth[0])
+    np.testing.assert_allclose(rotations.difference(truth, traj.states), 0.0, atol=1e-9)
+    np.testing.assert_array_equal(np.flatnonzero(traj.diagnostics["flips"]), [10, 25, 30])
+    assert traj.diagnostics["flipped_segments"][[9, 10, 24, 25, 30, 39]].tolist() == [
+        0,
+        1,
+        1,
+        0,
+        1,
+        1,
+    ]
+
+
+def test_without_correction_the_flip_stays() -> None:
+    truth = motion(40)
+    flipped = with_flips(observations(truth), R_THIGH, slice(10, 25))
+    traj = run_passthrough(flipped, truth[0], correct_flips=False)
+    err = rotations.difference(truth, traj.states)
+    hip = JOINT_SLICES["r_hip"]
+    # The flip turns the hip by 180 deg about the thigh and the knee's axis with it.
+    assert np.linalg.norm(err[10:25, hip], axis=1).min() == pytest.approx(np.pi, abs=1e-6)
+    np.testing.assert_allclose(err[:10], 0.0, atol=1e-9)
+    np.testing.assert_allclose(err[25:], 0.0, atol=1e-9)
+    assert traj.diagnostics["flips"].sum() == 0
+
+
+def test_a_flip_present_from_the_first_frame_is_undone() -> None:
+    """The reference before the first frame is the model's posture at θ0."""
+    truth = motion(10)
+    traj = run_passthrough(with_flips(observations(truth), R_THIGH, slice(None)), truth[0])
+    np.testing.assert_allclose(rotations.difference(truth, traj.states), 0.0, atol=1e-9)
+    assert traj.diagnostics["flips"][0] == 1
+
+
+def test_a_fast_genuine_rotation_is_not_taken_for_a_flip() -> None:
+    truth = motion(3)
+    truth[1:, JOINT_SLICES["r_hip"]] = rotations.log(
+        rotations.from_anatomical(np.deg2rad([0.0, 0.0, 60.0]), "right")
+    )  # 60 deg of axial rotation in one frame: below the 90 deg threshold
+    traj = run_passthrough(observations(truth), truth[0])
+    np.testing.assert_allclose(rotations.difference(truth, traj.states), 0.0, atol=1e-9)
+    assert traj.diagnostics["flips"].sum() == 0
+
+
+def test_a_jump_of_the_long_axis_is_not_taken_for_a_flip() -> None:
+    """Kinect's knee failures swing the shank itself by ~170 deg: no half-turn undoes that."""
+    truth = motion(3)
+    truth[1, JOINT_SLICES["r_knee"]] += np.deg2rad(170.0)
+    traj = run_passthrough(observations(truth), truth[0])
+    assert traj.diagnostics["flips"].sum() == 0
+    np.testing.assert_allclose(rotations.difference(truth, traj.states), 0.0, atol=1e-9)
+
+
+def test_missing_orientations_hold_and_never_seen_is_invalid() -> None:
+    truth = motion(20)
+    obs = observations(truth)
+    rots = obs.segment_rotations.copy()
+    r_shank = SEGMENT_NAMES.index("r_shank")
+    rots[:3, L_FOREARM] = np.nan  # never seen before frame 3
+    rots[8:10, r_shank] = np.nan  # lost for a while
+    rots[10, r_shank] = 0.0  # finite but no rotation: missing too
+    rots[11, r_shank] = -rots[11, r_shank]  # a reflection: missing too
+    traj = run_passthrough(Observations(obs.time, obs.points, obs.tracked, rots), truth[0])
+    assert not traj.valid[:3].any() and np.isnan(traj.states[:3]).all()
+    assert traj.partial[:3].all()
+    assert traj.valid[3:].all()
+    knee = JOINT_SLICES["r_knee"]
+    np.testing.assert_array_equal(traj.states[8:12, knee], np.repeat(traj.states[7:8, knee], 4, 0))
+    assert traj.partial[8:12].all() and not traj.partial[12:].any()
+    others = np.setdiff1d(np.arange(N_DOF), np.arange(N_DOF)[knee])
+    err = rotations.difference(truth[3:], traj.states[3:])
+    np.testing.assert_allclose(err[:, others], 0.0, atol=1e-9)
+    assert (traj.diagnostics["missing_segments"][8:12] == 1).all()
+
+
+def test_untracked_points_mark_the_estimate_partial() -> None:
+    truth = motion(6)
+    obs = observations(truth)
+    tracked = obs.tracked.copy()
+    tracked[2, 4] = False
+    traj = run_passthrough(
+        Observations(obs.time, obs.points, tracked, obs.segment_rotations), truth[0]
+    )
+    assert traj.partial.tolist() == [False, False, True, False, False, False]
+    np.testing.assert_allclose(rotations.difference(truth, traj.states), 0.0, atol=1e-9)
+
+
+def sensor_stream(
+    theta: np.ndarray, layout: SensorLayout, sensor_r_body, conventions
+) -> SensorStream:
+    """A stream of ``layout``: global orientations ``sensor_R_body @ R_model @ convention``."""
+    n, j = len(theta), len(layout.joints)
+    body = np.concatenate(
+        [np.zeros((n, 1, 3)), forward_kinematics(SKELETON, theta).reshape(n, N_POINTS, 3)], 1
+    )
+    positions = np.full((n, j, 3), np.nan)
+    orientations = np.full((n, j, 3, 3), np.nan)
+    for i, point in enumerate(MODEL_POINTS):
+        positions[:, layout.index(layout.model_points[point])] = body[:, i] @ sensor_r_body.T + 1.0
+    model = segment_rotations(SKELETON, theta)
+    for s, segment in enumerate(SEGMENT_NAMES):
+        orientations[:, layout.index(layout.segment_joints[segment])] = (
+            sensor_r_body @ model[:, s] @ conventions[s]
+        )
+    return SensorStream(
+        np.arange(n) / 30.0, positions, np.isfinite(positions[..., 0]), orientations, layout
+    )
+
+
+@pytest.mark.parametrize("layout", [NITE, KINECT_V2], ids=lambda lay: lay.name)
+def test_through_calibration_any_sensor_convention_gives_the_state(layout: SensorLayout) -> None:
+    """Calibration aligns the sensor's own segment axes; the passthrough then reads the state."""
+    truth = motion(30)
+    sensor_r_body = rotations.exp(np.array([0.05, 3.0, 0.1]))
+    conventions = rotations.exp(np.random.default_rng(4).normal(0.0, 1.5, (9, 3)))
+    stream = sensor_stream(truth, layout, sensor_r_body, conventions)
+    cal = calibrate_stream(stream, n_static=1, prior_sd=np.inf)
+    obs = to_observations(stream, cal)
+    traj = run(
+        registry.build("passthrough"), obs, cal, NoiseModel.paper(), np.random.default_rng(0)
+    )
+    np.testing.assert_allclose(rotations.difference(truth, traj.states), 0.0, atol=1e-6)
+
+
+def test_flip_threshold_is_checked() -> None:
+    for bad in (0.0, 180.0, -5.0):
+        with pytest.raises(ValueError, match="flip_threshold_deg"):
+            registry.build("passthrough", {"flip_threshold_deg": bad})
