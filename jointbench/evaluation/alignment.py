@@ -1,0 +1,370 @@
+"""Alignment of a gold standard with a sensor recording: time base, lag and zero offset.
+
+Real recordings are not synchronised (UI-PRMD's Kinect and Vicon files are cut
+separately, at 30 and 100 Hz). Before any metric, the gold standard is
+
+1. **resampled** onto the sensor's time base, shifted by a lag: the gold value scored
+   against the sensor frame at time ``t`` is the gold standard at ``t + lag`` (linear
+   interpolation for angles, geodesic interpolation for rotations; NaN outside the gold
+   standard's span, never extrapolated);
+2. the **lag** is estimated per trial as the maximum of the Pearson correlation between a
+   reference angle of the sensor side and the same angle of the gold standard, over lags in
+   a bounded window ``[-max_lag_s, max_lag_s]``, refined between grid points by a parabola;
+3. an **offset** is removed for gold standards whose zero differs from the model's:
+   ``none``, ``first-frames`` (the mean error over the first scored frames, where the
+   subject stands still in the calibration posture) or ``trial-mean`` (the mean error over
+   the whole trial). For full rotations the offset is a constant rotation ``C``,
+   ``R_gold <- R_gold C`` with ``C`` the chordal mean of the error rotations in the window;
+   for angles it is the circular mean of the angle differences.
+
+Every function is pure; the study runner reports the lag and offset of each trial.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from jointbench.models import rotations
+from jointbench.models.skeleton import POINTS
+
+LAG_METHODS = ("none", "xcorr")
+LAG_REFERENCES = ("positions", "estimate")
+OFFSET_POLICIES = ("none", "first-frames", "trial-mean")
+#: Angles the positions reference can compute (``<joint>.<component>``).
+POSITION_ANGLES = (
+    "r_knee.flexion",
+    "l_knee.flexion",
+    "r_hip.flexion",
+    "l_hip.flexion",
+    "r_hip.abduction",
+    "l_hip.abduction",
+)
+COMPONENTS = rotations.ANATOMICAL_COMPONENTS
+
+
+@dataclass(frozen=True)
+class AlignmentSettings:
+    """How a trial's gold standard is aligned with its sensor recording.
+
+    Attributes
+    ----------
+    lag : {"none", "xcorr"}
+        ``none``: the two clocks are the same; ``xcorr``: estimate the lag by correlation.
+    angle : str
+        Reference angle for the lag, ``"<joint>.<component>"`` (e.g. ``"r_knee.flexion"``);
+        without a side (``"hip.flexion"``), that of the side doing the exercise.
+    reference : {"positions", "estimate"}
+        Sensor side of the correlation: the angle computed geometrically from the raw
+        tracked points (one lag per trial, the same for every estimator), or each
+        estimator's own estimate.
+    max_lag_s : float
+        Half-width of the lag search window, seconds.
+    offset : {"none", "first-frames", "trial-mean"}
+        Offset policy.
+    offset_frames : int
+        Number of scored frames averaged by ``first-frames``.
+    min_overlap : float
+        Smallest fraction of sensor frames a candidate lag must overlap the gold standard.
+    """
+
+    lag: str = "none"
+    angle: str = "r_knee.flexion"
+    reference: str = "positions"
+    max_lag_s: float = 2.0
+    offset: str = "none"
+    offset_frames: int = 15
+    min_overlap: float = 0.5
+
+
+@dataclass(frozen=True)
+class LagEstimate:
+    """Result of :func:`estimate_lag`: ``lag_s`` (gold time minus sensor time), the peak
+    correlation and the number of overlapping frames at the peak (0 when none qualified)."""
+
+    lag_s: float
+    correlation: float
+    n_overlap: int
+
+
+def resolve_angle(angle: str, side: str) -> str:
+    """A reference angle for one trial: ``"hip.flexion"`` (no side) names the side doing the
+    exercise (``"left"`` -> ``l_hip.flexion``, ``"right"`` or ``"both"`` -> ``r_...``);
+    ``"r_knee.flexion"`` stays as it is."""
+    joint = angle.partition(".")[0]
+    if joint.startswith(("r_", "l_")):
+        return angle
+    return f"{'l' if side == 'left' else 'r'}_{angle}"
+
+
+def parse_angle(angle: str) -> tuple[str, int]:
+    """``"r_knee.flexion"`` -> ``("r_knee", 0)``; raises ValueError on anything else."""
+    joint, _, component = angle.partition(".")
+    if component not in COMPONENTS or not joint:
+        raise ValueError(
+            f"angle must be '<joint>.<component>' with component one of {', '.join(COMPONENTS)};"
+            f" got {angle!r}"
+        )
+    return joint, COMPONENTS.index(component)
+
+
+# --- resampling --------------------------------------------------------------------
+
+
+def _bracket(time: np.ndarray, new_time: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Left neighbour index, interpolation weight and inside-span mask of each new time."""
+    time = np.asarray(time, float)
+    new_time = np.asarray(new_time, float)
+    if len(time) < 2:
+        inside = np.isclose(new_time, time[0]) if len(time) else np.zeros(len(new_time), bool)
+        return np.zeros(len(new_time), int), np.zeros(len(new_time)), inside
+    left = np.clip(np.searchsorted(time, new_time, side="right") - 1, 0, len(time) - 2)
+    weight = (new_time - time[left]) / (time[left + 1] - time[left])
+    inside = (new_time >= time[0]) & (new_time <= time[-1])
+    return left, np.clip(weight, 0.0, 1.0), inside
+
+
+def resample_angles(time: np.ndarray, angles: np.ndarray, new_time: np.ndarray) -> np.ndarray:
+    """Angles linearly interpolated (the short way round) at ``new_time``.
+
+    Parameters
+    ----------
+    time : array, shape (Tg,)
+        Strictly increasing, seconds.
+    angles : array, shape (Tg,) or (Tg, K)
+        Radians; NaN where missing.
+    new_time : array, shape (T,)
+
+    Returns
+    -------
+    array, shape (T,) or (T, K)
+        NaN outside ``[time[0], time[-1]]`` and wherever a needed neighbour is NaN.
+    """
+    angles = np.asarray(angles, float)
+    flat = angles.reshape(len(angles), -1)
+    left, w, inside = _bracket(time, new_time)
+    if len(time) < 2:
+        out = np.where(inside[:, None], flat[left] if len(time) else np.nan, np.nan)
+        return out.reshape((len(new_time), *angles.shape[1:]))
+    a0, a1 = flat[left], flat[left + 1]
+    w = w[:, None]
+    out = rotations.wrap_angle(a0 + w * rotations.wrap_angle(a1 - a0))
+    # On a sample exactly, the other neighbour does not matter (it may be missing).
+    out = np.where(w == 0.0, a0, np.where(w == 1.0, a1, out))
+    out[~inside] = np.nan
+    return out.reshape((len(new_time), *angles.shape[1:]))
+
+
+def resample_rotations(time: np.ndarray, matrices: np.ndarray, new_time: np.ndarray) -> np.ndarray:
+    """Rotations interpolated along the geodesic between neighbours at ``new_time``.
+
+    ``R(t) = R0 exp(w log(R0^T R1))``, shape (Tg, 3, 3) -> (T, 3, 3); NaN outside the span
+    or where a needed neighbour is NaN.
+    """
+    matrices = np.asarray(matrices, float)
+    left, w, inside = _bracket(time, new_time)
+    out = np.full((len(new_time), 3, 3), np.nan)
+    if len(time) < 2:
+        if len(time):
+            out[inside] = matrices[0]
+        return out
+    r0, r1 = matrices[left], matrices[left + 1]
+    ok0 = np.isfinite(r0).all(axis=(1, 2))
+    ok1 = np.isfinite(r1).all(axis=(1, 2))
+    exact0 = inside & ok0 & (w == 0.0)
+    exact1 = inside & ok1 & (w == 1.0)
+    between = inside & ok0 & ok1 & ~exact0 & ~exact1
+    out[exact0] = r0[exact0]
+    out[exact1] = r1[exact1]
+    if between.any():
+        step = rotations.log(rotations.error_attitude(r1[between], r0[between]))
+        out[between] = r0[between] @ rotations.exp(w[between, None] * step)
+    return out
+
+
+# --- lag ---------------------------------------------------------------------------
+
+
+def _correlation(a: np.ndarray, b: np.ndarray) -> float:
+    a = a - a.mean()
+    b = b - b.mean()
+    den = np.sqrt((a @ a) * (b @ b))
+    return float(a @ b / den) if den > 0 else np.nan
+
+
+def estimate_lag(
+    sensor_time: np.ndarray,
+    sensor_signal: np.ndarray,
+    gold_time: np.ndarray,
+    gold_signal: np.ndarray,
+    max_lag_s: float,
+    step_s: float | None = None,
+    min_overlap: float = 0.5,
+) -> LagEstimate:
+    """The lag maximising the correlation of two signals of one angle.
+
+    Parameters
+    ----------
+    sensor_time, sensor_signal : array, shape (T,)
+        The sensor side (NaN where missing).
+    gold_time, gold_signal : array, shape (Tg,)
+        The gold standard on its own clock.
+    max_lag_s : float
+        Lags searched in ``[-max_lag_s, max_lag_s]``.
+    step_s : float, optional
+        Grid step; default half the finer of the two sampling intervals.
+    min_overlap : float
+        A lag counts only if at least this fraction of the sensor frames overlap.
+
+    Returns
+    -------
+    LagEstimate
+        ``lag_s`` such that ``gold(t + lag_s)`` matches ``sensor(t)``; lag 0 with a NaN
+        correlation when no candidate has enough overlap or variance.
+    """
+    sensor_time = np.asarray(sensor_time, float)
+    sensor_signal = np.asarray(sensor_signal, float)
+    gold_time = np.asarray(gold_time, float)
+    gold_signal = np.asarray(gold_signal, float)
+    if step_s is None:
+        dts = [np.median(np.diff(t)) for t in (sensor_time, gold_time) if len(t) > 1]
+        step_s = 0.5 * min(dts) if dts else 0.01
+    n_steps = int(np.floor(max_lag_s / step_s + 1e-9))
+    lags = np.arange(-n_steps, n_steps + 1) * step_s
+    need = max(3, int(np.ceil(min_overlap * len(sensor_time))))
+    corr = np.full(len(lags), np.nan)
+    overlap = np.zeros(len(lags), int)
+    for i, lag in enumerate(lags):
+        g = resample_angles(gold_time, gold_signal, sensor_time + lag)
+        ok = np.isfinite(g) & np.isfinite(sensor_signal)
+        overlap[i] = int(ok.sum())
+        if overlap[i] >= need:
+            corr[i] = _correlation(sensor_signal[ok], g[ok])
+    if not np.isfinite(corr).any():
+        return LagEstimate(0.0, np.nan, 0)
+    best = int(np.nanargmax(corr))
+    lag = float(lags[best])
+    if 0 < best < len(lags) - 1 and np.isfinite(corr[best - 1 : best + 2]).all():
+        c0, c1, c2 = corr[best - 1 : best + 2]
+        curvature = c0 - 2 * c1 + c2
+        if curvature < 0:
+            lag += float(0.5 * (c0 - c2) / curvature * step_s)
+    return LagEstimate(lag, float(corr[best]), int(overlap[best]))
+
+
+def positions_angle(points: np.ndarray, angle: str) -> np.ndarray:
+    """A hip or knee angle computed geometrically from tracked points, for lag estimation.
+
+    Parameters
+    ----------
+    points : array, shape (T, 12, 3)
+        Tracked points (``skeleton.POINTS``) relative to the trunk joint, body frame.
+    angle : str
+        One of :data:`POSITION_ANGLES`.
+
+    Returns
+    -------
+    array, shape (T,)
+        Radians; knee flexion is the angle between thigh and shank; hip angles are the
+        thigh's direction in a trunk frame built from the shoulders and hips (y from
+        mid-hips to mid-shoulders, z from the left to the right hip). NaN where a point is
+        missing.
+    """
+    if angle not in POSITION_ANGLES:
+        raise ValueError(
+            f"positions reference cannot compute {angle!r}; allowed: {POSITION_ANGLES}"
+        )
+    joint, comp = parse_angle(angle)
+    side = joint[0]
+    p = {name: np.asarray(points, float)[:, i] for i, name in enumerate(POINTS)}
+    thigh = p[f"{side}_knee"] - p[f"{side}_hip"]
+    if joint.endswith("knee"):
+        shank = p[f"{side}_foot"] - p[f"{side}_knee"]
+        cos = np.sum(thigh * shank, -1) / (
+            np.linalg.norm(thigh, axis=-1) * np.linalg.norm(shank, axis=-1)
+        )
+        return np.arccos(np.clip(cos, -1.0, 1.0))
+    up = 0.5 * (p["r_shoulder"] + p["l_shoulder"]) - 0.5 * (p["r_hip"] + p["l_hip"])
+    up /= np.linalg.norm(up, axis=-1, keepdims=True)
+    right = p["r_hip"] - p["l_hip"]
+    right -= np.sum(right * up, -1, keepdims=True) * up
+    right /= np.linalg.norm(right, axis=-1, keepdims=True)
+    forward = np.cross(up, right)
+    down = -np.sum(thigh * up, -1)
+    if comp == 0:
+        return np.arctan2(np.sum(thigh * forward, -1), down)
+    lateral = np.sum(thigh * right, -1)  # medial is -z on the right, +z on the left
+    return np.arctan2(-lateral if side == "r" else lateral, down)
+
+
+# --- offsets -----------------------------------------------------------------------
+
+
+def _window(ok: np.ndarray, policy: str, n_frames: int) -> np.ndarray:
+    if policy not in OFFSET_POLICIES:
+        raise ValueError(f"offset policy must be one of {OFFSET_POLICIES}, got {policy!r}")
+    if policy == "none":
+        return np.zeros_like(ok)
+    if policy == "trial-mean":
+        return ok
+    window = np.zeros_like(ok)
+    window[np.flatnonzero(ok)[:n_frames]] = True
+    return window
+
+
+def angle_offset(
+    estimate: np.ndarray, gold: np.ndarray, policy: str, n_frames: int = 15
+) -> np.ndarray:
+    """Offset to add to angle gold standards, shape (T, 3) x 2 -> (3,) radians.
+
+    The circular mean of ``estimate - gold`` per component over the policy's window (rows
+    where both are finite); zeros for ``none`` or an empty window, NaN for a component
+    with no data in the window.
+    """
+    estimate = np.asarray(estimate, float)
+    gold = np.asarray(gold, float)
+    out = np.zeros(estimate.shape[1])
+    for k in range(estimate.shape[1]):
+        ok = np.isfinite(estimate[:, k]) & np.isfinite(gold[:, k])
+        window = _window(ok, policy, n_frames)
+        if policy == "none":
+            continue
+        if not window.any():
+            out[k] = np.nan
+            continue
+        d = rotations.wrap_angle(estimate[window, k] - gold[window, k])
+        out[k] = np.arctan2(np.mean(np.sin(d)), np.mean(np.cos(d)))
+    return out
+
+
+def rotation_offset(
+    estimate: np.ndarray, gold: np.ndarray, policy: str, n_frames: int = 15
+) -> np.ndarray:
+    """Constant rotation ``C`` with ``R_gold C`` the offset-corrected gold, (T,3,3) x 2 -> (3,3).
+
+    ``C`` is the chordal mean of the error rotations ``R_gold^T R_estimate`` over the
+    policy's window; the identity for ``none``; NaN when the window is empty.
+    """
+    estimate = np.asarray(estimate, float)
+    gold = np.asarray(gold, float)
+    ok = np.isfinite(estimate).all(axis=(1, 2)) & np.isfinite(gold).all(axis=(1, 2))
+    window = _window(ok, policy, n_frames)
+    if policy == "none":
+        return np.eye(3)
+    if not window.any():
+        return np.full((3, 3), np.nan)
+    errors = rotations.log(rotations.error_attitude(estimate[window], gold[window]))
+    return rotations.exp(rotations.mean_rotvec(errors))
+
+
+def apply_angle_offset(gold: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """Gold angles (T, 3) shifted by an offset (3,); a NaN offset leaves that component as is."""
+    return rotations.wrap_angle(np.asarray(gold, float) + np.nan_to_num(offset))
+
+
+def apply_rotation_offset(gold: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """Gold rotations (T, 3, 3) times a constant offset rotation (3, 3) on the right."""
+    if not np.isfinite(offset).all():
+        return np.asarray(gold, float)
+    return np.asarray(gold, float) @ offset

@@ -1,0 +1,545 @@
+"""The ``jointbench`` command line.
+
+Exit codes: 0 success; 1 a study finished with failed units (listed in trials.csv and
+report.md); 2 bad input (a missing file, a bad config, a recording or calibration that
+cannot be used), always one message on stderr and never a traceback; 3 an internal
+error (``--debug`` shows its traceback); 130 interrupted (a study resumes with
+``--resume``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+EXIT_OK, EXIT_FAILED_UNITS, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+DESCRIPTION = """\
+Compare joint-angle estimators for Kinect-style skeleton trackers against a
+motion-capture gold standard (De Rosario et al. 2014, as a framework).
+
+Start here:
+  jointbench study paper-synthetic     the paper's comparison on synthetic trials
+  jointbench study ui-prmd             the same on the UI-PRMD sample (real Kinect + Vicon)
+  jointbench report results/paper-synthetic
+  jointbench COMMAND --help            what a command takes
+"""
+
+STUDY_HELP = """\
+Run a study: every trial x estimator x params x seed of CONFIG, in parallel, then
+write the per-frame table, summary.csv, comparisons.csv, trials.csv, figures and
+report.md to the output folder (default results/<study name>).
+
+CONFIG is a study config file or the name of a shipped one (paper-synthetic, ui-prmd;
+in jointbench/configs/studies/). Any key can be overridden with --set KEY=VALUE: the
+value is read as TOML, or as a plain string where it is not valid TOML.
+
+examples:
+  jointbench study paper-synthetic
+  jointbench study ui-prmd --set data.root=/data/UI-PRMD --set data.subjects=[1]
+  jointbench study paper-synthetic --set data.duration_s=5 --set executor.workers=1
+  jointbench study my-study.toml --out results/try2 --resume
+
+Each unit's result is saved in OUT/units/ as it finishes; after an interruption, the
+same command with --resume redoes only what is missing (and failed units).
+"""
+
+RUN_HELP = """\
+Run one estimator on one recording and write its per-frame angles: a CSV (hip and
+knee angles in degrees, the 19 state values in radians, validity flags, diagnostics)
+and an OpenSim .mot file. With a gold standard, also print the mean absolute errors.
+
+ESTIMATOR is a registered name (pf, ukf, dls-ik, passthrough, geometric), a shipped
+config name, or an estimator config file. RECORDING is one of:
+  a NITE-style CSV stream            recordings/trial.csv   (gold with --gold FILE)
+  a UI-PRMD Kinect positions file    .../Kinect/Positions/m02_s01_e01_positions.txt.gz
+  a synthetic exercise               synthetic:back-knee    (see --data-seed, --duration)
+
+examples:
+  jointbench run pf synthetic:side-hip --set particles=2048
+  jointbench run ukf "data/Segmented Movements/Kinect/Positions/m05_s01_e01_positions.txt.gz"
+"""
+
+REPORT_HELP = """\
+Redraw the figures and report.md of a study folder from its saved tables
+(summary.csv, comparisons.csv, trials.csv, frames.csv, provenance.json).
+Nothing is re-run.
+"""
+
+TRAIN_HELP = """\
+Estimate a noise model as in the paper's "Model training": the observation
+covariance (full) from static recordings of the sensor and the random-walk step SDs
+(diagonal) from the gold standard's frame-to-frame differences of cyclic movements,
+both made left-right symmetric. Writes the noise-model file the PF and the UKF read
+(a study's noise.model or an estimator entry's noise key).
+
+CONFIG is a TOML file with a [static] and/or a [cyclic] table, each a data selection
+with the keys of a study's [data] (source, root, movements, subjects, ...), and an
+optional [training] table (n_static, prior, symmetric, min_steps). A study config
+works too: its [data] serves as both.
+
+example (train.toml):
+  [static]
+  source = "ui-prmd"
+  root = "../shared/data/ui-prmd"     # the first 8 frames of every repetition
+  [cyclic]
+  source = "ui-prmd"
+  root = "../shared/data/ui-prmd"
+  movements = [2, 5, 6]               # Vicon angle steps of these movements
+
+  jointbench train train.toml --out configs/noise/ui-prmd.toml
+"""
+
+
+def _parser() -> argparse.ArgumentParser:
+    fmt = argparse.RawDescriptionHelpFormatter
+    parser = argparse.ArgumentParser(
+        prog="jointbench", description=DESCRIPTION, formatter_class=fmt
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser(
+        "study", help="run a study from a config file", description=STUDY_HELP, formatter_class=fmt
+    )
+    p.add_argument("config", metavar="CONFIG", help="study config file or shipped config name")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key (repeatable), e.g. data.subjects=[1,2]",
+    )
+    p.add_argument("--out", metavar="DIR", help="output folder (default: output.dir)")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the units already saved in DIR/units and run only the rest",
+    )
+    p.add_argument("--executor", metavar="NAME", help="local (processes, default) or serial")
+    p.add_argument("--workers", type=int, metavar="N", help="worker processes (default 2)")
+    p.add_argument(
+        "--scheduler", metavar="ADDR", help="scheduler address, for executors that use one"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser(
+        "run", help="run one estimator on one recording", description=RUN_HELP, formatter_class=fmt
+    )
+    p.add_argument("estimator", metavar="ESTIMATOR")
+    p.add_argument("recording", metavar="RECORDING")
+    p.add_argument("--gold", metavar="FILE", help="gold-standard CSV for a NITE-style stream")
+    p.add_argument("--out", metavar="DIR", default=".", help="output folder (default: here)")
+    p.add_argument(
+        "--set",
+        dest="params",
+        action="append",
+        default=[],
+        metavar="PARAM=VALUE",
+        help="estimator hyperparameter (repeatable), e.g. particles=2048",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the estimator's generator")
+    p.add_argument(
+        "--n-static",
+        type=int,
+        default=None,
+        metavar="N",
+        help="static frames for calibration (default 8)",
+    )
+    p.add_argument(
+        "--noise", metavar="FILE", help="noise-model file (default: the paper's Table 1)"
+    )
+    p.add_argument("--data-seed", type=int, default=0, help="seed of a synthetic recording")
+    p.add_argument("--duration", type=float, default=None, help="seconds of a synthetic recording")
+
+    p = sub.add_parser(
+        "report",
+        help="re-render a study's figures and report",
+        description=REPORT_HELP,
+        formatter_class=fmt,
+    )
+    p.add_argument("dir", metavar="DIR", help="a study output folder")
+
+    p = sub.add_parser(
+        "train",
+        help="estimate a noise model from recordings",
+        description=TRAIN_HELP,
+        formatter_class=fmt,
+    )
+    p.add_argument("config", metavar="CONFIG", help="training config file")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--out", metavar="FILE", required=True, help="noise-model file to write")
+
+    p = sub.add_parser(
+        "bench",
+        help="measure estimator speed (frames/s)",
+        add_help=False,
+        description="Benchmarks (jointbench.benchmarks); --help lists their options.",
+    )
+    p.add_argument("args", nargs=argparse.REMAINDER)
+    return parser
+
+
+def _bad_input_errors() -> tuple[type[BaseException], ...]:
+    """Exception types that mean bad input: reported in one line, exit code 2."""
+    from jointbench.estimators.noise import NoiseModelError
+    from jointbench.estimators.registry import ConfigError
+    from jointbench.evaluation.report import ReportError
+    from jointbench.evaluation.scoring import ScoringError
+    from jointbench.models.sensors import SensorMappingError
+    from jointbench.recordings import RecordingError
+
+    errors: list[type[BaseException]] = [
+        ConfigError,
+        NoiseModelError,
+        RecordingError,
+        ReportError,
+        ScoringError,
+        SensorMappingError,
+        FileNotFoundError,
+        NotADirectoryError,
+        PermissionError,
+    ]
+    for module, name in (
+        ("jointbench.models.calibration", "CalibrationError"),
+        ("jointbench.evaluation.synthetic", "SyntheticError"),
+        ("jointbench.evaluation.training", "TrainingError"),
+    ):
+        try:
+            errors.append(getattr(importlib.import_module(module), name))
+        except (ImportError, AttributeError):
+            pass
+    return tuple(errors)
+
+
+def _error(message: str) -> None:
+    print(f"jointbench: error: {message}", file=sys.stderr)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``jointbench`` console script; returns the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["bench"]:
+        # Everything after "bench" is the benchmark's own (argparse's REMAINDER would
+        # stop at the first option).
+        return _bench(argparse.Namespace(args=argv[1:], debug=False))
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return EXIT_BAD_INPUT
+    commands = {
+        "study": _study,
+        "run": _run,
+        "report": _report,
+        "train": _train,
+        "bench": _bench,
+    }
+    try:
+        return commands[args.command](args)
+    except KeyboardInterrupt:
+        _error("interrupted")
+        return EXIT_INTERRUPTED
+    except _bad_input_errors() as e:
+        _error(
+            str(e)
+            if not isinstance(e, OSError) or not e.filename
+            else f"{e.filename}: {e.strerror}"
+        )
+        return EXIT_BAD_INPUT
+    except Exception as e:  # noqa: BLE001 - the last line of defence: no tracebacks
+        if args.debug:
+            raise
+        _error(f"internal error: {type(e).__name__}: {e} (run with --debug for the traceback)")
+        return EXIT_INTERNAL
+
+
+# --- study -------------------------------------------------------------------------
+
+
+def _study(args: argparse.Namespace) -> int:
+    from concurrent.futures.process import BrokenProcessPool
+    from dataclasses import replace
+
+    from jointbench.evaluation.progress import ProgressBar
+    from jointbench.evaluation.study import run_study
+    from jointbench.evaluation.studyconfig import ConfigError, load_study
+
+    config = load_study(args.config, args.overrides, out=args.out)
+    executor = config.executor
+    if args.executor is not None or args.workers is not None or args.scheduler is not None:
+        from jointbench.evaluation import executors
+
+        if args.executor is not None and args.executor not in executors.names():
+            raise ConfigError(
+                f"--executor {args.executor!r}: unknown; available: {', '.join(executors.names())}"
+            )
+        if args.workers is not None and args.workers < 1:
+            raise ConfigError(f"--workers must be at least 1, got {args.workers}")
+        executor = replace(
+            executor,
+            **{
+                k: v
+                for k, v in (
+                    ("name", args.executor),
+                    ("workers", args.workers),
+                    ("scheduler", args.scheduler),
+                )
+                if v is not None
+            },
+        )
+    started = time.monotonic()
+    bar = None if args.quiet else ProgressBar(label=f"{config.name} ")
+    resume_hint = _resume_hint(args, config)
+    try:
+        outcome = run_study(config, resume=args.resume, executor=executor, progress=bar)
+    except KeyboardInterrupt:
+        _error(
+            f"interrupted; finished units are saved in {config.output.dir}/units. "
+            f"Continue with: {resume_hint}"
+        )
+        return EXIT_INTERRUPTED
+    except BrokenProcessPool as e:
+        _error(
+            f"a worker process died ({e}); finished units are saved. Continue with: {resume_hint}"
+        )
+        return EXIT_FAILED_UNITS
+    seconds = time.monotonic() - started
+    report = outcome.out_dir / "report.md"
+    done = (
+        f"{outcome.total} units ({outcome.skipped} resumed)"
+        if outcome.skipped
+        else f"{outcome.total} units"
+    )
+    if outcome.failed:
+        print(
+            f"study {config.name}: {done}, {outcome.failed} failed (see trials.csv); "
+            f"report: {report} ({seconds:.0f} s)",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED_UNITS
+    print(
+        f"study {config.name}: {done}, none failed; report: {report} ({seconds:.0f} s)",
+        file=sys.stderr,
+    )
+    return EXIT_OK
+
+
+def _resume_hint(args: argparse.Namespace, config) -> str:
+    parts = ["jointbench study", _quote(args.config)]
+    parts += [f"--set {_quote(s)}" for s in args.overrides]
+    parts += [f"--out {_quote(str(config.output.dir))}", "--resume"]
+    return " ".join(parts)
+
+
+def _quote(text: str) -> str:
+    import shlex
+
+    return shlex.quote(text)
+
+
+# --- run ---------------------------------------------------------------------------------
+
+
+def _estimator_from_arg(text: str, params: Sequence[str]):
+    """(name, label, params) of the run command's ESTIMATOR and --set PARAM=VALUE."""
+    from jointbench.estimators import registry
+    from jointbench.evaluation.studyconfig import (
+        CONFIGS_DIR,
+        ConfigError,
+        find_estimator_config,
+        parse_value,
+    )
+
+    path = Path(text)
+    shipped = CONFIGS_DIR / "estimators" / f"{text}.toml"
+    if text.endswith(".toml") or path.is_file():
+        name, label, base = registry.load_config(find_estimator_config(text))
+    elif shipped.is_file():
+        name, label, base = registry.load_config(shipped)
+    else:
+        name, label, base = text, text, {}
+        registry.get(name)
+    extra = {}
+    for item in params:
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise ConfigError(f"--set {item!r}: expected PARAM=VALUE, e.g. particles=2048")
+        extra[key.strip()] = parse_value(value.strip())
+    return name, label, {**base, **extra}
+
+
+def _recording(args: argparse.Namespace):
+    """The run command's RECORDING as a Trial."""
+    from jointbench.estimators.registry import ConfigError
+    from jointbench.evaluation.sources import TrialKey, load_trial
+    from jointbench.evaluation.studyconfig import (
+        SYNTHETIC_EXERCISES,
+        CSVData,
+        CSVTrial,
+        SyntheticData,
+        UIPRMDData,
+    )
+
+    text = args.recording
+    if text.startswith("synthetic:"):
+        exercise = text.removeprefix("synthetic:")
+        if exercise not in SYNTHETIC_EXERCISES:
+            raise ConfigError(
+                f"{text}: unknown synthetic exercise; allowed: {', '.join(SYNTHETIC_EXERCISES)}"
+            )
+        if args.duration is not None and args.duration <= 0:
+            raise ConfigError(f"--duration must be positive, got {args.duration}")
+        data = SyntheticData(seed=args.data_seed, exercises=(exercise,), duration_s=args.duration)
+        return load_trial(data, TrialKey(f"synthetic-{exercise}-01", (exercise, 1)))
+    path = Path(text)
+    if not path.is_file():
+        raise FileNotFoundError(2, "no such recording file", text)
+    import re
+
+    match = re.match(r"^m(\d+)_s(\d+)_e(\d+)_positions\.txt(\.gz)?$", path.name)
+    if match and path.parent.name == "Positions" and path.parent.parent.name == "Kinect":
+        m, s, e = (int(match[i]) for i in (1, 2, 3))
+        data = UIPRMDData(root=path.parent.parent.parent)
+        return load_trial(data, TrialKey(f"uiprmd-m{m:02d}_s{s:02d}_e{e:02d}", (m, s, e)))
+    gold = None
+    if args.gold is not None:
+        gold = Path(args.gold)
+        if not gold.is_file():
+            raise FileNotFoundError(2, "no such gold-standard file", args.gold)
+    data = CSVData(trials=(CSVTrial(id=path.name.split(".")[0], sensor=path, gold=gold),))
+    return load_trial(data, TrialKey(data.trials[0].id, (0,)))
+
+
+def _run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from jointbench.estimators import base, registry
+    from jointbench.estimators.noise import NoiseModel
+    from jointbench.evaluation import export, metrics
+    from jointbench.evaluation.alignment import AlignmentSettings
+    from jointbench.evaluation.plots import slug
+    from jointbench.evaluation.scoring import score_trajectory
+    from jointbench.models.calibration import DEFAULT_N_STATIC, calibrate_stream
+    from jointbench.models.sensors import to_observations
+
+    name, label, params = _estimator_from_arg(args.estimator, args.params)
+    estimator = registry.build(name, params, where=args.estimator)
+    noise = NoiseModel.load(args.noise) if args.noise else NoiseModel.paper()
+    trial = _recording(args)
+    n_static = args.n_static if args.n_static is not None else DEFAULT_N_STATIC
+    if n_static < 1:
+        from jointbench.estimators.registry import ConfigError
+
+        raise ConfigError(f"--n-static must be at least 1, got {n_static}")
+    calibration = calibrate_stream(trial.sensor, n_static=n_static)
+    observations = to_observations(trial.sensor, calibration)
+    rng = np.random.default_rng(np.random.SeedSequence(args.seed))
+    started = time.perf_counter()
+    trajectory = base.run(estimator, observations, calibration, noise, rng)
+    seconds = time.perf_counter() - started
+    out = Path(args.out)
+    stem = f"{slug(trial.id)}__{slug(label)}"
+    csv_path = export.write_angles_csv(
+        out / f"{stem}.angles.csv",
+        trajectory.time,
+        trajectory.states,
+        trajectory.valid,
+        trajectory.partial,
+        extra={f"diag_{k}": v for k, v in trajectory.diagnostics.items()},
+    )
+    mot_path = export.write_mot(
+        out / f"{stem}.mot", trajectory.time, trajectory.states, name=f"{trial.id} {label}"
+    )
+    print(
+        f"{label} on {trial.id}: {len(trajectory)} frames in {seconds:.2f} s "
+        f"({len(trajectory) / max(seconds, 1e-9):.0f} frames/s)"
+    )
+    print(f"wrote {csv_path}\nwrote {mot_path}")
+    if trial.gold is not None:
+        # Recorded gold standards with angles only (UI-PRMD) are not synchronised: align
+        # them as the ui-prmd study does; full rotations (synthetic) share the clock.
+        settings = (
+            AlignmentSettings(lag="xcorr", angle="hip.flexion", max_lag_s=1.5)
+            if not trial.gold.rotations
+            else AlignmentSettings()
+        )
+        scored = score_trajectory(
+            trajectory, observations, trial.gold, settings, metrics.DEFAULT_JOINTS, trial.meta.side
+        )
+        print(
+            f"mean absolute error against the gold standard (deg; lag {scored.lag.lag_s:+.3f} s):"
+        )
+        for joint, score in scored.scores.items():
+            cells = [
+                f"{c} {np.nanmean(np.abs(np.rad2deg(score.error[:, k]))):.1f}"
+                for k, c in enumerate(metrics.ERROR_COMPONENTS)
+                if np.isfinite(score.error[:, k]).any()
+            ]
+            print(f"  {joint}: " + ", ".join(cells))
+    return EXIT_OK
+
+
+# --- report, train, bench ----------------------------------------------------------------
+
+
+def _report(args: argparse.Namespace) -> int:
+    from jointbench.evaluation.report import render
+
+    path = render(Path(args.dir))
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _train(args: argparse.Namespace) -> int:
+    from jointbench.evaluation import sources
+    from jointbench.evaluation.studyconfig import load_training
+    from jointbench.evaluation.training import TrainingError, format_comparison, train_noise_model
+
+    config = load_training(args.config, args.overrides)
+
+    def trials(data, require_gold: bool):
+        if data is None:
+            return []
+        return [sources.load_trial(data, k, require_gold) for k in sources.trial_keys(data)]
+
+    static = trials(config.static, require_gold=False)
+    cyclic = trials(config.cyclic, require_gold=True)
+    try:
+        model = train_noise_model(
+            static,
+            cyclic,
+            prior=config.prior.model,
+            n_static=config.n_static,
+            symmetric=config.symmetric,
+            min_steps=config.min_steps,
+        )
+    except TrainingError as e:
+        _error(str(e))
+        return EXIT_BAD_INPUT
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    model.save(out)
+    print(format_comparison(model))
+    print(f"\n{model.source}\nwritten to {out}")
+    return EXIT_OK
+
+
+def _bench(args: argparse.Namespace) -> int:
+    try:
+        benchmarks = importlib.import_module("jointbench.benchmarks")
+    except ModuleNotFoundError as e:
+        if e.name != "jointbench.benchmarks":
+            raise
+        _error("benchmarks are not available in this installation (no jointbench.benchmarks)")
+        return EXIT_BAD_INPUT
+    return int(benchmarks.main(list(args.args)) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""Estimated angles out of jointbench: OpenSim ``.mot`` motion files and per-frame CSV.
+
+OpenSim motion files (``.mot``, the Storage format biomechanists load into OpenSim) are
+tab-separated text with a header ending in ``endheader``, a ``time`` column and one
+column per model coordinate, here in degrees (``inDegrees=yes``). Coordinates are named
+as in the OpenSim full-body models of Rajagopal et al. (2016) and gait2392 —
+``hip_flexion_r``, ``hip_adduction_r``, ``hip_rotation_r``, ``knee_angle_r`` and the
+``_l`` twins — with jointbench's signs (CONVENTIONS.md): hip flexion, adduction and
+internal rotation positive, and **knee flexion positive** as in Rajagopal's model
+(gait2392's ``knee_angle`` is negative in flexion: negate it for that model). Frames
+with no valid estimate are left out of a ``.mot`` file (OpenSim has no missing value).
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from jointbench.evaluation import metrics
+from jointbench.models.skeleton import DOF_NAMES
+
+#: OpenSim coordinate of each (joint, component) exported.
+MOT_COORDINATES: dict[tuple[str, str], str] = {
+    ("r_hip", "flexion"): "hip_flexion_r",
+    ("r_hip", "abduction"): "hip_adduction_r",
+    ("r_hip", "rotation"): "hip_rotation_r",
+    ("r_knee", "flexion"): "knee_angle_r",
+    ("l_hip", "flexion"): "hip_flexion_l",
+    ("l_hip", "abduction"): "hip_adduction_l",
+    ("l_hip", "rotation"): "hip_rotation_l",
+    ("l_knee", "flexion"): "knee_angle_l",
+}
+
+
+def lower_limb_angles(states: np.ndarray) -> dict[str, np.ndarray]:
+    """Hip and knee anatomical angles of estimated states, (T, 19) -> joint -> (T, 3) rad."""
+    return {
+        joint: metrics.joint_angles(joint, metrics.estimated_rotations(states, joint))
+        for joint in ("r_hip", "l_hip", "r_knee", "l_knee")
+    }
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def write_mot(path: str | Path, time: np.ndarray, states: np.ndarray, name: str = "") -> Path:
+    """Write estimated hip and knee angles as an OpenSim ``.mot`` file (degrees).
+
+    Parameters
+    ----------
+    path : path
+    time : array, shape (T,)
+        Seconds.
+    states : array, shape (T, 19)
+        Estimated states; rows with NaN are left out.
+    name : str
+        The header's first line (OpenSim shows it as the motion's name).
+    """
+    path = Path(path)
+    angles = lower_limb_angles(states)
+    columns = [
+        np.rad2deg(angles[joint][:, metrics.COMPONENTS.index(comp)])
+        for (joint, comp) in MOT_COORDINATES
+    ]
+    data = np.column_stack([np.asarray(time, float), *columns])
+    data = data[np.isfinite(data).all(axis=1)]
+    header = [
+        name or path.stem,
+        "version=1",
+        f"nRows={len(data)}",
+        f"nColumns={data.shape[1]}",
+        "inDegrees=yes",
+        "",
+        "Joint angles estimated by jointbench (hip flexion, adduction, internal rotation",
+        "and knee flexion positive).",
+        "endheader",
+        "\t".join(["time", *MOT_COORDINATES.values()]),
+    ]
+    body = ["\t".join(f"{v:.6f}" for v in row) for row in data]
+    _atomic_write(path, "\n".join(header + body) + "\n")
+    return path
+
+
+def read_mot(path: str | Path) -> tuple[list[str], np.ndarray]:
+    """Column names and data (N, M) of a ``.mot`` file (for checks and tests)."""
+    lines = Path(path).read_text().splitlines()
+    end = lines.index("endheader")
+    names = lines[end + 1].split("\t")
+    data = np.array([[float(v) for v in line.split("\t")] for line in lines[end + 2 :] if line])
+    return names, data.reshape(-1, len(names))
+
+
+def write_angles_csv(
+    path: str | Path,
+    time: np.ndarray,
+    states: np.ndarray,
+    valid: np.ndarray,
+    partial: np.ndarray,
+    extra: dict[str, np.ndarray] | None = None,
+) -> Path:
+    """Per-frame estimated angles as CSV.
+
+    Columns: ``time_s, valid, partial``, then ``<joint>_<component>_deg`` for hips and
+    knees, then the 19 state values ``<dof>_rad`` (``skeleton.DOF_NAMES``), then any
+    ``extra`` columns (e.g. diagnostics). Empty cells are missing values.
+    """
+    path = Path(path)
+    angles = lower_limb_angles(states)
+    names: list[str] = ["time_s", "valid", "partial"]
+    cols: list[Sequence] = [time, valid, partial]
+    for joint, a in angles.items():
+        for k, comp in enumerate(metrics.COMPONENTS):
+            if joint.endswith("knee") and comp != "flexion":
+                continue  # the model's knee is a hinge: only flexion is an estimate
+            names.append(f"{joint}_{comp}_deg")
+            cols.append(np.rad2deg(a[:, k]))
+    for i, dof in enumerate(DOF_NAMES):
+        names.append(f"{dof}_rad")
+        cols.append(states[:, i])
+    for k, v in (extra or {}).items():
+        names.append(k)
+        cols.append(v)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(names)
+        for row in zip(*cols, strict=True):
+            w.writerow([_cell(v) for v in row])
+    os.replace(tmp, path)
+    return path
+
+
+def _cell(v: object) -> str:
+    if isinstance(v, bool | np.bool_):
+        return "true" if v else "false"
+    if isinstance(v, float | np.floating):
+        return "" if not np.isfinite(v) else f"{float(v):.6g}"
+    return str(v)

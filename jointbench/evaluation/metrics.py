@@ -1,0 +1,281 @@
+"""Scoring: joint angles and errors of an estimate against a gold standard, as pure functions.
+
+As in De Rosario et al. (2014), "Comparison of joint rotations": the estimate is modelled
+as the gold standard plus a motion artefact, ``R_estimate = R_gold E``. The **error
+attitude vector** ε is the rotation vector of ``E = R_gold^T R_estimate``; its
+**components** are the anatomical (Cardan Z-X'-Y'') angles of ``E`` (flexion, abduction,
+rotation) and its **module** ``|ε|`` is the angle of ``E``.
+
+Where the gold standard gives only anatomical angles (UI-PRMD's Plug-in-Gait), the
+components are compared angle by angle (estimate angle minus gold angle, wrapped), after
+mapping the gold standard's convention onto jointbench's in :data:`GOLD_CONVENTIONS`, the
+one place where conventions are mapped; components whose meaning the convention has not
+verified are left out (NaN) unless asked for. The module is then that of the rotation
+rebuilt from the three gold angles, and undefined (NaN) when a component is missing.
+
+Angle signs (CONVENTIONS.md): flexion, adduction ("abduction" column) and internal
+rotation positive on both sides; knee flexion positive with the foot going backward.
+Every array is radians; the study converts to degrees for its tables.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from jointbench.models import rotations
+
+#: Joints the harness can score, with their side and anatomical name.
+SCORABLE_JOINTS: dict[str, tuple[str, str]] = {
+    "r_hip": ("right", "hip"),
+    "l_hip": ("left", "hip"),
+    "r_knee": ("right", "knee"),
+    "l_knee": ("left", "knee"),
+    "r_shoulder": ("right", "shoulder"),
+    "l_shoulder": ("left", "shoulder"),
+}
+#: The paper's analysis: hips and knees.
+DEFAULT_JOINTS: tuple[str, ...] = ("r_hip", "l_hip", "r_knee", "l_knee")
+COMPONENTS: tuple[str, ...] = rotations.ANATOMICAL_COMPONENTS  # flexion, abduction, rotation
+ERROR_COMPONENTS: tuple[str, ...] = (*COMPONENTS, "module")
+
+# rotations.anatomical_angles reads flexion about +z (thigh forward); the knee flexes about
+# -z (foot backward, CONVENTIONS.md), so its flexion is the negated z angle.
+_ANATOMICAL_SIGNS = {
+    "hip": np.array([1.0, 1.0, 1.0]),
+    "knee": np.array([-1.0, 1.0, 1.0]),
+    "shoulder": np.array([1.0, 1.0, 1.0]),
+}
+
+
+@dataclass(frozen=True)
+class AngleConvention:
+    """How a gold standard's anatomical angles map onto jointbench's.
+
+    Attributes
+    ----------
+    name : str
+        One of :data:`jointbench.recordings.GOLD_CONVENTIONS`.
+    signs : dict[str, tuple of 3 floats]
+        Per joint kind (hip, knee...), the factor taking each gold component (flexion,
+        abduction, rotation, in the gold's column order) to jointbench's sign.
+    verified : dict[str, tuple of 3 bool]
+        Whether each component's meaning and sign has been checked against the data;
+        reports flag the others.
+    note : str
+        Where the mapping comes from.
+    """
+
+    name: str
+    signs: dict[str, tuple[float, float, float]]
+    verified: dict[str, tuple[bool, bool, bool]]
+    note: str
+
+
+#: Every gold-standard angle convention, mapped onto jointbench's in one place.
+GOLD_CONVENTIONS: dict[str, AngleConvention] = {
+    "jointbench": AngleConvention(
+        name="jointbench",
+        signs={k: (1.0, 1.0, 1.0) for k in ("hip", "knee", "shoulder")},
+        verified={k: (True, True, True) for k in ("hip", "knee", "shoulder")},
+        note="CONVENTIONS.md: ISB Z-X'-Y'', flexion/adduction/internal rotation positive.",
+    ),
+    # Vicon Plug-in-Gait's clinical angles: hip and knee flexion, adduction (knee: varus)
+    # and internal rotation positive, on both sides, in the order flexion, ab/adduction,
+    # rotation: the same meanings and signs as jointbench's, hence factors of one. Their
+    # zero is the Plug-in-Gait anatomical frames' (hip relative to the pelvis, not to the
+    # trunk). The UI-PRMD reader checked the hip's three components and the knee's
+    # flexion against the raw markers (jointbench/evaluation/readers/uiprmd.py); the
+    # knee's abduction and rotation are unverified.
+    "plug-in-gait": AngleConvention(
+        name="plug-in-gait",
+        signs={k: (1.0, 1.0, 1.0) for k in ("hip", "knee")},
+        verified={"hip": (True, True, True), "knee": (True, False, False)},
+        note=(
+            "Vicon Plug-in-Gait: flexion, adduction (knee varus) and internal rotation "
+            "positive on both sides, the same signs as jointbench's; hips relative to the "
+            "pelvis, not the trunk (expect a constant flexion offset). Checked against the "
+            "markers by the UI-PRMD reader: the hip's three components and knee flexion; "
+            "knee abduction and rotation are compared as given, unverified."
+        ),
+    ),
+}
+
+
+def joint_kind(joint: str) -> tuple[str, str]:
+    """(side, kind) of a scorable joint: ``"r_knee"`` -> ``("right", "knee")``."""
+    try:
+        return SCORABLE_JOINTS[joint]
+    except KeyError:
+        raise ValueError(
+            f"cannot score joint {joint!r}; scorable: {', '.join(SCORABLE_JOINTS)}"
+        ) from None
+
+
+def _finite_rows(matrices: np.ndarray) -> np.ndarray:
+    return np.isfinite(matrices).all(axis=(-1, -2))
+
+
+def joint_angles(joint: str, matrices: np.ndarray) -> np.ndarray:
+    """Anatomical angles (flexion, abduction, rotation) of a joint's rotations.
+
+    Parameters
+    ----------
+    joint : str
+        A key of :data:`SCORABLE_JOINTS`.
+    matrices : array, shape (T, 3, 3)
+        ``proximalRdistal`` in body axes; NaN rows allowed.
+
+    Returns
+    -------
+    array, shape (T, 3)
+        Radians, jointbench's signs; NaN where the rotation is missing.
+    """
+    side, kind = joint_kind(joint)
+    matrices = np.asarray(matrices, float)
+    out = np.full((len(matrices), 3), np.nan)
+    ok = _finite_rows(matrices)
+    if ok.any():
+        out[ok] = rotations.anatomical_angles(matrices[ok], side) * _ANATOMICAL_SIGNS[kind]
+    return out
+
+
+def rotations_from_angles(joint: str, angles: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`joint_angles`, (T, 3) -> (T, 3, 3); NaN where any angle is NaN."""
+    side, kind = joint_kind(joint)
+    angles = np.asarray(angles, float)
+    out = np.full((len(angles), 3, 3), np.nan)
+    ok = np.isfinite(angles).all(axis=1)
+    if ok.any():
+        out[ok] = rotations.from_anatomical(angles[ok] * _ANATOMICAL_SIGNS[kind], side)
+    return out
+
+
+def estimated_rotations(states: np.ndarray, joint: str) -> np.ndarray:
+    """A joint's rotation in each estimated state, (T, 19) -> (T, 3, 3); NaN for NaN states."""
+    states = np.asarray(states, float)
+    joint_kind(joint)
+    out = np.full((len(states), 3, 3), np.nan)
+    ok = np.isfinite(states).all(axis=1)
+    if ok.any():
+        out[ok] = rotations.joint_matrices(states[ok])[joint]
+    return out
+
+
+def error_components(joint: str, estimate: np.ndarray, gold: np.ndarray) -> np.ndarray:
+    """Error attitude components against full gold rotations.
+
+    Parameters
+    ----------
+    joint : str
+        A key of :data:`SCORABLE_JOINTS`.
+    estimate, gold : array, shape (T, 3, 3)
+        Joint rotations; NaN rows allowed in either.
+
+    Returns
+    -------
+    array, shape (T, 4)
+        Flexion, abduction and rotation of ``E = R_gold^T R_estimate`` (jointbench signs)
+        and its module ``|ε|`` in [0, pi]; radians; NaN where either rotation is missing.
+    """
+    side, kind = joint_kind(joint)
+    estimate = np.asarray(estimate, float)
+    gold = np.asarray(gold, float)
+    out = np.full((len(estimate), 4), np.nan)
+    ok = _finite_rows(estimate) & _finite_rows(gold)
+    if ok.any():
+        err = rotations.error_attitude(estimate[ok], gold[ok])
+        out[ok, :3] = rotations.anatomical_angles(err, side) * _ANATOMICAL_SIGNS[kind]
+        out[ok, 3] = rotations.rotation_angle(err)
+    return out
+
+
+def map_gold_angles(
+    joint: str, angles: np.ndarray, convention: str, unverified: bool = False
+) -> np.ndarray:
+    """Gold angles in a named convention mapped to jointbench's, (T, 3) -> (T, 3) radians.
+
+    A joint kind the convention does not define gives NaN (it cannot be compared), and so
+    do the components it has not verified unless ``unverified`` is True.
+    """
+    _side, kind = joint_kind(joint)
+    try:
+        conv = GOLD_CONVENTIONS[convention]
+    except KeyError:
+        raise ValueError(
+            f"unknown gold-standard convention {convention!r}; known: {', '.join(GOLD_CONVENTIONS)}"
+        ) from None
+    angles = np.asarray(angles, float)
+    if kind not in conv.signs:
+        return np.full_like(angles, np.nan)
+    mapped = angles * np.asarray(conv.signs[kind])
+    if not unverified:
+        mapped[..., ~np.asarray(conv.verified[kind])] = np.nan
+    return mapped
+
+
+def angle_errors(joint: str, estimate: np.ndarray, gold_angles: np.ndarray) -> np.ndarray:
+    """Errors against gold anatomical angles (already in jointbench's convention).
+
+    Parameters
+    ----------
+    joint : str
+    estimate : array, shape (T, 3, 3)
+        Estimated joint rotations.
+    gold_angles : array, shape (T, 3)
+        Flexion, abduction, rotation, radians; NaN where missing.
+
+    Returns
+    -------
+    array, shape (T, 4)
+        Per component, the estimated angle minus the gold angle, wrapped to [-pi, pi);
+        then the module of ``R_gold^T R_estimate`` with ``R_gold`` rebuilt from the three
+        gold angles (NaN unless all three are given).
+    """
+    est_angles = joint_angles(joint, estimate)
+    gold_angles = np.asarray(gold_angles, float)
+    out = np.full((len(est_angles), 4), np.nan)
+    out[:, :3] = rotations.wrap_angle(est_angles - gold_angles)
+    gold_r = rotations_from_angles(joint, gold_angles)
+    ok = _finite_rows(gold_r) & _finite_rows(np.asarray(estimate, float))
+    if ok.any():
+        out[ok, 3] = rotations.rotation_angle(rotations.error_attitude(estimate[ok], gold_r[ok]))
+    return out
+
+
+@dataclass(frozen=True)
+class JointScore:
+    """One joint's per-frame result, all radians.
+
+    Attributes
+    ----------
+    estimate : array, shape (T, 3)
+        Estimated flexion, abduction, rotation.
+    gold : array, shape (T, 3)
+        Gold-standard flexion, abduction, rotation (after alignment and offset).
+    error : array, shape (T, 4)
+        Error components (flexion, abduction, rotation) and module.
+    """
+
+    estimate: np.ndarray
+    gold: np.ndarray
+    error: np.ndarray
+
+
+def score_rotations(joint: str, estimate: np.ndarray, gold: np.ndarray) -> JointScore:
+    """Score estimated rotations (T, 3, 3) against full gold rotations (T, 3, 3)."""
+    return JointScore(
+        estimate=joint_angles(joint, estimate),
+        gold=joint_angles(joint, gold),
+        error=error_components(joint, estimate, gold),
+    )
+
+
+def score_angles(joint: str, estimate: np.ndarray, gold_angles: np.ndarray) -> JointScore:
+    """Score estimated rotations (T, 3, 3) against gold angles (T, 3), jointbench convention."""
+    return JointScore(
+        estimate=joint_angles(joint, estimate),
+        gold=np.asarray(gold_angles, float),
+        error=angle_errors(joint, estimate, gold_angles),
+    )

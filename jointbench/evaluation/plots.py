@@ -1,0 +1,238 @@
+"""The study's figures (PNG), drawn from its tables with matplotlib's object API.
+
+* :func:`error_scatter` — the paper's Figure 2 analogue: per component, each instant's
+  absolute error of the baseline (x) against the estimator's (y), log-log; points below
+  the diagonal are instants where the estimator was better.
+* :func:`delta_vs_parameter` — Figure 3 analogue: mean ± standard error of Δε (exercise
+  ``all``) against a swept numeric hyperparameter such as the particle count.
+* :func:`trial_timeseries` — a trial's estimated angles against the gold standard.
+
+No pyplot: figures never open a window and need no display.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.ticker import NullLocator
+
+from jointbench.evaluation.tables import Table
+
+#: Panels of the Figure 2 analogue: (joint, component) as in the paper's Table 2.
+SCATTER_PANELS = (
+    ("hip", "flexion"),
+    ("hip", "abduction"),
+    ("hip", "rotation"),
+    ("knee", "flexion"),
+)
+SIDE_COLOURS = {"right": "tab:red", "left": "tab:blue"}
+#: Largest number of points drawn per panel and side (a deterministic, even subsample).
+MAX_POINTS = 3000
+#: Floor of the log axes, degrees (an error of exactly 0 has no logarithm).
+LOG_FLOOR = 0.01
+DPI = 110
+
+
+def slug(text: str) -> str:
+    """A file-name-safe version of a label (``pf[particles=512]`` -> ``pf-particles=512``)."""
+    return re.sub(r"[^A-Za-z0-9._=-]+", "-", str(text)).strip("-") or "x"
+
+
+def _subsample(n: int) -> np.ndarray:
+    return np.arange(n) if n <= MAX_POINTS else np.linspace(0, n - 1, MAX_POINTS).astype(int)
+
+
+def error_scatter(
+    pairs: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray]],
+    baseline: str,
+    estimator: str,
+    path: Path,
+) -> Path | None:
+    """Figure 2 analogue.
+
+    Parameters
+    ----------
+    pairs : dict
+        ``(side, joint, component) -> (baseline |error|, estimator |error|)`` in degrees,
+        matched instants.
+    baseline, estimator : str
+        Labels, for the axes.
+    path : Path
+        PNG to write.
+
+    Returns
+    -------
+    Path or None
+        None when there is nothing to draw.
+    """
+    panels = [p for p in SCATTER_PANELS if any((s, *p) in pairs for s in SIDE_COLOURS)]
+    if not panels:
+        return None
+    fig = Figure(figsize=(3.2 * len(panels), 3.4), layout="constrained")
+    axes = fig.subplots(1, len(panels), squeeze=False)[0]
+    for ax, (joint, component) in zip(axes, panels, strict=True):
+        top = 1.0
+        for side, colour in SIDE_COLOURS.items():
+            if (side, joint, component) not in pairs:
+                continue
+            xb, ye = pairs[(side, joint, component)]
+            ok = np.isfinite(xb) & np.isfinite(ye)
+            xb, ye = xb[ok], ye[ok]
+            idx = _subsample(len(xb))
+            x = np.maximum(np.abs(xb[idx]), LOG_FLOOR)
+            y = np.maximum(np.abs(ye[idx]), LOG_FLOOR)
+            ax.scatter(x, y, s=3, alpha=0.35, color=colour, label=side, rasterized=True)
+            if len(x):
+                top = max(top, float(x.max()), float(y.max()))
+        lims = (LOG_FLOOR, top * 1.5)
+        ax.plot(lims, lims, color="0.3", lw=0.8)
+        ax.set(xscale="log", yscale="log", xlim=lims, ylim=lims)
+        # Minor ticks on log axes cost most of the drawing time and add nothing here.
+        ax.xaxis.set_minor_locator(NullLocator())
+        ax.yaxis.set_minor_locator(NullLocator())
+        ax.set_title(f"{joint} {component}")
+        ax.set_xlabel(f"{baseline} |error| (deg)")
+        ax.set_ylabel(f"{estimator} |error| (deg)")
+    axes[0].legend(loc="upper left", markerscale=3, fontsize="small")
+    fig.suptitle(f"{estimator} vs {baseline}: below the diagonal, {estimator} is better")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def delta_vs_parameter(
+    comparisons: Table, baseline: str, family: str, parameter: str, path: Path
+) -> Path | None:
+    """Figure 3 analogue: Δε (mean ± SE, all exercises) against a swept parameter.
+
+    Uses the rows of ``comparisons`` with this baseline, this estimator family, exercise
+    ``all`` and component ``module``; the parameter value is read from the ``params``
+    column (``particles=512``). Returns None when fewer than two values are present.
+    """
+    rows = comparisons.take(
+        (comparisons["baseline"] == baseline)
+        & (comparisons["family"] == family)
+        & (comparisons["exercise"] == "all")
+        & (comparisons["component"] == "module")
+    )
+    values = np.array([_param_value(p, parameter) for p in rows["params"]], dtype=float)
+    if len(np.unique(values[np.isfinite(values)])) < 2:
+        return None
+    fig = Figure(figsize=(5.0, 3.6), layout="constrained")
+    ax = fig.subplots()
+    for (side, joint), marker in zip(
+        [(s, j) for j in ("hip", "knee", "shoulder") for s in ("right", "left")],
+        "osD^v<",
+        strict=True,
+    ):
+        sel = (rows["side"] == side) & (rows["joint"] == joint) & np.isfinite(values)
+        if not sel.any():
+            continue
+        order = np.argsort(values[sel])
+        x = values[sel][order]
+        ax.errorbar(
+            x,
+            rows["mean_delta"][sel][order].astype(float),
+            yerr=rows["se"][sel][order].astype(float),
+            marker=marker,
+            capsize=3,
+            color=SIDE_COLOURS[side],
+            ls="-" if joint == "hip" else "--",
+            label=f"{side} {joint}",
+        )
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    if np.all(values[np.isfinite(values)] > 0):
+        ax.set_xscale("log")
+        ax.xaxis.set_minor_locator(NullLocator())
+        ticks = np.unique(values[np.isfinite(values)])
+        ax.set_xticks(ticks, [f"{v:g}" for v in ticks])
+    ax.set_xlabel(parameter)
+    ax.set_ylabel(f"Δε = |ε {baseline}| − |ε {family}| (deg)")
+    ax.set_title(f"{family} against {baseline}: mean ± SE of Δε, all exercises")
+    ax.legend(fontsize="small")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def _param_value(params: str, parameter: str) -> float:
+    for item in str(params).split(","):
+        key, _, value = item.partition("=")
+        if key == parameter:
+            try:
+                return float(value)
+            except ValueError:
+                return np.nan
+    return np.nan
+
+
+def numeric_sweeps(comparisons: Table) -> list[tuple[str, str, str]]:
+    """(baseline, family, parameter) triples swept over two or more numeric values."""
+    out = []
+    if len(comparisons) == 0:
+        return out
+    for (baseline, family), idx in comparisons.groups(["baseline", "family"]):
+        params = set(comparisons["params"][idx].tolist())
+        names = {
+            item.partition("=")[0] for p in params for item in str(p).split(",") if "=" in item
+        }
+        for name in sorted(names):
+            values = {_param_value(p, name) for p in params}
+            if len({v for v in values if np.isfinite(v)}) >= 2:
+                out.append((baseline, family, name))
+    return out
+
+
+def trial_timeseries(
+    frames: Table, trial: str, estimators: Sequence[str], path: Path
+) -> Path | None:
+    """Estimated against gold angles of one trial (its first seed).
+
+    One row per side, one column per angle of the paper's Table 2 (hip flexion,
+    abduction, rotation; knee flexion), where the gold standard has it.
+    """
+    rows = frames.take(frames["trial"] == trial)
+    if len(rows) == 0:
+        return None
+    rows = rows.take((rows["seed"] == rows["seed"].min()) & (rows["component"] != "module"))
+    gold = rows["gold"].astype(float)
+    sides = [s for s in SIDE_COLOURS if np.isfinite(gold[rows["side"] == s]).any()]
+    panels = [
+        (joint, comp)
+        for joint, comp in SCATTER_PANELS
+        if np.isfinite(gold[(rows["joint"] == joint) & (rows["component"] == comp)]).any()
+    ]
+    if not sides or not panels:
+        return None
+    fig = Figure(figsize=(3.1 * len(panels), 2.3 * len(sides) + 0.9))
+    axes = fig.subplots(len(sides), len(panels), squeeze=False, sharex=True)
+    fig.subplots_adjust(left=0.06, right=0.99, top=0.86, bottom=0.2, wspace=0.3, hspace=0.35)
+    colours = {e: f"C{i % 10}" for i, e in enumerate(estimators)}
+    for r, side in enumerate(sides):
+        for c, (joint, comp) in enumerate(panels):
+            ax = axes[r][c]
+            sel = rows.take(
+                (rows["side"] == side) & (rows["joint"] == joint) & (rows["component"] == comp)
+            )
+            if len(sel) == 0:
+                ax.set_visible(False)
+                continue
+            first = sel.take(sel["estimator"] == sel["estimator"][0])
+            ax.plot(first["time"], first["gold"], color="k", lw=2.0, label="gold")
+            for est in estimators:
+                e = sel.take(sel["estimator"] == est)
+                if len(e):
+                    ax.plot(e["time"], e["estimate"], lw=0.9, color=colours[est], label=est)
+            ax.set_title(f"{side} {joint} {comp} (deg)", fontsize="small")
+            if r == len(sides) - 1:
+                ax.set_xlabel("time (s)")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(8, len(labels)), fontsize="small")
+    fig.suptitle(f"{trial}: estimated and gold-standard angles")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    return path

@@ -1,0 +1,163 @@
+"""From unit results to the study's long-form tables.
+
+``frames``: one row per unit × joint × component × frame, with provenance columns
+(trial, subject, exercise, estimator, family, params, seed), the joint's ``side`` and
+anatomical ``joint`` name, ``frame`` (index on the sensor time base), ``time`` (s) and
+``estimate``, ``gold``, ``error`` in **degrees**. For ``component = module`` the error is
+``|ε|`` and estimate and gold are empty. Failed units contribute no rows.
+
+``trials``: one row per unit (trial × estimator × params × seed) with its status, error,
+lag, offsets, frame counts, run time and mean diagnostics.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from jointbench.evaluation import metrics
+from jointbench.evaluation.tables import Table
+from jointbench.evaluation.units import UnitResult
+
+IDENTITY_COLUMNS = ("trial", "subject", "exercise", "estimator", "family", "params", "seed")
+
+
+def unit_frames(result: UnitResult) -> Table:
+    """The per-frame rows of one unit (empty for a failed unit)."""
+    if not result.ok or not result.scores:
+        return Table()
+    t = len(result.time)
+    n_comp = len(metrics.ERROR_COMPONENTS)
+    parts = []
+    for joint, score in result.scores.items():
+        side, kind = metrics.joint_kind(joint)
+        estimate = np.column_stack([score.estimate, np.full(t, np.nan)])
+        gold = np.column_stack([score.gold, np.full(t, np.nan)])
+        n = t * n_comp
+        cols = {name: np.full(n, result.meta[name], dtype=object) for name in IDENTITY_COLUMNS}
+        cols["seed"] = np.full(n, int(result.meta["seed"]), dtype=np.int64)
+        cols["side"] = np.full(n, side, dtype=object)
+        cols["joint"] = np.full(n, kind, dtype=object)
+        # Component-major: all frames of flexion, then abduction...
+        cols["component"] = np.repeat(np.array(metrics.ERROR_COMPONENTS, dtype=object), t)
+        cols["frame"] = np.tile(np.arange(t, dtype=np.int64), n_comp)
+        cols["time"] = np.tile(result.time, n_comp)
+        cols["estimate"] = np.rad2deg(estimate.T.ravel())
+        cols["gold"] = np.rad2deg(gold.T.ravel())
+        cols["error"] = np.rad2deg(score.error.T.ravel())
+        parts.append(Table(cols))
+    return Table.concat(parts)
+
+
+FRAME_COLUMNS = (
+    *IDENTITY_COLUMNS,
+    "side",
+    "joint",
+    "component",
+    "frame",
+    "time",
+    "estimate",
+    "gold",
+    "error",
+)
+
+
+def frames_table(results: Sequence[UnitResult]) -> Table:
+    """The long-form per-frame table of a study, units in the given order."""
+    table = Table.concat([unit_frames(r) for r in results])
+    if len(table.columns) == 0:  # no unit succeeded: the schema, no rows
+        numeric = {"seed": np.int64, "frame": np.int64}
+        return Table(
+            {
+                c: np.zeros(0, numeric.get(c, float))
+                if c in numeric or c in ("time", "estimate", "gold", "error")
+                else np.zeros(0, object)
+                for c in FRAME_COLUMNS
+            }
+        )
+    return table
+
+
+def trials_table(results: Sequence[UnitResult]) -> Table:
+    """One row per unit: status, error, lag and offset applied, counts, timing, diagnostics."""
+    joints = list(dict.fromkeys(j for r in results for j in r.offsets))
+    diag_keys = sorted({k for r in results for k in r.diagnostics_mean})
+    cols: dict[str, list] = {
+        k: []
+        for k in [
+            "unit",
+            "trial",
+            "subject",
+            "exercise",
+            "repetition",
+            "exercise_side",
+            "estimator",
+            "family",
+            "params",
+            "seed",
+            "status",
+            "error",
+            "gold_kind",
+            "lag_s",
+            "lag_corr",
+            *[f"offset_{j}_{c}_deg" for j in joints for c in metrics.COMPONENTS],
+            "n_frames",
+            "n_valid",
+            "n_partial",
+            "run_s",
+            "frames_per_s",
+            *[f"diag_{k}_mean" for k in diag_keys],
+        ]
+    }
+    for r in results:
+        m = r.meta
+        run_s = float(m.get("run_s", np.nan))
+        n_frames = int(m.get("n_frames", 0))
+        row = {
+            "unit": r.unit_id,
+            "trial": m["trial"],
+            "subject": m.get("subject", ""),
+            "exercise": m.get("exercise", ""),
+            "repetition": m.get("repetition", 0),
+            "exercise_side": m.get("exercise_side", ""),
+            "estimator": m["estimator"],
+            "family": m["family"],
+            "params": m["params"],
+            "seed": int(m["seed"]),
+            "status": r.status,
+            "error": m.get("error", ""),
+            "gold_kind": m.get("gold_kind", ""),
+            "lag_s": float(m.get("lag_s", np.nan)),
+            "lag_corr": float(m.get("lag_corr", np.nan)),
+            "n_frames": n_frames,
+            "n_valid": int(m.get("n_valid", 0)),
+            "n_partial": int(m.get("n_partial", 0)),
+            "run_s": run_s,
+            "frames_per_s": n_frames / run_s if run_s > 0 else np.nan,
+        }
+        for j in joints:
+            off = r.offsets.get(j, [np.nan] * 3)
+            for c, v in zip(metrics.COMPONENTS, off, strict=True):
+                row[f"offset_{j}_{c}_deg"] = float(np.rad2deg(v))
+        for k in diag_keys:
+            row[f"diag_{k}_mean"] = float(r.diagnostics_mean.get(k, np.nan))
+        for k, v in row.items():
+            cols[k].append(v)
+    table = Table({k: np.array(v, dtype=object) if k in _TEXT else v for k, v in cols.items()})
+    return table
+
+
+_TEXT = (
+    "unit",
+    "trial",
+    "subject",
+    "exercise",
+    "exercise_side",
+    "estimator",
+    "family",
+    "params",
+    "status",
+    "error",
+    "gold_kind",
+)

@@ -1,0 +1,164 @@
+"""One trajectory scored against its trial's gold standard: alignment, then metrics.
+
+The explicit, ordered pipeline of a unit's scoring (each step a pure function of
+:mod:`~jointbench.evaluation.alignment` or :mod:`~jointbench.evaluation.metrics`):
+
+1. the gold standard's reference angle and the sensor side's give the lag
+   (``alignment.lag = "xcorr"``; 0 for ``"none"``);
+2. the gold standard is resampled onto the sensor frames' times plus the lag;
+3. per joint, the offset policy is applied against the estimate;
+4. per joint, the error components are computed: error attitude vectors against full
+   gold rotations, angle by angle against gold anatomical angles (convention mapped).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from jointbench.estimators.base import Observations, Trajectory
+from jointbench.evaluation import alignment, metrics
+from jointbench.evaluation.alignment import AlignmentSettings, LagEstimate
+from jointbench.recordings import GoldStandard
+
+
+class ScoringError(ValueError):
+    """A trial cannot be scored as configured; the message says why."""
+
+
+@dataclass(frozen=True)
+class ScoredTrajectory:
+    """A trajectory's scores, on the sensor frames' time base.
+
+    Attributes
+    ----------
+    time : array, shape (T,)
+        Sensor time of each frame, seconds.
+    scores : dict[str, JointScore]
+        Per scored joint (those of the requested joints the gold standard has).
+    lag : LagEstimate
+        The lag applied (``lag_s`` 0 and NaN correlation when not estimated).
+    offsets : dict[str, array, shape (3,)]
+        Per joint, the offset applied as anatomical angles (flexion, abduction,
+        rotation), radians; zeros under policy ``none``.
+    kind : str
+        ``"rotations"`` or ``"angles"``: what the gold standard gave.
+    """
+
+    time: np.ndarray
+    scores: dict[str, metrics.JointScore]
+    lag: LagEstimate
+    offsets: dict[str, np.ndarray]
+    kind: str
+
+
+def gold_angles_of(gold: GoldStandard, joint: str, unverified: bool = False) -> np.ndarray:
+    """The gold standard's anatomical angles of a joint on its own time base, (Tg, 3) rad
+    (components of an unverified convention NaN unless ``unverified``)."""
+    if joint in gold.rotations:
+        return metrics.joint_angles(joint, gold.rotations[joint])
+    if joint in gold.angles:
+        return metrics.map_gold_angles(joint, gold.angles[joint], gold.convention, unverified)
+    raise ScoringError(f"the gold standard has no {joint} (it has: {', '.join(gold.joints)})")
+
+
+def estimate_trial_lag(
+    trajectory: Trajectory,
+    observations: Observations,
+    gold: GoldStandard,
+    settings: AlignmentSettings,
+    side: str = "right",
+) -> LagEstimate:
+    """The lag of the gold standard against the sensor (see :mod:`alignment`).
+
+    ``side`` is the side doing the exercise (for a reference angle given without one).
+    """
+    if settings.lag == "none":
+        return LagEstimate(0.0, np.nan, 0)
+    angle = alignment.resolve_angle(settings.angle, side)
+    joint, comp = alignment.parse_angle(angle)
+    gold_signal = gold_angles_of(gold, joint)[:, comp]
+    if settings.reference == "positions":
+        sensor_signal = alignment.positions_angle(observations.points, angle)
+    else:
+        rot = metrics.estimated_rotations(trajectory.states, joint)
+        sensor_signal = metrics.joint_angles(joint, rot)[:, comp]
+    return alignment.estimate_lag(
+        observations.time,
+        sensor_signal,
+        gold.time,
+        gold_signal,
+        settings.max_lag_s,
+        min_overlap=settings.min_overlap,
+    )
+
+
+def score_trajectory(
+    trajectory: Trajectory,
+    observations: Observations,
+    gold: GoldStandard,
+    settings: AlignmentSettings,
+    joints: tuple[str, ...],
+    side: str = "right",
+    unverified: bool = False,
+) -> ScoredTrajectory:
+    """Align the gold standard with a trajectory and score the requested joints.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        The estimator's output, one estimate per sensor frame.
+    observations : Observations
+        The sensor frames the trajectory was estimated from (time base, raw points for
+        the positions lag reference).
+    gold : GoldStandard
+    settings : AlignmentSettings
+    joints : tuple of str
+        Joints to score (:data:`metrics.SCORABLE_JOINTS`); those the gold standard lacks
+        are left out.
+    side : str
+        The side doing the exercise (``TrialMeta.side``), for a lag reference angle
+        given without a side.
+    unverified : bool
+        Also compare gold angle components whose convention is unverified
+        (:data:`metrics.GOLD_CONVENTIONS`).
+
+    Raises
+    ------
+    ScoringError
+        The gold standard has none of the joints, or lacks the lag's reference joint.
+    """
+    present = [j for j in joints if j in gold.rotations or j in gold.angles]
+    if not present:
+        raise ScoringError(
+            f"the gold standard has none of the scored joints {', '.join(joints)} "
+            f"(it has: {', '.join(gold.joints) or 'none'})"
+        )
+    lag = estimate_trial_lag(trajectory, observations, gold, settings, side)
+    times = observations.time + lag.lag_s
+    scores, offsets = {}, {}
+    kind = "rotations" if all(j in gold.rotations for j in present) else "angles"
+    for joint in present:
+        estimate = metrics.estimated_rotations(trajectory.states, joint)
+        if joint in gold.rotations:
+            gold_r = alignment.resample_rotations(gold.time, gold.rotations[joint], times)
+            c = alignment.rotation_offset(estimate, gold_r, settings.offset, settings.offset_frames)
+            gold_r = alignment.apply_rotation_offset(gold_r, c)
+            offsets[joint] = metrics.joint_angles(joint, c[None])[0]
+            scores[joint] = metrics.score_rotations(joint, estimate, gold_r)
+        else:
+            mapped = gold_angles_of(gold, joint, unverified)
+            gold_a = alignment.resample_angles(gold.time, mapped, times)
+            est_a = metrics.joint_angles(joint, estimate)
+            off = alignment.angle_offset(est_a, gold_a, settings.offset, settings.offset_frames)
+            gold_a = alignment.apply_angle_offset(gold_a, off)
+            offsets[joint] = off
+            scores[joint] = metrics.score_angles(joint, estimate, gold_a)
+    return ScoredTrajectory(
+        time=np.asarray(observations.time, float),
+        scores=scores,
+        lag=lag,
+        offsets=offsets,
+        kind=kind,
+    )

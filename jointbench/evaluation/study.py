@@ -1,0 +1,341 @@
+"""The study runner: a grid of units, each a pure function, results saved as they finish.
+
+A study is the grid trial × estimator (× params, sweeps expanded) × seed. Each unit is
+:func:`run_unit`, a pure function of its :class:`~jointbench.evaluation.units.UnitSpec`:
+load the trial, calibrate on its first static frames, map the sensor stream to model
+observations, build the estimator from the registry, :func:`jointbench.estimators.base.run`
+it with a generator spawned from the study seed and the unit's identity, and score the
+trajectory against the gold standard after alignment. Any exception inside becomes a
+failed :class:`~jointbench.evaluation.units.UnitResult` carrying its message: the rest of
+the study goes on.
+
+:func:`run_study` runs the units through an executor (:mod:`executors`), writes each
+result to ``OUT/units/<unit-id>.npz`` atomically as it arrives, and with ``resume=True``
+skips units whose file already holds a successful result. The tables are then built only
+from the unit files, in plan order, so an interrupted and resumed study gives exactly the
+tables of an uninterrupted one, on any executor.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from jointbench.estimators import base, registry
+from jointbench.evaluation import sources
+from jointbench.evaluation.executors import Executor, ExecutorSettings, make_executor
+from jointbench.evaluation.results import frames_table, trials_table
+from jointbench.evaluation.scoring import score_trajectory
+from jointbench.evaluation.sources import TrialKey
+from jointbench.evaluation.stats import comparison_table, summary_table
+from jointbench.evaluation.studyconfig import DataSettings, StudyConfig
+from jointbench.evaluation.tables import Table
+from jointbench.evaluation.units import (
+    UnitResult,
+    UnitSpec,
+    load_unit,
+    make_unit_id,
+    save_unit,
+    unit_path,
+    unit_rng,
+)
+
+UNITS_DIR = "units"
+
+
+def plan(config: StudyConfig) -> list[UnitSpec]:
+    """Every unit of a study, trial-major (trial, then estimator, then seed).
+
+    Raises
+    ------
+    ConfigError
+        The data selection is empty or names something that does not exist.
+    """
+    specs = []
+    for key in sources.trial_keys(config.data):
+        trial_identity = sources.identity(config.data, key)
+        for entry in config.estimators:
+            noise = entry.noise or config.noise
+            for seed in config.seeds:
+                uid = make_unit_id(
+                    key,
+                    trial_identity,
+                    entry,
+                    seed,
+                    noise,
+                    config.calibration,
+                    config.alignment,
+                    config.joints,
+                    config.unverified,
+                )
+                specs.append(
+                    UnitSpec(
+                        unit_id=uid,
+                        trial=key,
+                        data=config.data,
+                        estimator=entry,
+                        seed=seed,
+                        noise=noise,
+                        calibration=config.calibration,
+                        alignment=config.alignment,
+                        joints=config.joints,
+                        unverified=config.unverified,
+                    )
+                )
+    return specs
+
+
+def _identity_meta(spec: UnitSpec) -> dict:
+    return {
+        "trial": spec.trial.id,
+        "subject": "",
+        "exercise": "",
+        "repetition": 0,
+        "exercise_side": "",
+        "estimator": spec.estimator.label,
+        "family": spec.estimator.family,
+        "params": spec.estimator.params_text,
+        "seed": spec.seed,
+    }
+
+
+@functools.lru_cache(maxsize=4)
+def _calibrated(data: DataSettings, key: TrialKey, n_static: int, theta0: str):
+    """(calibration, observations) of a trial, cached per process: calibration is
+    deterministic and the same for every estimator and seed of the trial."""
+    from jointbench.models.calibration import calibrate_stream
+    from jointbench.models.sensors import to_observations
+
+    trial = sources.load_trial(data, key)
+    calibration = calibrate_stream(trial.sensor, n_static=n_static, theta0=theta0)
+    return calibration, to_observations(trial.sensor, calibration)
+
+
+def run_unit(spec: UnitSpec) -> UnitResult:
+    """Run and score one unit; never raises for a bad trial or estimator (see module doc)."""
+    meta = _identity_meta(spec)
+    started = time.perf_counter()
+    try:
+        trial = sources.load_trial(spec.data, spec.trial)
+        meta.update(
+            subject=trial.meta.subject,
+            exercise=trial.meta.exercise,
+            repetition=int(trial.meta.repetition),
+            exercise_side=trial.meta.side,
+        )
+        if trial.gold is None:
+            raise ValueError(f"trial {trial.id} has no gold standard to score against")
+        calibration, observations = _calibrated(
+            spec.data, spec.trial, spec.calibration.n_static, spec.calibration.theta0
+        )
+        estimator = registry.build(spec.estimator.name, spec.estimator.params)
+        rng = unit_rng(spec)
+        run_started = time.perf_counter()
+        trajectory = base.run(estimator, observations, calibration, spec.noise.model, rng)
+        run_s = time.perf_counter() - run_started
+        scored = score_trajectory(
+            trajectory,
+            observations,
+            trial.gold,
+            spec.alignment,
+            spec.joints,
+            trial.meta.side,
+            spec.unverified,
+        )
+    except Exception as e:  # noqa: BLE001 - a failed unit is recorded, the study goes on
+        meta.update(
+            error=f"{type(e).__name__}: {e}",
+            traceback=traceback.format_exc(),
+            total_s=time.perf_counter() - started,
+        )
+        return UnitResult(unit_id=spec.unit_id, status="failed", meta=meta)
+    meta.update(
+        error="",
+        gold_kind=scored.kind,
+        lag_s=scored.lag.lag_s,
+        lag_corr=scored.lag.correlation,
+        n_frames=len(trajectory),
+        n_valid=int(trajectory.valid.sum()),
+        n_partial=int(trajectory.partial.sum()),
+        run_s=run_s,
+        total_s=time.perf_counter() - started,
+    )
+    return UnitResult(
+        unit_id=spec.unit_id,
+        status="ok",
+        meta=meta,
+        offsets={j: [float(v) for v in off] for j, off in scored.offsets.items()},
+        diagnostics_mean={
+            k: float(np.nanmean(v)) if np.isfinite(v).any() else float("nan")
+            for k, v in trajectory.diagnostics.items()
+        },
+        time=scored.time,
+        states=trajectory.states,
+        valid=trajectory.valid,
+        partial=trajectory.partial,
+        diagnostics=dict(trajectory.diagnostics),
+        scores=scored.scores,
+    )
+
+
+@dataclass(frozen=True)
+class Progress:
+    """What a progress callback is told after each unit."""
+
+    done: int
+    total: int
+    failed: int
+    skipped: int
+    result: UnitResult | None
+
+
+@dataclass(frozen=True)
+class StudyTables:
+    """The study's tables, built from its unit files."""
+
+    frames: Table
+    trials: Table
+    summary: Table
+    comparisons: Table
+
+
+@dataclass(frozen=True)
+class StudyOutcome:
+    """How a run went: units in the plan, run now, skipped (resumed), failed."""
+
+    total: int
+    ran: int
+    skipped: int
+    failed: int
+    out_dir: Path
+    tables: StudyTables
+
+
+def run_units(
+    specs: list[UnitSpec],
+    out_dir: Path,
+    executor: ExecutorSettings | Executor,
+    resume: bool = False,
+    progress: Callable[[Progress], None] | None = None,
+) -> tuple[int, int]:
+    """Run the units not already done, saving each result as it arrives.
+
+    Parameters
+    ----------
+    specs : list of UnitSpec
+    out_dir : Path
+        Unit files go to ``out_dir / "units"``.
+    executor : ExecutorSettings or Executor
+        Which executor (closed when done).
+    resume : bool
+        Skip units whose file holds a successful result.
+    progress : callable, optional
+
+    Returns
+    -------
+    (ran, skipped)
+    """
+    units_dir = out_dir / UNITS_DIR
+    units_dir.mkdir(parents=True, exist_ok=True)
+    todo, skipped = [], 0
+    for spec in specs:
+        if resume and _done(unit_path(units_dir, spec.unit_id)):
+            skipped += 1
+        else:
+            todo.append(spec)
+    failed = 0
+    if progress:
+        progress(Progress(skipped, len(specs), 0, skipped, None))
+    ex = make_executor(executor) if isinstance(executor, ExecutorSettings) else executor
+    with ex:
+        for n, (_i, result) in enumerate(ex.imap_unordered(run_unit, todo), start=1):
+            save_unit(units_dir, result)
+            failed += not result.ok
+            if progress:
+                progress(Progress(skipped + n, len(specs), failed, skipped, result))
+    return len(todo), skipped
+
+
+def _done(path: Path) -> bool:
+    """Whether a unit file exists and holds a successful result (failed units re-run)."""
+    if not path.is_file():
+        return False
+    try:
+        return load_unit(path).ok
+    except Exception:  # noqa: BLE001 - an unreadable file is a unit to redo
+        return False
+
+
+def build_tables(specs: list[UnitSpec], out_dir: Path, config: StudyConfig) -> StudyTables:
+    """The study's tables from its unit files (plan order), not from memory."""
+    units_dir = out_dir / UNITS_DIR
+    results = []
+    for spec in specs:
+        path = unit_path(units_dir, spec.unit_id)
+        if path.is_file():
+            results.append(load_unit(path))
+        else:
+            meta = _identity_meta(spec)
+            meta["error"] = "not run (the study was interrupted; run again with --resume)"
+            results.append(UnitResult(unit_id=spec.unit_id, status="missing", meta=meta))
+    frames = frames_table(results)
+    return StudyTables(
+        frames=frames,
+        trials=trials_table(results),
+        summary=summary_table(frames),
+        comparisons=comparison_table(frames, list(config.comparisons)),
+    )
+
+
+def write_plan(specs: list[UnitSpec], out_dir: Path) -> None:
+    """``OUT/plan.json``: every unit id with its trial, estimator and seed."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    doc = [
+        {"unit": s.unit_id, "trial": s.trial.id, "estimator": s.estimator.label, "seed": s.seed}
+        for s in specs
+    ]
+    (out_dir / "plan.json").write_text(json.dumps(doc, indent=1) + "\n")
+
+
+def run_study(
+    config: StudyConfig,
+    resume: bool = False,
+    executor: ExecutorSettings | None = None,
+    progress: Callable[[Progress], None] | None = None,
+    render: bool = True,
+) -> StudyOutcome:
+    """Run a study end to end: plan, units, tables, figures and report.
+
+    Parameters
+    ----------
+    config : StudyConfig
+    resume : bool
+        Skip units whose files already hold a successful result.
+    executor : ExecutorSettings, optional
+        Overrides the config's.
+    progress : callable, optional
+        Called with a :class:`Progress` after each unit.
+    render : bool
+        Write the tables, figures and report (False: only the unit files).
+    """
+    from jointbench.evaluation import report  # late: matplotlib is not needed to run units
+
+    out_dir = Path(config.output.dir)
+    specs = plan(config)
+    ex = make_executor(executor or config.executor)  # fails before anything is written
+    write_plan(specs, out_dir)
+    ran, skipped = run_units(specs, out_dir, ex, resume, progress)
+    tables = build_tables(specs, out_dir, config)
+    if render:
+        report.write_study(out_dir, config, tables, specs)
+    failed = int(np.sum(tables.trials["status"] != "ok")) if len(tables.trials) else 0
+    return StudyOutcome(
+        total=len(specs), ran=ran, skipped=skipped, failed=failed, out_dir=out_dir, tables=tables
+    )

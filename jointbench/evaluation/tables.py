@@ -1,0 +1,203 @@
+"""Long-form columnar tables: the data type every stage of a study hands to the next.
+
+A :class:`Table` is an ordered mapping of column name to a 1-D numpy array, all of one
+length. Text columns are object arrays of ``str``; numeric columns are float (NaN for
+missing) or int. That is all the harness needs from a data-frame library, so none is a
+dependency: grouping, pairing and CSV I/O are here, on numpy.
+
+CSV files are comma-separated with one header row; a missing number is an empty cell.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+
+class Table:
+    """Columns of equal length, in order.
+
+    Parameters
+    ----------
+    columns : Mapping[str, array-like]
+        Column name to values; every column is converted to a 1-D numpy array.
+    """
+
+    def __init__(self, columns: Mapping[str, Sequence | np.ndarray] | None = None) -> None:
+        self._cols: dict[str, np.ndarray] = {}
+        n = None
+        for name, values in (columns or {}).items():
+            arr = _as_column(values)
+            if n is not None and len(arr) != n:
+                raise ValueError(f"column {name!r} has {len(arr)} rows, expected {n}")
+            n = len(arr)
+            self._cols[name] = arr
+
+    # --- access -----------------------------------------------------------------
+
+    def __len__(self) -> int:
+        return len(next(iter(self._cols.values()))) if self._cols else 0
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self._cols[name]
+        except KeyError:
+            raise KeyError(f"no column {name!r}; columns: {', '.join(self._cols)}") from None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._cols
+
+    @property
+    def columns(self) -> list[str]:
+        return list(self._cols)
+
+    def rows(self) -> Iterator[dict[str, object]]:
+        """Each row as a dict (slow; for small tables such as summaries)."""
+        for i in range(len(self)):
+            yield {k: v[i] for k, v in self._cols.items()}
+
+    # --- transformation -----------------------------------------------------------
+
+    def take(self, index: np.ndarray) -> Table:
+        """Rows selected by an integer index or a boolean mask."""
+        return Table({k: v[index] for k, v in self._cols.items()})
+
+    def where(self, **equals: object) -> Table:
+        """Rows whose columns equal the given values."""
+        mask = np.ones(len(self), bool)
+        for k, v in equals.items():
+            mask &= self[k] == v
+        return self.take(mask)
+
+    def with_column(self, name: str, values: Sequence | np.ndarray) -> Table:
+        cols = dict(self._cols)
+        cols[name] = _as_column(values)
+        return Table(cols)
+
+    def unique(self, name: str) -> list:
+        """Distinct values of a column, in order of first appearance."""
+        values = self[name]
+        _, first = np.unique(values, return_index=True)
+        return [values[i] for i in np.sort(first)]
+
+    def codes(self, names: Sequence[str]) -> np.ndarray:
+        """One integer per row, equal exactly where the rows agree on ``names``, shape (N,)."""
+        code = np.zeros(len(self), np.int64)
+        for name in names:
+            _, inverse = np.unique(self[name], return_inverse=True)
+            code = code * (int(inverse.max(initial=0)) + 1) + inverse
+        return code
+
+    def groups(self, names: Sequence[str]) -> Iterator[tuple[tuple, np.ndarray]]:
+        """(key, row indices) for each distinct combination of ``names``, in sorted key order."""
+        if len(self) == 0:
+            return
+        code = self.codes(names)
+        order = np.argsort(code, kind="stable")
+        bounds = np.flatnonzero(np.diff(code[order])) + 1
+        for idx in np.split(order, bounds):
+            yield tuple(self[n][idx[0]] for n in names), idx
+
+    @staticmethod
+    def concat(tables: Sequence[Table]) -> Table:
+        """Rows of every table, stacked; columns missing from a table are filled as missing."""
+        tables = [t for t in tables if len(t.columns)]
+        if not tables:
+            return Table()
+        names: list[str] = []
+        for t in tables:
+            names += [c for c in t.columns if c not in names]
+        cols = {}
+        for name in names:
+            parts = []
+            kind = next(t[name] for t in tables if name in t)
+            for t in tables:
+                parts.append(t[name] if name in t else _missing(kind, len(t)))
+            cols[name] = np.concatenate(parts) if parts else kind[:0]
+        return Table(cols)
+
+    # --- files --------------------------------------------------------------------
+
+    def to_csv(self, path: str | Path, float_format: str = ".6g") -> None:
+        """Write the table to ``path`` atomically (a temporary file, then a rename)."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        cells = [_format_column(self._cols[k], float_format) for k in self._cols]
+        with tmp.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(self.columns)
+            w.writerows(zip(*cells, strict=True))
+        os.replace(tmp, path)
+
+    @classmethod
+    def read_csv(cls, path: str | Path, text: Sequence[str] = ()) -> Table:
+        """Read a table written by :meth:`to_csv`.
+
+        Numeric-looking columns become int or float (empty cells NaN), ``true``/``false``
+        columns bool, the rest and every column named in ``text`` stay strings.
+        """
+        path = Path(path)
+        with path.open(newline="") as f:
+            reader = csv.reader(f)
+            try:
+                header = next(reader)
+            except StopIteration:
+                return cls()
+            rows = list(reader)
+        bad = [i + 2 for i, r in enumerate(rows) if len(r) != len(header)]
+        if bad:
+            raise ValueError(
+                f"{path}: line {bad[0]} has a different number of cells than the header"
+            )
+        raw = list(zip(*rows, strict=True)) if rows else [() for _ in header]
+        return cls(
+            {
+                name: np.array(values, dtype=object) if name in text else _parse_column(values)
+                for name, values in zip(header, raw, strict=True)
+            }
+        )
+
+
+def _as_column(values: Sequence | np.ndarray) -> np.ndarray:
+    arr = np.asarray(values)
+    if arr.ndim != 1:
+        arr = np.asarray(list(values), dtype=object)
+        if arr.ndim != 1:
+            raise ValueError(f"a column must be one-dimensional, got shape {arr.shape}")
+    if arr.dtype.kind in "US":
+        arr = arr.astype(object)
+    return arr
+
+
+def _missing(like: np.ndarray, n: int) -> np.ndarray:
+    if like.dtype.kind == "f":
+        return np.full(n, np.nan)
+    if like.dtype.kind in "iub":
+        return np.full(n, np.nan)  # ints with a hole become floats
+    return np.full(n, "", dtype=object)
+
+
+def _format_column(values: np.ndarray, float_format: str) -> list[str]:
+    if values.dtype.kind == "f":
+        return ["" if v != v else format(v, float_format) for v in values.tolist()]
+    if values.dtype.kind == "b":
+        return ["true" if v else "false" for v in values.tolist()]
+    return [str(v) for v in values.tolist()]
+
+
+def _parse_column(values: Sequence[str]) -> np.ndarray:
+    if values and all(v in ("true", "false") for v in values):
+        return np.array([v == "true" for v in values], dtype=bool)
+    try:
+        ints = [int(v) for v in values]
+        return np.array(ints, dtype=np.int64)
+    except ValueError:
+        pass
+    try:
+        return np.array([float(v) if v != "" else np.nan for v in values], dtype=float)
+    except ValueError:
+        return np.array(list(values), dtype=object)

@@ -1,0 +1,115 @@
+"""Alignment: resampling, lag recovery, the positions reference angle and offset policies."""
+
+import numpy as np
+import pytest
+
+from jointbench.evaluation import alignment
+from jointbench.models import kinematics, rotations
+from jointbench.models.skeleton import JOINT_SLICES, N_DOF, Skeleton
+
+
+def _motion(t: np.ndarray) -> np.ndarray:
+    """A smooth, non-periodic test angle (radians)."""
+    return 0.6 * np.sin(2.1 * t) + 0.3 * np.sin(5.3 * t + 1.0) + 0.1 * t
+
+
+def test_resample_angles_linear_and_nan_outside_span():
+    time = np.array([0.0, 1.0, 2.0])
+    angles = np.array([[0.0, 1.0], [1.0, 1.0], [2.0, np.nan]])
+    out = alignment.resample_angles(time, angles, np.array([-0.5, 0.0, 0.25, 1.0, 1.5, 2.5]))
+    np.testing.assert_allclose(out[:, 0], [np.nan, 0.0, 0.25, 1.0, 1.5, np.nan])
+    # A missing neighbour spoils only the interval it bounds; a sample hit exactly is kept.
+    np.testing.assert_allclose(out[:, 1], [np.nan, 1.0, 1.0, 1.0, np.nan, np.nan])
+
+
+def test_resample_angles_goes_the_short_way_round():
+    out = alignment.resample_angles(np.array([0.0, 1.0]), np.array([3.1, -3.1]), np.array([0.5]))
+    assert abs(abs(out[0]) - np.pi) < 1e-9  # not 0, the long way
+
+
+def test_resample_rotations_is_geodesic():
+    axis = np.array([0.3, 0.8, -0.5]) / np.linalg.norm([0.3, 0.8, -0.5])
+    time = np.linspace(0, 1, 6)
+    mats = rotations.axis_angle(axis, 2.0 * time)
+    new_time = np.array([0.05, 0.33, 0.9, 1.2])
+    out = alignment.resample_rotations(time, mats, new_time)
+    np.testing.assert_allclose(out[:3], rotations.axis_angle(axis, 2.0 * new_time[:3]), atol=1e-12)
+    assert np.isnan(out[3]).all()
+
+
+@pytest.mark.parametrize("true_lag", [0.37, -0.81, 0.0])
+def test_estimate_lag_recovers_a_known_lag(true_lag):
+    rng = np.random.default_rng(3)
+    sensor_time = np.arange(0, 6, 1 / 30)  # 30 Hz, true clock
+    sensor = _motion(sensor_time) + rng.normal(0, 0.02, len(sensor_time))
+    # Gold: 100 Hz on a clock shifted by the lag, with another zero and scale.
+    gold_time = np.arange(-2, 9, 1 / 100)
+    gold = 1.3 * _motion(gold_time - true_lag) + 0.4
+    est = alignment.estimate_lag(sensor_time, sensor, gold_time, gold, max_lag_s=1.5)
+    assert abs(est.lag_s - true_lag) < 0.005
+    assert est.correlation > 0.99
+    # Resampling with that lag lines the gold standard up with the sensor.
+    aligned = alignment.resample_angles(gold_time, gold, sensor_time + est.lag_s)
+    np.testing.assert_allclose((aligned - 0.4) / 1.3, _motion(sensor_time), atol=0.01)
+
+
+def test_estimate_lag_stays_inside_its_window():
+    t = np.arange(0, 6, 1 / 30)
+    gold_time = np.arange(-3, 10, 1 / 100)
+    est = alignment.estimate_lag(t, _motion(t), gold_time, _motion(gold_time - 2.0), max_lag_s=0.5)
+    assert abs(est.lag_s) <= 0.5 + 1e-9
+
+
+def test_estimate_lag_without_overlap_reports_nan():
+    t = np.arange(0, 2, 1 / 30)
+    est = alignment.estimate_lag(t, _motion(t), t + 100.0, _motion(t), max_lag_s=1.0)
+    assert est.lag_s == 0.0 and np.isnan(est.correlation) and est.n_overlap == 0
+
+
+def test_positions_angles_match_the_state():
+    skeleton = Skeleton.default()
+    theta = np.zeros((3, N_DOF))
+    theta[:, JOINT_SLICES["r_knee"]] = np.array([[0.1], [0.7], [1.2]])
+    theta[:, JOINT_SLICES["r_hip"].start + 2] = [0.2, -0.3, 0.9]  # pure flexion about z
+    theta[:, JOINT_SLICES["l_hip"].start] = [0.25, 0.0, -0.1]  # about x: left adduction -x
+    points = kinematics.forward_kinematics(skeleton, theta).reshape(3, 12, 3)
+    np.testing.assert_allclose(alignment.positions_angle(points, "r_knee.flexion"), [0.1, 0.7, 1.2])
+    np.testing.assert_allclose(alignment.positions_angle(points, "r_hip.flexion"), [0.2, -0.3, 0.9])
+    expected = rotations.anatomical_angles(rotations.exp(theta[:, 15:18]), "left")[:, 1]
+    np.testing.assert_allclose(alignment.positions_angle(points, "l_hip.abduction"), expected)
+
+
+def test_positions_angle_rejects_unknown_angle():
+    with pytest.raises(ValueError, match="r_elbow.flexion"):
+        alignment.positions_angle(np.zeros((1, 12, 3)), "r_elbow.flexion")
+
+
+def test_angle_offset_policies():
+    t = np.arange(40)
+    gold = np.column_stack([0.01 * t, np.zeros(40), np.full(40, np.nan)])
+    estimate = gold + np.array([0.2, 0.0, 0.0])
+    estimate[20:, 0] += 0.4  # later frames drift: first-frames ignores them, trial-mean does not
+    first = alignment.angle_offset(estimate, gold, "first-frames", n_frames=10)
+    mean = alignment.angle_offset(estimate, gold, "trial-mean")
+    none = alignment.angle_offset(estimate, gold, "none")
+    np.testing.assert_allclose(first[:2], [0.2, 0.0], atol=1e-12)
+    np.testing.assert_allclose(mean[:2], [0.4, 0.0], atol=1e-12)
+    assert np.isnan(first[2]) and np.isnan(mean[2])
+    np.testing.assert_array_equal(none, 0.0)
+    shifted = alignment.apply_angle_offset(gold, first)
+    np.testing.assert_allclose(shifted[:10, 0], estimate[:10, 0])
+    with pytest.raises(ValueError, match="offset policy"):
+        alignment.angle_offset(estimate, gold, "mean")
+
+
+def test_rotation_offset_recovers_a_constant_rotation():
+    rng = np.random.default_rng(1)
+    gold = rotations.exp(rng.normal(0, 0.5, (30, 3)))
+    offset = rotations.exp(np.array([0.1, -0.05, 0.2]))
+    estimate = gold @ offset
+    estimate[0] = np.nan  # missing frames are skipped, not averaged as zeros
+    c = alignment.rotation_offset(estimate, gold, "first-frames", n_frames=5)
+    np.testing.assert_allclose(c, offset, atol=1e-12)
+    corrected = alignment.apply_rotation_offset(gold, c)
+    np.testing.assert_allclose(corrected[1:], estimate[1:], atol=1e-12)
+    np.testing.assert_allclose(alignment.rotation_offset(estimate, gold, "none"), np.eye(3))
