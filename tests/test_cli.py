@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import test_study  # noqa: F401 - registers the stand-in estimators
+from test_study import standin_estimators  # noqa: F401 - registers the stand-ins here
 
 from jointbench.evaluation import cli, export, synthetic
 from jointbench.evaluation.readers.nite_csv import write_gold_csv, write_nite_csv

@@ -8,6 +8,7 @@ import shutil
 import numpy as np
 import pytest
 import test_study
+from test_study import standin_estimators  # noqa: F401 - registers the stand-ins here
 
 from jointbench.evaluation import export, metrics, report, study
 from jointbench.evaluation.studyconfig import parse_study

@@ -22,7 +22,6 @@ from jointbench.evaluation.tables import Table
 from jointbench.evaluation.units import load_unit, unit_path
 
 
-@registry.register
 @dataclass(kw_only=True)
 class StillEstimator(Estimator):
     """Test stand-in: the calibration posture at every frame."""
@@ -36,7 +35,6 @@ class StillEstimator(Estimator):
         return Estimate(state=self.theta_.copy(), diagnostics={"calls": 1.0})
 
 
-@registry.register
 @dataclass(kw_only=True)
 class JitterEstimator(Estimator):
     """Test stand-in: the calibration posture plus noise from the unit's generator."""
@@ -56,7 +54,6 @@ class JitterEstimator(Estimator):
         return Estimate(state=self.theta_ + self.rng_.normal(0.0, self.sd, self.theta_.shape))
 
 
-@registry.register
 @dataclass(kw_only=True)
 class BrokenEstimator(Estimator):
     """Test stand-in: fails every recording."""
@@ -68,6 +65,22 @@ class BrokenEstimator(Estimator):
 
     def step(self, frame) -> Estimate:  # pragma: no cover - never reached
         raise AssertionError
+
+
+STANDINS = (StillEstimator, JitterEstimator, BrokenEstimator)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def standin_estimators():
+    """Register the stand-ins for this module only, so no other suite sees them.
+
+    Process-pool workers are forked while they are registered, so they see them too.
+    """
+    for cls in STANDINS:
+        registry.register(cls)
+    yield
+    for cls in STANDINS:
+        registry.unregister(cls.name)
 
 
 def tiny_doc(out: Path, **changes) -> dict:

@@ -49,6 +49,11 @@ def register(cls: type[Estimator]) -> type[Estimator]:
     return cls
 
 
+def unregister(name: str) -> None:
+    """Forget an estimator registered with :func:`register` (built-ins stay available)."""
+    _REGISTERED.pop(name, None)
+
+
 def names() -> list[str]:
     """Every registered estimator name."""
     return sorted(set(_BUILTIN) | set(_REGISTERED))

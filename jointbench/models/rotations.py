@@ -81,16 +81,17 @@ def quaternion_to_rotvec(quat: np.ndarray) -> np.ndarray:
 def compose_rotvec(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Rotation vector of ``exp(a) @ exp(b)``, broadcasting over leading axes."""
     a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
-    ra = Rotation.from_rotvec(a.reshape(-1, 3))
-    rb = Rotation.from_rotvec(b.reshape(-1, 3))
+    # Copies: broadcast views share memory, which scipy must not see as writable input.
+    ra = Rotation.from_rotvec(np.array(a.reshape(-1, 3)))
+    rb = Rotation.from_rotvec(np.array(b.reshape(-1, 3)))
     return (ra * rb).as_rotvec().reshape(a.shape)
 
 
 def relative_rotvec(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Rotation vector of ``exp(a).T @ exp(b)``: b seen from a (right difference)."""
     a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
-    ra = Rotation.from_rotvec(a.reshape(-1, 3))
-    rb = Rotation.from_rotvec(b.reshape(-1, 3))
+    ra = Rotation.from_rotvec(np.array(a.reshape(-1, 3)))
+    rb = Rotation.from_rotvec(np.array(b.reshape(-1, 3)))
     return (ra.inv() * rb).as_rotvec().reshape(a.shape)
 
 
