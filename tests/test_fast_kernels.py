@@ -1,0 +1,445 @@
+"""The compiled kernels (jointbench.models.fast) equal their numpy/scipy references."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+from scipy.stats import multivariate_normal
+
+from jointbench.estimators.noise import NoiseModel
+from jointbench.models import fast, kinematics, limits, rotations
+from jointbench.models.skeleton import (
+    N_DOF,
+    N_OBS,
+    REVOLUTE_INDEX,
+    SPHERICAL_STARTS,
+    Skeleton,
+)
+
+TOL = 1e-10
+
+
+def _unit(rng: np.random.Generator, n: int) -> np.ndarray:
+    v = rng.normal(size=(n, 3))
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def random_states(rng: np.random.Generator, n: int) -> np.ndarray:
+    """States whose 3-DOF joints cover the hard cases: 0, tiny, ordinary, near pi, beyond."""
+    thetas = np.empty((n, N_DOF))
+    kinds = np.array([0.0, 1e-12, 1e-9, 5e-4, 2e-3, np.pi - 1e-7, np.pi - 1e-4, np.pi + 1e-6, 4.0])
+    for s in SPHERICAL_STARTS:
+        angle = rng.uniform(0.0, np.pi, n)
+        special = rng.random(n) < 0.4
+        angle[special] = rng.choice(kinds, special.sum())
+        thetas[:, s : s + 3] = _unit(rng, n) * angle[:, None]
+    thetas[:, REVOLUTE_INDEX] = rng.uniform(-3.5, 3.5, (n, len(REVOLUTE_INDEX)))
+    return thetas
+
+
+def skeleton() -> Skeleton:
+    return Skeleton(
+        segment_lengths={
+            "r_upper_arm": 0.31,
+            "r_forearm": 0.26,
+            "l_upper_arm": 0.30,
+            "l_forearm": 0.27,
+            "r_thigh": 0.44,
+            "r_shank": 0.40,
+            "l_thigh": 0.43,
+            "l_shank": 0.41,
+        },
+        attachments={
+            "r_shoulder": [0.01, 0.23, 0.17],
+            "l_shoulder": [-0.01, 0.22, -0.18],
+            "r_hip": [0.02, -0.26, 0.09],
+            "l_hip": [0.0, -0.25, -0.10],
+        },
+    )
+
+
+def full_covariance(rng: np.random.Generator) -> np.ndarray:
+    """A dense SPD Σy with the paper's scale of SDs (6 to 180 mm) and real correlations."""
+    sd = NoiseModel.paper().obs_sd
+    a = rng.normal(size=(N_OBS, N_OBS))
+    corr = a @ a.T + N_OBS * np.eye(N_OBS)
+    d = np.sqrt(np.diag(corr))
+    corr = corr / np.outer(d, d)
+    return corr * np.outer(sd, sd)
+
+
+# --- scalar building blocks ----------------------------------------------------------
+
+
+def test_sincos_matches_libm_within_a_few_ulp():
+    xs = np.concatenate(
+        [
+            np.linspace(-10.0, 10.0, 2001),
+            np.array([0.0, -0.0, 1e-300, 1e-8, np.pi / 4, np.pi / 2, np.pi, 1.5 * np.pi]),
+            np.random.default_rng(0).uniform(-1e4, 1e4, 500),
+        ]
+    )
+    for x in xs:
+        s, c = fast._sincos(float(x))
+        bound = 4e-16 * max(1.0, abs(x) / 10.0)
+        assert abs(s - math.sin(x)) <= bound, x
+        assert abs(c - math.cos(x)) <= bound, x
+
+
+def test_atan2_of_non_negative_arguments_matches_libm():
+    rng = np.random.default_rng(1)
+    pairs = np.concatenate(
+        [rng.random((2000, 2)), [[0.0, 1.0], [1.0, 0.0], [1.0, 1.0], [1e-9, 1.0], [1.0, 1e-9]]]
+    )
+    for y, x in pairs:
+        assert abs(fast._atan2_nonneg(y, x) - math.atan2(y, x)) <= 3e-16
+
+
+# --- forward kinematics ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [1, 7, 64, 65, 4096])
+def test_forward_kinematics_equals_the_reference(n):
+    rng = np.random.default_rng(n)
+    sk = skeleton()
+    thetas = random_states(rng, n)
+    got = fast.forward_kinematics(sk, thetas)
+    assert got.shape == (n, N_OBS)
+    np.testing.assert_allclose(got, kinematics.forward_kinematics(sk, thetas), rtol=0, atol=TOL)
+
+
+def test_forward_kinematics_of_the_null_state_is_the_t_posture_and_out_is_filled():
+    sk = Skeleton.default()
+    out = np.full((2, N_OBS), np.nan)
+    got = fast.forward_kinematics(sk, np.zeros((2, N_DOF)), out=out)
+    assert got is out
+    np.testing.assert_allclose(got, kinematics.forward_kinematics(sk, np.zeros((2, N_DOF))))
+
+
+def test_forward_kinematics_takes_non_contiguous_states_and_rejects_bad_shapes():
+    rng = np.random.default_rng(3)
+    sk = skeleton()
+    thetas = random_states(rng, 40)[::3]
+    np.testing.assert_allclose(
+        fast.forward_kinematics(sk, thetas),
+        kinematics.forward_kinematics(sk, thetas),
+        rtol=0,
+        atol=TOL,
+    )
+    with pytest.raises(ValueError, match="shape"):
+        fast.forward_kinematics(sk, np.zeros((3, 18)))
+    with pytest.raises(ValueError, match="shape"):
+        fast.forward_kinematics(sk, np.zeros(N_DOF))
+
+
+# --- likelihood -----------------------------------------------------------------------
+
+
+def _reference_logpdf(sk, thetas, y, mask, cov):
+    f = kinematics.forward_kinematics(sk, thetas)[:, mask]
+    return np.atleast_1d(multivariate_normal(mean=y[mask], cov=cov[np.ix_(mask, mask)]).logpdf(f))
+
+
+def _masks(rng):
+    full = np.ones(N_OBS, bool)
+    hands_lost = full.copy()
+    hands_lost[[6, 7, 8, 15, 16, 17]] = False
+    random_points = np.repeat(rng.random(12) < 0.6, 3)
+    one_point = np.zeros(N_OBS, bool)
+    one_point[21:24] = True
+    return [full, hands_lost, random_points, one_point]
+
+
+@pytest.mark.parametrize("covariance", ["full", "diagonal"])
+@pytest.mark.parametrize("n", [1, 300, 4096])
+def test_likelihood_equals_scipy_logpdf_on_the_observed_block(covariance, n):
+    rng = np.random.default_rng(10 + n)
+    sk = skeleton()
+    cov = full_covariance(rng) if covariance == "full" else NoiseModel.paper().obs_cov
+    lik = fast.Likelihood(sk, cov)
+    assert lik.diagonal == (covariance == "diagonal")
+    truth = random_states(rng, 1) * 0.3
+    y = kinematics.forward_kinematics(sk, truth)[0] + rng.normal(0.0, 0.02, N_OBS)
+    # Particles near the truth (a real filter's) and far from it (log-densities of -1e5).
+    thetas = np.concatenate([truth + rng.normal(0.0, 0.05, (n, N_DOF)), random_states(rng, n)])
+    for mask in _masks(rng):
+        y_missing = np.where(mask, y, np.nan)  # missing coordinates are NaN, never read
+        got = lik(thetas, y_missing, mask)
+        assert got.shape == (2 * n,)
+        ref = _reference_logpdf(sk, thetas, y, mask, cov)
+        np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-8)
+
+
+def test_likelihood_with_nothing_observed_is_zero():
+    sk = skeleton()
+    lik = fast.Likelihood(sk, NoiseModel.paper().obs_cov)
+    got = lik(
+        random_states(np.random.default_rng(0), 5), np.full(N_OBS, np.nan), np.zeros(36, bool)
+    )
+    np.testing.assert_array_equal(got, np.zeros(5))
+
+
+def test_likelihood_caches_one_factor_per_mask():
+    rng = np.random.default_rng(4)
+    lik = fast.Likelihood(skeleton(), full_covariance(rng), max_masks=2)
+    a, b, c = _masks(rng)[:3]
+    first = lik.factor(a)
+    assert lik.factor(a.copy()) is first
+    lik.factor(b)
+    lik.factor(c)  # evicts a, the least recently used
+    assert lik.factor(a) is not first
+    np.testing.assert_array_equal(lik.factor(a)[1], first[1])
+
+
+def test_log_likelihood_function_equals_the_class_and_sees_edits_of_a_writeable_cov():
+    rng = np.random.default_rng(5)
+    sk = skeleton()
+    cov = full_covariance(rng)
+    thetas = random_states(rng, 50) * 0.2
+    y = kinematics.forward_kinematics(sk, thetas[:1])[0]
+    mask = np.ones(N_OBS, bool)
+    got = fast.log_likelihood(sk, thetas, y, mask, cov)
+    np.testing.assert_array_equal(got, fast.Likelihood(sk, cov)(thetas, y, mask))
+    cov *= 4.0  # in place: a cached factor of the old Σy must not be served
+    np.testing.assert_allclose(
+        fast.log_likelihood(sk, thetas, y, mask, cov),
+        _reference_logpdf(sk, thetas, y, mask, cov),
+        rtol=1e-10,
+    )
+    readonly = NoiseModel.paper().obs_cov
+    np.testing.assert_allclose(
+        fast.log_likelihood(sk, thetas, y, mask, readonly),
+        _reference_logpdf(sk, thetas, y, mask, readonly),
+        rtol=1e-10,
+    )
+
+
+def test_likelihood_rejects_bad_input_with_clear_messages():
+    sk = skeleton()
+    with pytest.raises(ValueError, match="obs_cov must have shape"):
+        fast.Likelihood(sk, np.eye(35))
+    bad = np.eye(N_OBS)
+    bad[0, 1] = 0.5
+    with pytest.raises(ValueError, match="symmetric"):
+        fast.Likelihood(sk, bad)
+    lik = fast.Likelihood(sk, np.eye(N_OBS))
+    with pytest.raises(ValueError, match="observed_mask"):
+        lik(np.zeros((2, N_DOF)), np.zeros(N_OBS), np.ones(35, bool))
+    with pytest.raises(ValueError, match="y must have"):
+        lik(np.zeros((2, N_DOF)), np.zeros(30), np.ones(N_OBS, bool))
+    singular = np.zeros((N_OBS, N_OBS))
+    singular[3:, 3:] = np.eye(N_OBS - 3)
+    with pytest.raises(ValueError, match="positive definite"):
+        fast.Likelihood(sk, singular)(np.zeros((1, N_DOF)), np.zeros(N_OBS), np.ones(36, bool))
+
+
+# --- the manifold ---------------------------------------------------------------------
+
+
+def _same_rotations(a: np.ndarray, b: np.ndarray, atol: float = TOL) -> None:
+    """Equal as postures: 3-DOF joints compared as matrices (rotation vectors of pi are ±)."""
+    for s in SPHERICAL_STARTS:
+        np.testing.assert_allclose(
+            rotations.exp(a[..., s : s + 3]), rotations.exp(b[..., s : s + 3]), atol=atol
+        )
+    np.testing.assert_allclose(a[..., REVOLUTE_INDEX], b[..., REVOLUTE_INDEX], atol=atol)
+
+
+@pytest.mark.parametrize("n", [1, 64, 4096])
+def test_integrate_equals_the_reference(n):
+    rng = np.random.default_rng(20 + n)
+    thetas = random_states(rng, n)
+    for delta_sd in (1e-5, 0.05, 1.0):  # scipy's series branch (<= 1e-3 rad) and beyond
+        deltas = rng.normal(0.0, delta_sd, (n, N_DOF))
+        got = fast.integrate(thetas, deltas)
+        ref = rotations.integrate(thetas, deltas)
+        assert got.shape == (n, N_DOF)
+        # Results are canonical (angle <= pi) in both; only a result at pi itself could
+        # differ in sign, which these draws do not produce.
+        np.testing.assert_allclose(got, ref, rtol=0, atol=TOL)
+
+
+def test_integrate_near_pi_keeps_the_rotation():
+    rng = np.random.default_rng(6)
+    n = 500
+    thetas = np.zeros((n, N_DOF))
+    axis = _unit(rng, n)
+    thetas[:, 0:3] = axis * (np.pi - rng.uniform(0.0, 1e-9, n))[:, None]
+    deltas = np.zeros((n, N_DOF))
+    deltas[:, 0:3] = axis * rng.uniform(0.0, 2e-9, n)[:, None]  # crosses pi
+    got = fast.integrate(thetas, deltas)
+    assert np.all(np.linalg.norm(got[:, 0:3], axis=1) <= np.pi + 1e-15)
+    _same_rotations(got, rotations.integrate(thetas, deltas), atol=1e-12)
+
+
+def test_integrate_in_place_and_zero_delta():
+    rng = np.random.default_rng(7)
+    thetas = rotations.canonical(random_states(rng, 100))
+    ref = rotations.integrate(thetas, np.zeros_like(thetas))
+    work = thetas.copy()
+    assert fast.integrate(work, np.zeros_like(work), out=work) is work
+    np.testing.assert_allclose(work, ref, rtol=0, atol=TOL)
+
+
+def test_random_walk_draws_what_the_reference_draws():
+    thetas = random_states(np.random.default_rng(8), 333)
+    step_sd = NoiseModel.paper().step_sd
+    ref = rotations.integrate(
+        thetas, step_sd * np.random.default_rng(99).standard_normal(thetas.shape)
+    )
+    got = fast.random_walk(thetas, step_sd, np.random.default_rng(99))
+    np.testing.assert_allclose(got, ref, rtol=0, atol=TOL)
+    with pytest.raises(ValueError, match="step_sd"):
+        fast.random_walk(thetas, step_sd[:5], np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("n", [1, 4096])
+def test_difference_equals_the_reference_and_inverts_integrate(n):
+    rng = np.random.default_rng(30 + n)
+    origin = rotations.canonical(random_states(rng, 1))[0]
+    thetas = rotations.integrate(origin, rng.normal(0.0, 0.7, (n, N_DOF)))
+    got = fast.difference(origin, thetas)
+    assert got.shape == (n, N_DOF)
+    np.testing.assert_allclose(got, rotations.difference(origin, thetas), rtol=0, atol=TOL)
+    np.testing.assert_allclose(fast.integrate(np.tile(origin, (n, 1)), got), thetas, atol=1e-9)
+
+
+@pytest.mark.parametrize("n", [1, 65, 4096])
+def test_weighted_mean_equals_the_reference(n):
+    rng = np.random.default_rng(40 + n)
+    center = rotations.canonical(random_states(rng, 1) * 0.5)[0]
+    thetas = rotations.integrate(center, rng.normal(0.0, 0.2, (n, N_DOF)))
+    weights = rng.random(n) * 3.0
+    np.testing.assert_allclose(
+        fast.weighted_mean(thetas, weights),
+        rotations.weighted_mean(thetas, weights),
+        rtol=0,
+        atol=TOL,
+    )
+    np.testing.assert_allclose(
+        fast.weighted_mean(thetas), rotations.weighted_mean(thetas), rtol=0, atol=TOL
+    )
+
+
+def test_weighted_mean_respects_the_wrap_at_pi():
+    n = 200
+    rng = np.random.default_rng(9)
+    thetas = np.zeros((n, N_DOF))
+    axis = np.array([0.0, 0.6, 0.8])
+    angles = np.where(rng.random(n) < 0.5, 1.0, -1.0) * (np.pi - rng.uniform(0.0, 0.05, n))
+    thetas[:, 3:6] = angles[:, None] * axis  # +-179 deg about one axis: mean near 180 deg
+    got = fast.weighted_mean(thetas)
+    assert np.linalg.norm(got[3:6]) > np.pi - 0.05
+    _same_rotations(got, rotations.weighted_mean(thetas))
+
+
+def test_tangent_covariance_equals_the_reference():
+    rng = np.random.default_rng(11)
+    center = rotations.canonical(random_states(rng, 1) * 0.5)[0]
+    thetas = rotations.integrate(center, rng.normal(0.0, 0.3, (1000, N_DOF)))
+    weights = rng.random(1000)
+    mean = fast.weighted_mean(thetas, weights)
+    got = fast.tangent_covariance(thetas, mean, weights)
+    assert got.shape == (N_DOF, N_DOF)
+    np.testing.assert_allclose(
+        got, rotations.tangent_covariance(thetas, mean, weights), rtol=0, atol=1e-12
+    )
+    np.testing.assert_allclose(
+        fast.tangent_covariance(thetas[:1], mean), rotations.tangent_covariance(thetas[:1], mean)
+    )
+
+
+def test_within_box_equals_the_range_of_motion_check():
+    rng = np.random.default_rng(12)
+    rom = limits.RangeOfMotion.healthy_adult()
+    thetas = random_states(rng, 3000) * rng.uniform(0.0, 0.4, (3000, 1))
+    thetas[:5] = np.nan
+    got = fast.within_box(thetas, rom.lower, rom.upper)
+    ref = rom.within(thetas, "attitude")
+    assert got.dtype == bool and got.shape == (3000,)
+    assert 0.1 < ref.mean() < 0.9  # both outcomes are exercised
+    np.testing.assert_array_equal(got, ref)
+    assert not got[:5].any()
+
+
+# --- the benchmark --------------------------------------------------------------------
+
+
+@pytest.fixture
+def one_thread_env(monkeypatch):
+    """The thread variables set, so that the benchmark runs in this process."""
+    from jointbench import benchmarks
+
+    for var in benchmarks.THREAD_VARIABLES:
+        monkeypatch.setenv(var, "1")
+    if hasattr(os, "sched_getaffinity"):
+        affinity = os.sched_getaffinity(0)
+        yield
+        os.sched_setaffinity(0, affinity)  # the benchmark pins the process to one CPU
+    else:
+        yield
+
+
+def _json_lines(text: str) -> list[dict]:
+    return [json.loads(line) for line in text.splitlines() if line.strip()]
+
+
+def test_benchmark_main_prints_one_json_line_per_case(one_thread_env, capsys):
+    from jointbench import benchmarks
+
+    argv = ["--estimator", "passthrough", "pf", "--particles", "16", "40", "--frames", "12",
+            "--warmup", "2", "--kernels", "--kernel-frames", "3"]  # fmt: skip
+    assert benchmarks.main(argv) == 0
+    lines = _json_lines(capsys.readouterr().out)
+    assert [(r["estimator"], r["params"]) for r in lines] == [
+        ("passthrough", {}),
+        ("pf", {"particles": 16}),
+        ("pf", {"particles": 40}),
+        ("kernel-loop", {"kernels": "fast", "particles": 16}),
+        ("kernel-loop", {"kernels": "numpy", "particles": 16}),
+        ("kernel-loop", {"kernels": "fast", "particles": 40}),
+        ("kernel-loop", {"kernels": "numpy", "particles": 40}),
+    ]
+    for r in lines:
+        assert set(r) == set(benchmarks.REQUIRED_KEYS)
+        assert r["frames"] == (3 if r["estimator"] == "kernel-loop" else 12)
+        assert r["seconds"] > 0
+        assert r["frames_per_s"] == pytest.approx(r["frames"] / r["seconds"], rel=1e-3)
+
+
+def test_benchmark_overrides_and_bad_options(one_thread_env, capsys):
+    from jointbench import benchmarks
+
+    argv = ["--estimator", "pf", "--particles", "8", "--frames", "5", "--warmup", "0",
+            "--set", "resampling=systematic"]  # fmt: skip
+    assert benchmarks.main(argv) == 0
+    (line,) = _json_lines(capsys.readouterr().out)
+    assert line["params"] == {"resampling": "systematic", "particles": 8}
+    assert benchmarks.main(["--estimator", "nope", "--frames", "5"]) == 2
+    assert "unknown estimator 'nope'" in capsys.readouterr().err
+    assert benchmarks.main(["--estimator", "pf", "--particles", "0"]) == 2
+    assert "--particles" in capsys.readouterr().err
+    assert benchmarks.main(["--estimator", "passthrough", "--set", "particles=4"]) == 2
+    assert "no timed estimator" in capsys.readouterr().err
+
+
+def test_integrate_broadcasts_like_the_reference_and_checks_out():
+    rng = np.random.default_rng(13)
+    origin = rotations.canonical(random_states(rng, 1))[0]
+    deltas = rng.normal(0.0, 0.3, (50, N_DOF))
+    np.testing.assert_allclose(
+        fast.integrate(origin, deltas), rotations.integrate(origin, deltas), atol=TOL
+    )
+    single = fast.integrate(origin, deltas[0])
+    assert single.shape == (N_DOF,)
+    np.testing.assert_allclose(single, rotations.integrate(origin, deltas[0]), atol=TOL)
+    with pytest.raises(ValueError, match="broadcast"):
+        fast.integrate(np.zeros((3, N_DOF)), np.zeros((4, N_DOF)))
+    with pytest.raises(ValueError, match="out must be"):
+        fast.integrate(deltas, deltas, out=np.empty((50, N_DOF), dtype=np.float32))
+    with pytest.raises(ValueError, match="out must be"):
+        fast.forward_kinematics(skeleton(), deltas, out=np.empty((N_OBS, 50)).T)
