@@ -127,7 +127,11 @@ class NoiseModel:
 
     @classmethod
     def from_mapping(cls, doc: dict, where: str = "noise model") -> NoiseModel:
-        table = doc.get("noise", doc)
+        table = doc.get("noise", doc) if isinstance(doc, dict) else doc
+        if not isinstance(table, dict):
+            raise NoiseModelError(
+                f"{where}: a noise model is a [noise] table, got {type(table).__name__}"
+            )
         allowed = {"step_sd_deg", "obs_sd_mm", "obs_corr", "source"}
         unknown = set(table) - allowed
         if unknown:
@@ -147,6 +151,10 @@ class NoiseModel:
             raise NoiseModelError(f"{where}: obs_sd_mm must be {N_OBS} positive numbers")
         if corr.shape != (N_OBS, N_OBS):
             raise NoiseModelError(f"{where}: obs_corr must be {N_OBS}x{N_OBS}")
+        if not np.allclose(np.diag(corr), 1.0, atol=1e-9):
+            # A correlation matrix has a unit diagonal; anything else would silently
+            # rescale obs_sd_mm.
+            raise NoiseModelError(f"{where}: obs_corr must have ones on its diagonal")
         try:
             return cls(step, corr * np.outer(sd, sd), str(table.get("source", "")))
         except NoiseModelError as e:

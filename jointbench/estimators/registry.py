@@ -99,11 +99,14 @@ def allowed_params(cls: type[Estimator]) -> dict[str, dataclasses.Field]:
 
 def build(name: str, params: dict[str, Any] | None = None, where: str = "") -> Estimator:
     """Build estimator ``name`` from hyperparameters, validating names, types and ranges."""
-    cls = get(name)
+    prefix = f"{where}: " if where else ""
+    try:
+        cls = get(name)
+    except ConfigError as e:
+        raise ConfigError(f"{prefix}{e}") from None
     params = dict(params or {})
     fields = allowed_params(cls)
     hints = typing.get_type_hints(cls)
-    prefix = f"{where}: " if where else ""
     for key, value in params.items():
         if key not in fields:
             raise ConfigError(
@@ -144,11 +147,13 @@ def parse_config(doc: dict, where: str) -> tuple[str, str, dict[str, Any]]:
     if not isinstance(name, str):
         raise ConfigError(f"{where}: estimator.name must be a string")
     label = head.get("label", name)
+    if not isinstance(label, str):
+        raise ConfigError(f"{where}: estimator.label must be a string, got {label!r}")
     params = doc.get("params", {})
     if not isinstance(params, dict):
         raise ConfigError(f"{where}: [params] must be a table")
     build(name, params, where)  # validate now, at the edge
-    return name, str(label), dict(params)
+    return name, label, dict(params)
 
 
 def load_config(path: str | Path) -> tuple[str, str, dict[str, Any]]:

@@ -121,10 +121,15 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="keep the units already saved in DIR/units and run only the rest",
     )
-    p.add_argument("--executor", metavar="NAME", help="local (processes, default) or serial")
+    p.add_argument(
+        "--executor",
+        metavar="NAME",
+        help="local (processes, default), serial, or dask (an existing Dask cluster with "
+        "--scheduler, else a LocalCluster on this machine)",
+    )
     p.add_argument("--workers", type=int, metavar="N", help="worker processes (default 2)")
     p.add_argument(
-        "--scheduler", metavar="ADDR", help="scheduler address, for executors that use one"
+        "--scheduler", metavar="ADDR", help="Dask scheduler address, e.g. tcp://10.0.0.5:8786"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 

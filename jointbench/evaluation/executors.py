@@ -12,6 +12,8 @@ Built in:
 ``local``
     A :class:`concurrent.futures.ProcessPoolExecutor` with ``workers`` processes on this
     machine (the default, 2 workers).
+``dask``
+    A Dask distributed cluster (:mod:`jointbench.evaluation.dask_executor`; optional).
 
 Another executor is one factory ``(settings) -> Executor`` registered with
 :func:`register_executor`, or named in ``_LAZY`` (``"name": "module:factory"``) when it
@@ -24,6 +26,7 @@ import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,6 +42,15 @@ class ExecutorSettings:
     name: str = "local"
     workers: int = 2
     scheduler: str = ""
+
+
+@dataclass(frozen=True)
+class UnitLost:
+    """What an executor yields in place of a result when the process running an item
+    died and will not be retried again: the caller records the unit as failed with
+    ``message``."""
+
+    message: str
 
 
 class Executor(ABC):
@@ -57,7 +69,8 @@ class Executor(ABC):
     def imap_unordered(
         self, fn: Callable[[Any], Any], items: Sequence[Any]
     ) -> Iterator[tuple[int, Any]]:
-        """Yield ``(index into items, fn(item))`` as each call finishes."""
+        """Yield ``(index into items, fn(item))`` as each call finishes, or
+        ``(index, UnitLost(message))`` for an item whose worker process died."""
 
 
 class SerialExecutor(Executor):
@@ -73,6 +86,13 @@ class LocalProcessExecutor(Executor):
 
     At most ``2 * workers`` units are in flight, so an interrupted study has little
     queued work to cancel and the parent holds few pending results.
+
+    A worker process that dies (killed, ``os._exit``, a crash in native code) breaks the
+    whole pool (``BrokenProcessPool`` on every unit in flight), and which unit killed it
+    is not known. So each unit in flight then is retried alone in a fresh one-process
+    pool: a unit that was only a bystander, or whose death was transient, gives its
+    result; a unit that kills its worker again is yielded as :class:`UnitLost` (recorded
+    as failed). The rest of the study goes on in a fresh pool.
     """
 
     def __init__(self, workers: int) -> None:
@@ -80,26 +100,71 @@ class LocalProcessExecutor(Executor):
         self._pool: ProcessPoolExecutor | None = None
 
     def imap_unordered(self, fn, items):
-        self._pool = ProcessPoolExecutor(max_workers=self.workers)
-        pending: dict = {}
         todo = iter(enumerate(items))
         limit = 2 * self.workers
+        while True:
+            suspects: list[int] = []
+            yield from self._run_pool(fn, items, todo, limit, suspects)
+            if not suspects:
+                return
+            for i in sorted(suspects):
+                yield i, self._run_alone(fn, items[i])
 
-        def fill() -> None:
+    def _run_pool(self, fn, items, todo, limit, suspects):
+        """Run items from ``todo`` until it is exhausted or the pool breaks; on a break,
+        put the indices in flight into ``suspects``."""
+        self._pool = ProcessPoolExecutor(max_workers=self.workers)
+        pending: dict = {}
+
+        def fill() -> bool:
+            """Top up the units in flight; False if the pool is broken."""
             while len(pending) < limit:
                 try:
                     i, item = next(todo)
                 except StopIteration:
-                    return
-                pending[self._pool.submit(fn, item)] = i
+                    return True
+                try:
+                    pending[self._pool.submit(fn, item)] = i
+                except BrokenProcessPool:
+                    suspects.append(i)  # taken from todo: it must not be lost
+                    return False
+            return True
 
-        fill()
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+        broken = not fill()
+        while pending or broken:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED) if pending else ((), ())
             for future in done:
                 i = pending.pop(future)
-                yield i, future.result()
-            fill()
+                if isinstance(future.exception(), BrokenProcessPool):
+                    suspects.append(i)
+                    broken = True
+                else:
+                    yield i, future.result()
+            if broken:
+                # Every other unit in flight fails with the pool, but some may have
+                # finished just before it broke: keep those results.
+                for future, i in pending.items():
+                    future_done = future.done() and not future.cancelled()
+                    if future_done and future.exception() is None:
+                        yield i, future.result()
+                    else:
+                        suspects.append(i)
+                self.close()
+                return
+            broken = not fill()
+        self.close()
+
+    @staticmethod
+    def _run_alone(fn, item):
+        """``fn(item)`` in a fresh one-process pool, or :class:`UnitLost` if it dies."""
+        with ProcessPoolExecutor(max_workers=1) as pool:
+            try:
+                return pool.submit(fn, item).result()
+            except BrokenProcessPool:
+                return UnitLost(
+                    "its worker process died (killed, os._exit or a crash), twice: on the "
+                    "first run and on a retry alone"
+                )
 
     def close(self) -> None:
         if self._pool is not None:

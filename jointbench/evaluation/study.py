@@ -30,7 +30,7 @@ import numpy as np
 
 from jointbench.estimators import base, registry
 from jointbench.evaluation import sources
-from jointbench.evaluation.executors import Executor, ExecutorSettings, make_executor
+from jointbench.evaluation.executors import Executor, ExecutorSettings, UnitLost, make_executor
 from jointbench.evaluation.results import frames_table, trials_table
 from jointbench.evaluation.scoring import score_trajectory
 from jointbench.evaluation.sources import TrialKey
@@ -255,12 +255,21 @@ def run_units(
         progress(Progress(skipped, len(specs), 0, skipped, None))
     ex = make_executor(executor) if isinstance(executor, ExecutorSettings) else executor
     with ex:
-        for n, (_i, result) in enumerate(ex.imap_unordered(run_unit, todo), start=1):
+        for n, (i, result) in enumerate(ex.imap_unordered(run_unit, todo), start=1):
+            if isinstance(result, UnitLost):
+                result = _lost_unit(todo[i], result.message)
             save_unit(units_dir, result)
             failed += not result.ok
             if progress:
                 progress(Progress(skipped + n, len(specs), failed, skipped, result))
     return len(todo), skipped
+
+
+def _lost_unit(spec: UnitSpec, message: str) -> UnitResult:
+    """The failed result of a unit whose worker process died (no result came back)."""
+    meta = _identity_meta(spec)
+    meta.update(error=f"WorkerDied: {message}", traceback="")
+    return UnitResult(unit_id=spec.unit_id, status="failed", meta=meta)
 
 
 def _done(path: Path) -> bool:
