@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conformance import noiseless_recording
 
 from jointbench.estimators import motion, registry
 from jointbench.estimators.base import Observations, run
@@ -149,7 +150,9 @@ def test_check_params_names_the_new_parameters(params, named) -> None:
 def test_the_new_hyperparameters_default_to_the_papers_filter() -> None:
     pf = ParticleFilter()
     assert (pf.sampling, pf.anneal_layers, pf.likelihood) == ("joint", 1, "gaussian")
-    assert (pf.fit_fraction, pf.smoothing_lag, pf.compiled) == (0.0, 0, False)
+    assert (pf.fit_fraction, pf.smoothing_lag) == (0.0, 0)
+    # The compiled kernels are the default implementation, not a different model.
+    assert pf.compiled is True
     assert (pf.step_scale, pf.obs_scale) == (1.0, 1.0)
 
 
@@ -385,3 +388,22 @@ def test_pf_real_runs_on_one_real_uiprmd_repetition() -> None:
     # Sit to stand: the knees bend far from the straight standing posture at some point.
     knee = traj.states[:, JOINT_SLICES["r_knee"].start]
     assert np.rad2deg(np.ptp(knee)) > 30
+
+
+def test_compiled_and_reference_paths_of_the_papers_filter_agree() -> None:
+    """Same seed, same draws: the compiled hot path equals the numpy reference."""
+    obs, cal, _truth = noiseless_recording(40)
+    runs = [
+        run(
+            ParticleFilter(particles=256, compiled=c),
+            obs,
+            cal,
+            NoiseModel.paper(),
+            np.random.default_rng(11),
+        )
+        for c in (True, False)
+    ]
+    np.testing.assert_allclose(runs[0].states, runs[1].states, atol=1e-7)
+    np.testing.assert_allclose(
+        runs[0].diagnostics["log_likelihood"], runs[1].diagnostics["log_likelihood"], rtol=1e-9
+    )

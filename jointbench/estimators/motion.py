@@ -140,6 +140,10 @@ def random_walk(
     params: MotionParams,
 ) -> ParticleState:
     """One random-walk step: ``θ_t = integrate(θ_{t-1}, N(0, diag(step_sd²)))``."""
+    if params.compiled:  # the same draws, in the same order, fused with the integrate
+        from jointbench.models import fast
+
+        return ParticleState(fast.random_walk(state.thetas, noise_model.step_sd, rng))
     step = _tangent_noise(len(state), rng, noise_model)
     return ParticleState(_integrate(params, state.thetas, step))
 

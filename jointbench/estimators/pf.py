@@ -20,7 +20,6 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 from scipy.linalg import solve_triangular
-from scipy.special import logsumexp
 
 from jointbench.estimators import motion as motion_models
 from jointbench.estimators import resampling
@@ -40,6 +39,33 @@ LogLikelihood = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 #: Where the ranges of motion can be checked (``models/limits.py``).
 ROM_SPACES = limits.SPACES
+
+
+def _logsumexp(a: np.ndarray) -> float:
+    """``log(sum(exp(a)))`` of a 1-D array, safe for -inf entries.
+
+    Equal to ``scipy.special.logsumexp`` on 1-D input; ten times cheaper per call, and
+    the filter calls it several times per frame.
+    """
+    top = float(np.max(a))
+    if not np.isfinite(top):
+        return top
+    return top + float(np.log(np.sum(np.exp(a - top))))
+
+
+class _CompiledBox:
+    """A range of motion whose attitude-space ``within`` runs compiled (same answers)."""
+
+    def __init__(self, rom: limits.RangeOfMotion) -> None:
+        self.rom = rom
+
+    def within(self, thetas: np.ndarray, space: str) -> np.ndarray:
+        if space != "attitude":
+            return self.rom.within(thetas, space)
+        return fast.within_box(np.ascontiguousarray(thetas), self.rom.lower, self.rom.upper)
+
+    def clamp(self, thetas: np.ndarray, space: str) -> np.ndarray:
+        return self.rom.clamp(thetas, space)
 
 
 class GaussianLikelihood:
@@ -317,9 +343,11 @@ class ParticleFilter(Estimator):
     smoothing_lag : int
         Frames of fixed-lag smoothing, >= 0 (0: the filter).
     compiled : bool
-        Use the compiled kernels of :mod:`jointbench.models.fast` for the manifold steps,
-        the mean and the covariance (equal to the numpy references to rounding; False
-        keeps the paper's filter bit for bit as it was).
+        Use the compiled kernels of :mod:`jointbench.models.fast` (default): the random
+        walk, the attitude-space range-of-motion check, the forward kinematics fused with
+        the Gaussian likelihood, the manifold steps, the mean and the covariance. They
+        equal the numpy references to rounding (tests/test_fast_kernels.py); False runs
+        the numpy reference path.
 
     Diagnostics (every frame)
     -------------------------
@@ -377,7 +405,7 @@ class ParticleFilter(Estimator):
     fit_spread: float = 1.0
     fit_iterations: int = 10
     smoothing_lag: int = 0
-    compiled: bool = False
+    compiled: bool = True
 
     def check_params(self) -> None:
         if not _is_count(self.particles) or self.particles < 1:
@@ -458,8 +486,13 @@ class ParticleFilter(Estimator):
             self.stages_ = tuple(
                 _Stage(p, motion_models.restricted(self.motion_, p.dofs)) for p in body_partitions()
             )
+        if self.compiled and self.rom_ is not None and self.rom_space == "attitude":
+            self.rom_ = _CompiledBox(self.rom_)
         if self.likelihood == "gaussian" and self.sampling == "joint":
-            self.log_likelihood_fn_ = LIKELIHOODS[self.likelihood](model, noise_model)
+            if self.compiled:  # FK fused with the whitened residual, no (N, 36) temporaries
+                self.log_likelihood_fn_ = fast.Likelihood(model, noise_model.obs_cov)
+            else:
+                self.log_likelihood_fn_ = LIKELIHOODS[self.likelihood](model, noise_model)
             self.point_likelihood_ = None
         else:
             density = "gaussian" if self.likelihood == "gaussian" else "student-t"
@@ -492,7 +525,7 @@ class ParticleFilter(Estimator):
         return np.where(np.isnan(log_g), -np.inf, log_g)
 
     def _resample(self, state: motion_models.ParticleState, log_weights: np.ndarray):
-        weights = np.exp(log_weights - logsumexp(log_weights))
+        weights = np.exp(log_weights - _logsumexp(log_weights))
         index = self.scheme_(weights / weights.sum(), self.rng_)
         self.history_ = [h[index] for h in self.history_]
         return state.take(index), np.full(self.particles, -np.log(self.particles))
@@ -530,7 +563,7 @@ class ParticleFilter(Estimator):
                 target = self.anneal_ess * self.particles
                 step = tempering_increment(log_weights, log_g, remaining, target)
             unnormalised = log_weights + step * log_g
-            total = logsumexp(unnormalised)
+            total = _logsumexp(unnormalised)
             if not np.isfinite(total):  # every particle impossible: keep the prior weights
                 return state, log_weights, -np.inf, layers, ess_min, resampled
             log_weights, increment, beta = (
