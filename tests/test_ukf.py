@@ -314,3 +314,20 @@ def test_load_range_of_motion_is_the_healthy_adult_one() -> None:
     ref = RangeOfMotion.healthy_adult()
     np.testing.assert_array_equal(rom.lower, ref.lower)
     np.testing.assert_array_equal(rom.upper, ref.upper)
+
+
+def test_compiled_and_reference_kinematic_models_agree() -> None:
+    """The compiled kernels change the speed of the UKF, not its numbers."""
+    from conformance import noiseless_recording
+
+    from jointbench.estimators.base import run as run_estimator
+
+    obs, cal, _truth = noiseless_recording(40)
+    runs = [
+        run_estimator(
+            UnscentedKalman(compiled=c), obs, cal, NoiseModel.paper(), np.random.default_rng(0)
+        )
+        for c in (True, False)
+    ]
+    np.testing.assert_allclose(runs[0].states, runs[1].states, atol=1e-9)
+    np.testing.assert_allclose(runs[0].covariances, runs[1].covariances, atol=1e-12)

@@ -33,7 +33,7 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from jointbench.estimators import motion as motion_models
 from jointbench.estimators.base import Estimate, Estimator, Frame
-from jointbench.models import limits, rotations
+from jointbench.models import fast, limits, rotations
 from jointbench.models.kinematics import forward_kinematics
 from jointbench.models.skeleton import N_DOF, N_OBS, Skeleton
 
@@ -133,12 +133,29 @@ def state_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return rotations.difference(b, a)
 
 
+def compiled_state_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`state_residual` on the compiled kernels (equal to rounding)."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    if b.ndim != 1:  # many origins: the reference handles every broadcast
+        return state_residual(a, b)
+    return fast.difference(b, np.atleast_2d(a)).reshape(a.shape)
+
+
+def _compiled_integrate(theta: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    theta = np.asarray(theta, float)
+    delta = np.asarray(delta, float)
+    shape = np.broadcast_shapes(theta.shape, delta.shape)
+    return fast.integrate(theta, delta).reshape(shape)
+
+
 def manifold_mean(
     sigmas: np.ndarray,
     weights: np.ndarray,
     reference: np.ndarray | None = None,
     tol: float = 1e-12,
     max_iter: int = 50,
+    compiled: bool = False,
 ) -> np.ndarray:
     """Weighted mean of states with signed weights, iterated in the tangent space.
 
@@ -162,8 +179,12 @@ def manifold_mean(
     weights = np.asarray(weights, float) / np.sum(weights)
     mean = np.array(sigmas[0] if reference is None else reference, dtype=float)
     for _ in range(max_iter):
-        step = weights @ rotations.difference(mean, sigmas)
-        mean = rotations.integrate(mean, step)
+        if compiled:
+            step = weights @ fast.difference(mean, np.atleast_2d(sigmas))
+            mean = fast.integrate(mean, step).reshape(mean.shape)
+        else:
+            step = weights @ rotations.difference(mean, sigmas)
+            mean = rotations.integrate(mean, step)
         if np.max(np.abs(step)) < tol:
             break
     return mean
@@ -174,6 +195,7 @@ def kinematic_model(
     noise_model: NoiseModel,
     rom: motion_models.RangeOfMotionLike | None,
     rom_space: str,
+    compiled: bool = False,
 ) -> StateSpaceModel:
     """The jointbench model: random walk, forward kinematics, ranges of motion.
 
@@ -185,10 +207,17 @@ def kinematic_model(
     rom : RangeOfMotion or None
         Clamped onto after each update; None for no constraint.
     rom_space : {"attitude", "anatomical"}
+    compiled : bool
+        Forward kinematics, ``⊕``, ``⊖`` and the mean on the compiled kernels of
+        :mod:`jointbench.models.fast` (equal to the numpy references to rounding).
     """
+    fk = fast.forward_kinematics if compiled else forward_kinematics
 
     def observe(thetas: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        return forward_kinematics(skeleton, thetas)[:, mask]
+        return fk(skeleton, np.atleast_2d(thetas))[:, mask]
+
+    def mean(sigmas: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        return manifold_mean(sigmas, weights, compiled=compiled)
 
     def project(theta: np.ndarray) -> np.ndarray:
         return rom.clamp(theta[None], rom_space)[0]
@@ -200,9 +229,9 @@ def kinematic_model(
         observe=observe,
         process_cov=np.diag(noise_model.step_sd**2),
         obs_cov=np.asarray(noise_model.obs_cov, float),
-        state_add=rotations.integrate,
-        state_residual=state_residual,
-        state_mean=manifold_mean,
+        state_add=_compiled_integrate if compiled else rotations.integrate,
+        state_residual=compiled_state_residual if compiled else state_residual,
+        state_mean=mean,
         project=_identity if rom is None else project,
     )
 
@@ -511,6 +540,9 @@ class UnscentedKalman(Estimator):
         Clamp the state onto the ranges of motion after each update.
     rom_space : str
         ``"attitude"`` or ``"anatomical"``: where the ranges are applied.
+    compiled : bool
+        Run the model's kinematics and manifold steps on :mod:`jointbench.models.fast`
+        (default; equal to the numpy references to rounding, tested).
 
     Diagnostics (every frame)
     -------------------------
@@ -536,6 +568,7 @@ class UnscentedKalman(Estimator):
     kappa: float = 0.0
     enforce_rom: bool = True
     rom_space: str = "attitude"
+    compiled: bool = True
 
     def check_params(self) -> None:
         if not 0.0 < self.alpha <= 1.0:
@@ -562,7 +595,9 @@ class UnscentedKalman(Estimator):
     ) -> None:
         self.check_params()
         rom = motion_models.load_range_of_motion() if self.enforce_rom else None
-        self.model_ = kinematic_model(model, noise_model, rom, self.rom_space)
+        self.model_ = kinematic_model(
+            model, noise_model, rom, self.rom_space, compiled=self.compiled
+        )
         self.filter_ = make_filter(
             self.model_,
             x0=calibration.theta0,
