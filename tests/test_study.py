@@ -372,8 +372,10 @@ def test_shipped_ui_prmd_runs_on_a_tiny_case(tmp_path):
     assert {b for b, _ in config.comparisons} == {"passthrough", "geometric"}
     outcome = study.run_study(config)
     trials = Table.read_csv(tmp_path / "trials.csv")
-    assert outcome.total == 5
-    assert list(trials["status"]) == ["ok"] * 5, list(trials["error"])
+    n_estimators = len(config.estimators)  # one trial: one unit per estimator
+    assert n_estimators == 6
+    assert outcome.total == n_estimators
+    assert list(trials["status"]) == ["ok"] * n_estimators, list(trials["error"])
     assert np.all(np.abs(trials["lag_s"]) <= 1.5)
 
 
