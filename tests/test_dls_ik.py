@@ -132,3 +132,42 @@ def test_diagnostics_have_the_same_keys_every_frame() -> None:
 def test_bad_hyperparameters_are_named(params: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         registry.build("dls-ik", params)
+
+
+@pytest.mark.parametrize("noise_m", [0.0, 0.01, 0.03])
+def test_compiled_backend_equals_the_pinocchio_reference(noise_m: float) -> None:
+    truth = motion(20)
+    obs = observations(truth, noise_m=noise_m, seed=5)
+    # A poor start (the T-posture) on the noiseless run; warm starts after.
+    start = np.zeros(N_DOF) if noise_m == 0 else truth[0]
+    ref = run_ik(obs, start, backend="pinocchio")
+    fast = run_ik(obs, start, backend="compiled")
+    np.testing.assert_allclose(rotations.difference(ref.states, fast.states), 0.0, atol=1e-6)
+    np.testing.assert_array_equal(ref.diagnostics["iterations"], fast.diagnostics["iterations"])
+    np.testing.assert_array_equal(ref.diagnostics["converged"], fast.diagnostics["converged"])
+    np.testing.assert_allclose(ref.diagnostics["residual"], fast.diagnostics["residual"], rtol=1e-6)
+
+
+def test_compiled_backend_is_the_default_and_handles_every_rom_space() -> None:
+    assert DampedLeastSquaresIK().backend == "compiled"
+    truth = motion(10)
+    obs = observations(truth, noise_m=0.02, seed=1)
+    for params in ({"rom_space": "anatomical"}, {"joint_limits": False}):
+        ref = run_ik(obs, truth[0], backend="numpy", **params)
+        fast = run_ik(obs, truth[0], backend="compiled", **params)
+        np.testing.assert_allclose(rotations.difference(ref.states, fast.states), 0.0, atol=1e-6)
+
+
+def test_compiled_backend_fits_only_what_is_tracked() -> None:
+    truth = motion(10)
+    obs = observations(truth, noise_m=0.01, seed=2)
+    tracked = obs.tracked.copy()
+    tracked[3:6, 2] = False  # a hand lost for three frames
+    tracked[7] = False  # nothing at all on one frame: the estimate holds
+    obs = Observations(obs.time, obs.points, tracked)
+    ref = run_ik(obs, truth[0], backend="pinocchio")
+    fast = run_ik(obs, truth[0], backend="compiled")
+    np.testing.assert_allclose(rotations.difference(ref.states, fast.states), 0.0, atol=1e-6)
+    np.testing.assert_array_equal(ref.partial, fast.partial)
+    np.testing.assert_array_equal(fast.states[7], fast.states[6])
+    assert fast.diagnostics["iterations"][7] == 0

@@ -15,6 +15,7 @@ from jointbench.models import fast, kinematics, limits, rotations
 from jointbench.models.skeleton import (
     N_DOF,
     N_OBS,
+    REVOLUTE_AXES,
     REVOLUTE_INDEX,
     SPHERICAL_STARTS,
     Skeleton,
@@ -364,6 +365,102 @@ def test_within_box_equals_the_range_of_motion_check():
     assert 0.1 < ref.mean() < 0.9  # both outcomes are exercised
     np.testing.assert_array_equal(got, ref)
     assert not got[:5].any()
+
+
+# --- one state at a time: the pose solver's kernels ---------------------------------
+
+
+def test_pose_jacobian_equals_the_reference_kinematics():
+    rng = np.random.default_rng(21)
+    sk = skeleton()
+    thetas = random_states(rng, 300)
+    ref_points = kinematics.forward_kinematics(sk, thetas)
+    ref_jac = kinematics.jacobian(sk, thetas)
+    for theta, points_ref, jac_ref in zip(thetas, ref_points, ref_jac, strict=True):
+        points, jac = fast.pose_jacobian(sk, theta)
+        assert points.shape == (N_OBS,) and jac.shape == (N_OBS, N_DOF)
+        np.testing.assert_allclose(points, points_ref, rtol=0, atol=TOL)
+        np.testing.assert_allclose(jac, jac_ref, rtol=0, atol=TOL)
+
+
+def test_pose_jacobian_matches_central_differences_along_the_tangent():
+    rng = np.random.default_rng(22)
+    sk = skeleton()
+    h = 1e-6
+    for theta in rng.normal(0.0, 1.0, (10, N_DOF)):
+        _, jac = fast.pose_jacobian(sk, theta)
+        for i in range(N_DOF):
+            step = np.zeros(N_DOF)
+            step[i] = h
+            plus = fast.pose_jacobian(sk, rotations.integrate(theta, step))[0]
+            minus = fast.pose_jacobian(sk, rotations.integrate(theta, -step))[0]
+            np.testing.assert_allclose(jac[:, i], (plus - minus) / (2 * h), atol=1e-8)
+
+
+def test_clamp_box_equals_the_attitude_clamp_bit_for_bit():
+    rng = np.random.default_rng(23)
+    rom = limits.RangeOfMotion.healthy_adult()
+    # Scaled random states: inside, outside, and angles beyond pi (canonicalised first).
+    thetas = random_states(rng, 2000) * rng.uniform(0.0, 1.5, (2000, 1))
+    ref = rom.clamp(thetas, "attitude")
+    changed = 0
+    for theta, expected in zip(thetas, ref, strict=True):
+        got = fast.clamp_box(theta, rom.lower, rom.upper)
+        np.testing.assert_array_equal(got, expected)
+        changed += not np.array_equal(got, theta)
+    assert 200 < changed < 1900  # both branches are exercised
+
+
+def test_spd_solve_equals_lapack_and_falls_back_on_a_singular_system():
+    rng = np.random.default_rng(26)
+    chol, out = np.zeros((N_DOF, N_DOF)), np.empty(N_DOF)
+    for mu, rtol in ((1e-6, 1e-6), (1e-3, 1e-9), (10.0, 1e-12)):
+        jac = rng.normal(size=(30, N_DOF))
+        jac[:, 4] = jac[:, 5]  # a rank deficiency, as a straight limb's axial rotation
+        system = jac.T @ jac + mu * np.eye(N_DOF)
+        rhs = rng.normal(size=N_DOF)
+        fast._solve_spd(system, rhs, chol, out)
+        np.testing.assert_allclose(out, np.linalg.solve(system, rhs), rtol=rtol, atol=0)
+    indefinite = np.diag(np.r_[-1.0, np.ones(N_DOF - 1)])
+    rhs = rng.normal(size=N_DOF)
+    fast._solve_spd(indefinite, rhs, chol, out)  # not SPD: the LU fallback
+    np.testing.assert_allclose(out, np.linalg.solve(indefinite, rhs), rtol=1e-14)
+
+
+def _near_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Rotations at the hard angles (0, tiny, near pi), exact, perturbed and float32."""
+    v = _unit(rng, n) * rng.uniform(0.0, np.pi, n)[:, None]
+    v[:20] *= 1e-9
+    v[20:40] = _unit(rng, 20) * (np.pi - rng.uniform(0.0, 1e-6, 20))[:, None]
+    matrices = rotations.exp(v)
+    third = n // 3
+    matrices[third : 2 * third] += rng.normal(0.0, 1e-9, (third, 3, 3))
+    matrices[2 * third :] = matrices[2 * third :].astype(np.float32)  # sensor rounding
+    return matrices
+
+
+def test_log_matrices_equals_scipys_from_matrix_as_rotvec():
+    rng = np.random.default_rng(24)
+    matrices = _near_rotations(rng, 3000)
+    got = fast.log_matrices(matrices)
+    ref = rotations.log(matrices)
+    # As rotations (a half-turn's vector may come out with either sign at pi)...
+    apart = rotations.log(np.swapaxes(rotations.exp(got), -1, -2) @ rotations.exp(ref))
+    np.testing.assert_allclose(apart, 0.0, atol=TOL)
+    # ... and as vectors away from pi.
+    away = np.linalg.norm(ref, axis=1) < np.pi - 1e-3
+    np.testing.assert_allclose(got[away], ref[away], rtol=0, atol=TOL)
+    with pytest.raises(ValueError, match="matrices"):
+        fast.log_matrices(np.eye(3))
+
+
+def test_twist_angles_equal_the_revolute_angle():
+    rng = np.random.default_rng(25)
+    matrices = _near_rotations(rng, 1500)
+    for joint in ("r_elbow", "l_knee"):
+        got = fast.twist_angles(matrices, REVOLUTE_AXES[joint])
+        ref = rotations.revolute_angle(joint, matrices)
+        np.testing.assert_allclose(rotations.wrap_angle(got - ref), 0.0, atol=TOL)
 
 
 # --- the benchmark --------------------------------------------------------------------

@@ -220,3 +220,50 @@ def test_flip_threshold_is_checked() -> None:
     for bad in (0.0, 180.0, -5.0):
         with pytest.raises(ValueError, match="flip_threshold_deg"):
             registry.build("passthrough", {"flip_threshold_deg": bad})
+
+
+@pytest.mark.parametrize("correct_flips", [True, False])
+def test_compiled_step_equals_the_reference_step_frame_by_frame(correct_flips: bool) -> None:
+    """Flips, sensor noise (float32, 1e-4 off orthonormal), missing and invalid matrices."""
+    from jointbench.estimators.base import Frame
+    from jointbench.estimators.passthrough import SensorPassthrough
+
+    rng = np.random.default_rng(3)
+    truth = motion(80) + rng.normal(0.0, 0.05, (80, N_DOF))
+    obs = with_flips(observations(truth), R_THIGH, slice(10, 30))
+    obs = with_flips(obs, L_FOREARM, slice(25, 60))
+    rots = obs.segment_rotations.copy()
+    rots[40:50, 3] += rng.normal(0.0, 3e-5, (10, 3, 3))  # within the tolerance
+    rots = rots.astype(np.float32).astype(float)
+    rots[5:8, 2] = np.nan  # missing: the joints hold
+    rots[12, 4] *= 2.0  # not a rotation: missing too
+    rots[15, 6] = -rots[15, 6]  # a reflection: missing too
+    rots[0:3, 0] = np.nan  # the trunk never seen yet: not valid
+    tracked = obs.tracked.copy()
+    tracked[20, 5] = False
+    compiled = SensorPassthrough(correct_flips=correct_flips)
+    reference = SensorPassthrough(correct_flips=correct_flips)
+    for est in (compiled, reference):
+        est.reset(SKELETON, calibration(truth[0]), NoiseModel.paper(), np.random.default_rng(0))
+    flips = 0
+    for t in range(len(truth)):
+        frame = Frame(
+            time=float(obs.time[t]),
+            points=obs.points[t],
+            tracked=tracked[t],
+            segment_rotations=rots[t],
+        )
+        a, b = compiled.step(frame), reference._step_reference(frame)
+        assert (a.valid, a.partial, a.diagnostics) == (b.valid, b.partial, b.diagnostics), t
+        # Uncorrected, a flipped thigh (forearm) makes the knee's (elbow's) relative
+        # rotation a half-turn about an axis perpendicular to the joint's: its twist is
+        # atan2(~0, ~0), pure rounding in both implementations. Not compared there.
+        compare = np.ones(N_DOF, bool)
+        if not correct_flips:
+            compare[JOINT_SLICES["r_knee"]] = not 10 <= t < 30
+            compare[JOINT_SLICES["l_elbow"]] = not 25 <= t < 60
+        np.testing.assert_allclose(a.state[compare], b.state[compare], rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(compiled.flipped_, reference.flipped_)
+        np.testing.assert_allclose(compiled.previous_, reference.previous_, atol=1e-12)
+        flips += a.diagnostics["flips"]
+    assert flips == (4 if correct_flips else 0)  # both flips on and off

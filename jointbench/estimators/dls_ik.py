@@ -9,7 +9,14 @@ from typing import TYPE_CHECKING, ClassVar, Literal
 import numpy as np
 
 from jointbench.estimators.base import Estimate, Estimator, Frame
-from jointbench.models.fitting import NumpyKinematics, PoseKinematics, Whitener, fit_pose
+from jointbench.models.fitting import (
+    CompiledKinematics,
+    NumpyKinematics,
+    PoseKinematics,
+    Whitener,
+    fit_pose,
+    fit_pose_box,
+)
 from jointbench.models.skeleton import N_OBS, Skeleton
 
 if TYPE_CHECKING:
@@ -17,7 +24,7 @@ if TYPE_CHECKING:
     from jointbench.models.calibration import Calibration
 
 #: Kinematics backends of the solver.
-BACKENDS = ("pinocchio", "numpy")
+BACKENDS = ("compiled", "pinocchio", "numpy")
 #: Where the ranges of motion are enforced (``models/limits.py``).
 ROM_SPACES = ("attitude", "anatomical")
 
@@ -55,11 +62,23 @@ class DampedLeastSquaresIK(Estimator):
         ``"attitude"`` or ``"anatomical"``: where the ranges are enforced
         (:meth:`jointbench.models.limits.RangeOfMotion.clamp`).
     backend : str
-        ``"pinocchio"`` (default): :class:`jointbench.models.pinocchio_model.PinocchioKinematics`;
-        ``"numpy"``: :mod:`jointbench.models.kinematics` (the batched kernel of the
-        filters). They agree to 1e-9 m (tested); Pinocchio is the default because one
-        state at a time it is faster (about 0.1 ms against 0.5-1 ms per forward
-        kinematics or Jacobian here): a frame takes 2-3 times less time.
+        ``"compiled"`` (default): the whole Levenberg–Marquardt loop compiled
+        (:func:`jointbench.models.fitting.fit_pose_box` over the numba single-state
+        kinematics of :mod:`jointbench.models.fast`), one call per frame; with
+        ``rom_space="anatomical"`` the compiled kinematics under the Python loop of
+        :func:`~jointbench.models.fitting.fit_pose`. ``"pinocchio"``: the reference,
+        :func:`~jointbench.models.fitting.fit_pose` over
+        :class:`jointbench.models.pinocchio_model.PinocchioKinematics`; ``"numpy"``: over
+        :mod:`jointbench.models.kinematics` (the batched kernel of the filters). All three
+        give the same states and iterations where the fit converges (tested to 1e-6 rad;
+        the kinematics agree to 1e-9 m). A frame that stops at ``max_iterations`` in a
+        flat valley (a nearly straight limb's axial rotation) ends where rounding took
+        it, for Pinocchio against numpy as much as for either against the compiled
+        solver (up to 0.04 rad on the benchmark's recording, with residuals equal to
+        1e-9), and warm starts carry that on. The compiled one is the default because it
+        is about 100 times faster than Pinocchio's (whose 0.1 ms per FK or Jacobian is
+        mostly Python overhead, times 13-30 iterations a frame on noisy data): above
+        1,000 frames/s on one core.
 
     Diagnostics (every frame)
     -------------------------
@@ -85,7 +104,7 @@ class DampedLeastSquaresIK(Estimator):
     tolerance: float = 1e-6
     joint_limits: bool = True
     rom_space: str = "attitude"
-    backend: Literal["pinocchio", "numpy"] = "pinocchio"
+    backend: Literal["compiled", "pinocchio", "numpy"] = "compiled"
 
     def check_params(self) -> None:
         if not isinstance(self.damping, int | float) or not self.damping > 0:
@@ -117,6 +136,11 @@ class DampedLeastSquaresIK(Estimator):
         self.kinematics_ = _backend(self.backend, model)
         self.whitener_ = Whitener(noise_model.obs_cov)
         self.project_ = _projection(self.rom_space) if self.joint_limits else None
+        # The compiled solver takes the attitude-space projection as its box's bounds.
+        self.compiled_ = self.backend == "compiled" and (
+            not self.joint_limits or self.rom_space == "attitude"
+        )
+        self.bounds_ = _box_bounds() if self.joint_limits else None
         self.state_ = np.array(calibration.theta0, dtype=float)
 
     def step(self, frame: Frame) -> Estimate:
@@ -130,17 +154,30 @@ class DampedLeastSquaresIK(Estimator):
                 partial=True,
                 diagnostics=_diagnostics(0, np.nan, False, 0),
             )
-        fit = fit_pose(
-            self.kinematics_,
-            y,
-            observed,
-            self.state_,
-            self.whitener_,
-            damping=self.damping,
-            max_iterations=self.max_iterations,
-            tolerance=self.tolerance,
-            project=self.project_,
-        )
+        if self.compiled_:
+            fit = fit_pose_box(
+                self.kinematics_,
+                y,
+                observed,
+                self.state_,
+                self.whitener_,
+                damping=self.damping,
+                max_iterations=self.max_iterations,
+                tolerance=self.tolerance,
+                bounds=self.bounds_,
+            )
+        else:
+            fit = fit_pose(
+                self.kinematics_,
+                y,
+                observed,
+                self.state_,
+                self.whitener_,
+                damping=self.damping,
+                max_iterations=self.max_iterations,
+                tolerance=self.tolerance,
+                project=self.project_,
+            )
         self.state_ = fit.state
         return Estimate(
             state=fit.state.copy(),
@@ -161,6 +198,8 @@ def _diagnostics(iterations: int, residual: float, converged: bool, observed: in
 
 
 def _backend(name: str, skeleton: Skeleton) -> PoseKinematics:
+    if name == "compiled":
+        return CompiledKinematics(skeleton)
     if name == "numpy":
         return NumpyKinematics(skeleton)
     from jointbench.models.pinocchio_model import PinocchioKinematics
@@ -172,3 +211,11 @@ def _projection(space: str) -> Callable[[np.ndarray], np.ndarray]:
     from jointbench.models.calibration import range_of_motion_projection
 
     return range_of_motion_projection(space)
+
+
+def _box_bounds() -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of the attitude-space ranges of motion (``range_of_motion_projection``'s)."""
+    from jointbench.models import limits
+
+    rom = limits.RangeOfMotion.healthy_adult()
+    return rom.lower, rom.upper

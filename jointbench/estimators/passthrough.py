@@ -8,13 +8,14 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 
 from jointbench.estimators.base import Estimate, Estimator, Frame
-from jointbench.models import rotations
+from jointbench.models import fast, rotations
 from jointbench.models.kinematics import segment_rotations
 from jointbench.models.skeleton import (
     BONE_DIRECTIONS,
     JOINT_SLICES,
     LIMBS,
     N_DOF,
+    REVOLUTE_AXES,
     SEGMENT_NAMES,
     Skeleton,
 )
@@ -44,6 +45,19 @@ _JOINT_SEGMENTS: tuple[tuple[str, str | None, str], ...] = (
         for pair in ((prox, "trunk", upper), (rev, upper, lower))
     ),
 )
+
+# The joint table of the compiled step (fast._passthrough_kernel), in _JOINT_SEGMENTS order:
+# parent segment (-1: none), child segment, first state index, 1-DOF axis (zero: 3-DOF).
+_JOINT_PARENT = np.array([-1 if p is None else _SEGMENT_INDEX[p] for _, p, _ in _JOINT_SEGMENTS])
+_JOINT_CHILD = np.array([_SEGMENT_INDEX[c] for _, _, c in _JOINT_SEGMENTS])
+_JOINT_START = np.array([JOINT_SLICES[j].start for j, _, _ in _JOINT_SEGMENTS])
+_JOINT_AXIS = np.stack(
+    [
+        REVOLUTE_AXES[j] if JOINT_SLICES[j].stop - JOINT_SLICES[j].start == 1 else np.zeros(3)
+        for j, _, _ in _JOINT_SEGMENTS
+    ]
+).astype(float)
+_HALF_TURNS_C = np.ascontiguousarray(_HALF_TURNS, dtype=float)
 
 
 @dataclass(kw_only=True)
@@ -81,6 +95,11 @@ class SensorPassthrough(Estimator):
     (NaN state). ``partial`` is also set when the frame has untracked points: the
     sensor's orientations of those joints rest on the same failed tracking. Positions
     are not used otherwise.
+
+    Speed: a frame is one compiled call (``jointbench.models.fast._passthrough_kernel``:
+    the orthonormality check, the flip correction and scipy's matrix-to-quaternion
+    conversion reproduced, orthonormalisation included), tested equal, frame by frame,
+    to the numpy step it replaces (``_step_reference``, kept as the reference).
 
     Hyperparameters
     ---------------
@@ -129,10 +148,60 @@ class SensorPassthrough(Estimator):
         self.previous_ = segment_rotations(model, theta0[None])[0]
         self.flipped_ = np.zeros(len(SEGMENT_NAMES), bool)
         self.state_ = np.full(N_DOF, np.nan)
-        self.seen_ = {joint: False for joint, _, _ in _JOINT_SEGMENTS}
+        self.seen_ = np.zeros(len(_JOINT_SEGMENTS), bool)
         self.threshold_ = float(np.deg2rad(self.flip_threshold_deg))
+        self.present_ = np.zeros(len(SEGMENT_NAMES), bool)
 
     def step(self, frame: Frame) -> Estimate:
+        n_seg = len(SEGMENT_NAMES)
+        if frame.segment_rotations is None:
+            rots = np.full((n_seg, 3, 3), np.nan)
+        else:
+            rots = np.array(frame.segment_rotations, dtype=float).reshape(n_seg, 3, 3)
+        present = self.present_
+        flips, computed, n_present, n_flipped, all_seen = fast._passthrough_kernel(
+            rots,
+            self.flipped_,
+            self.previous_,
+            _HALF_TURNS_C,
+            _LIMB_INDEX,
+            self.threshold_,
+            bool(self.correct_flips),
+            _ORTHONORMAL_TOLERANCE,
+            _JOINT_PARENT,
+            _JOINT_CHILD,
+            _JOINT_START,
+            _JOINT_AXIS,
+            self.state_,
+            self.seen_,
+            present,
+        )
+        return self._estimate(frame, flips, computed, n_present, n_flipped, all_seen)
+
+    def _estimate(
+        self,
+        frame: Frame,
+        flips: int,
+        computed: int,
+        n_present: int,
+        n_flipped: int,
+        all_seen: bool,
+    ) -> Estimate:
+        untracked = not bool(np.asarray(frame.tracked).all())
+        partial = computed < len(_JOINT_SEGMENTS) or untracked
+        diagnostics = {
+            "flips": int(flips),
+            "flipped_segments": int(n_flipped),
+            "missing_segments": int(len(SEGMENT_NAMES) - n_present),
+        }
+        if not all_seen:
+            return Estimate(
+                state=np.full(N_DOF, np.nan), valid=False, partial=True, diagnostics=diagnostics
+            )
+        return Estimate(state=self.state_.copy(), partial=partial, diagnostics=diagnostics)
+
+    def _step_reference(self, frame: Frame) -> Estimate:
+        """The numpy/scipy step that :meth:`step` compiles (tested equal to it)."""
         n_seg = len(SEGMENT_NAMES)
         if frame.segment_rotations is None:
             rots = np.full((n_seg, 3, 3), np.nan)
@@ -148,7 +217,7 @@ class SensorPassthrough(Estimator):
         self.previous_[present] = rots[present]
 
         computed = 0
-        for joint, parent, child in _JOINT_SEGMENTS:
+        for k, (joint, parent, child) in enumerate(_JOINT_SEGMENTS):
             c = _SEGMENT_INDEX[child]
             p = None if parent is None else _SEGMENT_INDEX[parent]
             if not present[c] or (p is not None and not present[p]):
@@ -159,21 +228,16 @@ class SensorPassthrough(Estimator):
                 self.state_[s] = rotations.log(relative)
             else:
                 self.state_[s] = rotations.revolute_angle(joint, relative)
-            self.seen_[joint] = True
+            self.seen_[k] = True
             computed += 1
-
-        untracked = not bool(np.all(frame.tracked))
-        partial = computed < len(_JOINT_SEGMENTS) or untracked
-        diagnostics = {
-            "flips": int(flips),
-            "flipped_segments": int(self.flipped_.sum()),
-            "missing_segments": int(n_seg - present.sum()),
-        }
-        if not all(self.seen_.values()):
-            return Estimate(
-                state=np.full(N_DOF, np.nan), valid=False, partial=True, diagnostics=diagnostics
-            )
-        return Estimate(state=self.state_.copy(), partial=partial, diagnostics=diagnostics)
+        return self._estimate(
+            frame,
+            flips,
+            computed,
+            int(present.sum()),
+            int(self.flipped_.sum()),
+            bool(self.seen_.all()),
+        )
 
     def _correct_flips(self, rots: np.ndarray, present: np.ndarray) -> int:
         """Toggle the half-turn of limb segments that jumped by one; returns how many."""

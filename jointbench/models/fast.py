@@ -15,7 +15,21 @@ kernel                         reference
 :func:`weighted_mean`          :func:`jointbench.models.rotations.weighted_mean`
 :func:`tangent_covariance`     :func:`jointbench.models.rotations.tangent_covariance`
 :func:`within_box`             ``RangeOfMotion.within(θ, "attitude")`` (``models.limits``)
+:func:`pose_jacobian`          ``kinematics.forward_kinematics`` and ``kinematics.jacobian``
+                               of one state (and central differences)
+:func:`clamp_box`              ``RangeOfMotion.clamp(θ, "attitude")``, bit for bit
+``_fit_pose_kernel``           ``fitting.fit_pose`` with that clamp as ``project``
+                               (through ``fitting.fit_pose_box``; same states, same
+                               iterations at the tolerances in use)
+:func:`log_matrices`           :func:`jointbench.models.rotations.log` (scipy's
+                               ``from_matrix``, its orthonormalisation included)
+:func:`twist_angles`           :func:`jointbench.models.rotations.revolute_angle`
+``_passthrough_kernel``        ``SensorPassthrough._step_reference`` (one frame)
 =============================  ===========================================================
+
+The single-state kernels at the end of the module (IK, passthrough) are plain compiled
+loops: there one call per frame replaces dozens of numpy/scipy calls, and it is the
+Python overhead, not the arithmetic, that they remove.
 
 The likelihood fuses, per particle, the forward kinematics (Rodrigues' formula down the
 chain in ``skeleton.LIMBS`` order, as :mod:`jointbench.models.kinematics`) with the
@@ -64,12 +78,16 @@ from jointbench.models.skeleton import (
 
 __all__ = [
     "Likelihood",
+    "clamp_box",
     "difference",
     "forward_kinematics",
     "integrate",
     "log_likelihood",
+    "log_matrices",
+    "pose_jacobian",
     "random_walk",
     "tangent_covariance",
+    "twist_angles",
     "weighted_mean",
     "within_box",
 ]
@@ -1258,3 +1276,616 @@ def log_likelihood(
         _LIKELIHOODS.move_to_end(key)
         lik = hit[2]
     return lik(particles, y, observed_mask)
+
+
+# --- one state at a time: forward kinematics with its Jacobian, and the pose solver ------
+#
+# The per-frame solvers (``dls-ik``, calibration) work on one state, where the cost is
+# Python overhead, not arithmetic: the whole Levenberg-Marquardt loop of
+# ``fitting.fit_pose`` is compiled here so a frame is one call. Scalar math as above
+# (polynomial trig, scipy's quaternion formulas); no blocks (one state has nothing to
+# vectorise across).
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy")
+def _pose_jacobian_kernel(theta, chain, points, jac) -> None:
+    """FK ``points`` (36,) and its Jacobian ``jac`` (36, 19) of one state (zeroed here).
+
+    The math of ``kinematics.jacobian``: a 3-DOF joint's column ``i`` moves every point
+    downstream of it by ``w × (p - p_joint)`` with ``w`` the ``i``-th axis of the joint's
+    child frame; the 1-DOF joint's column uses its axis in the upper segment's frame.
+    """
+    jac[:, :] = 0.0
+    rt = _rotmat(theta[0], theta[1], theta[2])
+    for k in range(4):
+        c = _limb_constants(chain, k)
+        s = 3 + 4 * k
+        r = s + 3
+        p = _limb(rt, c, theta[s], theta[s + 1], theta[s + 2], theta[r])
+        for j in range(9):
+            points[9 * k + j] = p[j]
+        rp = _rotmat(theta[s], theta[s + 1], theta[s + 2])
+        # Columns of R_upper = R_trunk R_prox: R_trunk times the columns of R_prox.
+        for i in range(3):
+            w0, w1, w2 = _mv(rt, rp[i], rp[3 + i], rp[6 + i])
+            for q in range(1, 3):
+                d0 = p[3 * q] - p[0]
+                d1 = p[3 * q + 1] - p[1]
+                d2 = p[3 * q + 2] - p[2]
+                o = 9 * k + 3 * q
+                jac[o, s + i] = w1 * d2 - w2 * d1
+                jac[o + 1, s + i] = w2 * d0 - w0 * d2
+                jac[o + 2, s + i] = w0 * d1 - w1 * d0
+        a0, a1, a2 = _mv(rp, c[9], c[10], c[11])
+        w0, w1, w2 = _mv(rt, a0, a1, a2)
+        d0 = p[6] - p[3]
+        d1 = p[7] - p[4]
+        d2 = p[8] - p[5]
+        o = 9 * k + 6
+        jac[o, r] = w1 * d2 - w2 * d1
+        jac[o + 1, r] = w2 * d0 - w0 * d2
+        jac[o + 2, r] = w0 * d1 - w1 * d0
+    # Trunk: rotating about its own axes (its joint at the origin) moves every point.
+    for i in range(3):
+        w0 = rt[i]
+        w1 = rt[3 + i]
+        w2 = rt[6 + i]
+        for n in range(12):
+            x0 = points[3 * n]
+            x1 = points[3 * n + 1]
+            x2 = points[3 * n + 2]
+            jac[3 * n, i] = w1 * x2 - w2 * x1
+            jac[3 * n + 1, i] = w2 * x0 - w0 * x2
+            jac[3 * n + 2, i] = w0 * x1 - w1 * x0
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy")
+def _integrate_one(theta, delta, out) -> None:
+    """``rotations.integrate`` of one state (scipy's quaternion composition per joint)."""
+    for s in _SPH:
+        r0, r1, r2 = _compose_rotvec(
+            theta[s], theta[s + 1], theta[s + 2], delta[s], delta[s + 1], delta[s + 2]
+        )
+        out[s] = r0
+        out[s + 1] = r1
+        out[s + 2] = r2
+    for r in _REV:
+        out[r] = theta[r] + delta[r]
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy")
+def _difference_norm(theta0, theta1) -> float:
+    """``|rotations.difference(theta0, theta1)|`` of one pair of states."""
+    total = 0.0
+    for s in _SPH:
+        r0, r1, r2 = _compose_rotvec(
+            -theta0[s], -theta0[s + 1], -theta0[s + 2], theta1[s], theta1[s + 1], theta1[s + 2]
+        )
+        total += r0 * r0 + r1 * r1 + r2 * r2
+    for r in _REV:
+        d = theta1[r] - theta0[r]
+        total += d * d
+    return math.sqrt(total)
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy")
+def _clamp_box_one(theta, lower, upper, out) -> None:
+    """``RangeOfMotion.clamp(θ, "attitude")`` of one state, into ``out``.
+
+    As the reference: each attitude vector is first canonicalised (angle wrapped into
+    [0, pi]); a joint inside its box keeps its input components bit for bit, a joint
+    outside gets its canonical components clipped. 1-DOF joints are clipped as they are.
+    """
+    for j in range(N_DOF):
+        out[j] = theta[j]
+    for s in _SPH:
+        v0 = theta[s]
+        v1 = theta[s + 1]
+        v2 = theta[s + 2]
+        angle = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        if angle > math.pi:
+            # rotations.wrap_angle: (x + pi) % 2 pi - pi (Python's float modulo)
+            wrapped = ((angle + math.pi) % (2 * math.pi)) - math.pi
+            scale = wrapped / angle
+            v0 *= scale
+            v1 *= scale
+            v2 *= scale
+        bad = (
+            (v0 < lower[s])
+            or (v0 > upper[s])
+            or (v1 < lower[s + 1])
+            or (v1 > upper[s + 1])
+            or (v2 < lower[s + 2])
+            or (v2 > upper[s + 2])
+        )
+        if bad:
+            out[s] = min(max(v0, lower[s]), upper[s])
+            out[s + 1] = min(max(v1, lower[s + 1]), upper[s + 1])
+            out[s + 2] = min(max(v2, lower[s + 2]), upper[s + 2])
+    for r in _REV:
+        v = theta[r]
+        if v < lower[r] or v > upper[r]:
+            out[r] = min(max(v, lower[r]), upper[r])
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy")
+def _whitened(theta, chain, y_o, obs_index, whiten, points, jac_full, raw, raw_jac, e, jac):
+    """``e = W (f_o(θ) - y_o)`` and ``jac = W J_o(θ)`` (the fit's residual and Jacobian)."""
+    _pose_jacobian_kernel(theta, chain, points, jac_full)
+    m = obs_index.shape[0]
+    for a in range(m):
+        raw[a] = points[obs_index[a]] - y_o[a]
+        raw_jac[a, :] = jac_full[obs_index[a], :]
+    np.dot(whiten, raw, e)
+    np.dot(whiten, raw_jac, jac)
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy")
+def _solve_spd(system, rhs, chol, out) -> None:
+    """``out = system⁻¹ rhs`` for a symmetric positive definite (19, 19) ``system``.
+
+    Cholesky and two triangular substitutions in loops: the damped normal matrix
+    ``JᵀJ + μ I`` (μ > 0) is SPD, and LAPACK's general solver costs more in call
+    overhead than the arithmetic at this size. Falls back to LU when the factorisation
+    meets a non-positive pivot (rounding on a numerically singular system).
+    """
+    n = system.shape[0]
+    for j in range(n):
+        d = system[j, j]
+        for k in range(j):
+            d -= chol[j, k] * chol[j, k]
+        if not d > 0.0:
+            out[:] = np.linalg.solve(system, rhs)
+            return
+        d = math.sqrt(d)
+        chol[j, j] = d
+        for i in range(j + 1, n):
+            v = system[i, j]
+            for k in range(j):
+                v -= chol[i, k] * chol[j, k]
+            chol[i, j] = v / d
+    for i in range(n):
+        v = rhs[i]
+        for k in range(i):
+            v -= chol[i, k] * out[k]
+        out[i] = v / chol[i, i]
+    for i in range(n - 1, -1, -1):
+        v = out[i]
+        for k in range(i + 1, n):
+            v -= chol[k, i] * out[k]
+        out[i] = v / chol[i, i]
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy")
+def _points_one(theta, chain, points) -> None:
+    """Forward kinematics of one state into ``points`` (36,)."""
+    rt = _rotmat(theta[0], theta[1], theta[2])
+    for k in range(4):
+        s = 3 + 4 * k
+        p = _limb(rt, _limb_constants(chain, k), theta[s], theta[s + 1], theta[s + 2], theta[s + 3])
+        for j in range(9):
+            points[9 * k + j] = p[j]
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy")
+def _residual_only(theta, chain, y_o, obs_index, whiten, points, raw, e) -> None:
+    """``e = W (f_o(θ) - y_o)``."""
+    _points_one(theta, chain, points)
+    m = obs_index.shape[0]
+    for a in range(m):
+        raw[a] = points[obs_index[a]] - y_o[a]
+    np.dot(whiten, raw, e)
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _fit_pose_kernel(
+    initial,
+    chain,
+    y_o,
+    obs_index,
+    whiten,
+    damping,
+    max_iterations,
+    tolerance,
+    use_box,
+    lower,
+    upper,
+    max_damping,
+    theta_out,
+):
+    """``fitting.fit_pose`` without a prior, the projection a box: one compiled call.
+
+    The same Levenberg-Marquardt iteration, step for step (see that function). Returns
+    ``(iterations, residual_norm, converged)``; the state goes into ``theta_out``.
+    """
+    m = obs_index.shape[0]
+    theta = np.empty(N_DOF)
+    if use_box:
+        _clamp_box_one(initial, lower, upper, theta)
+    else:
+        theta[:] = initial
+    points = np.empty(N_OBS)
+    jac_full = np.empty((N_OBS, N_DOF))
+    e = np.empty(m)
+    e_new = np.empty(m)
+    jac = np.empty((m, N_DOF))
+    raw = np.empty(m)
+    raw_jac = np.empty((m, N_DOF))
+    hessian = np.empty((N_DOF, N_DOF))
+    gradient = np.empty(N_DOF)
+    _whitened(theta, chain, y_o, obs_index, whiten, points, jac_full, raw, raw_jac, e, jac)
+    jac_t = np.ascontiguousarray(jac.T)
+    np.dot(jac_t, jac, hessian)
+    np.dot(jac_t, e, gradient)
+    cost = 0.5 * np.dot(e, e)
+    mu = 0.0
+    for j in range(N_DOF):
+        mu = max(mu, hessian[j, j])
+    mu = damping * mu
+    if not mu > 0:
+        mu = damping
+    nu = 2.0
+    converged = np.max(np.abs(gradient)) <= tolerance
+    iterations = 0
+    candidate = np.empty(N_DOF)
+    moved_state = np.empty(N_DOF)
+    system = np.empty((N_DOF, N_DOF))
+    chol = np.zeros((N_DOF, N_DOF))
+    step = np.empty(N_DOF)
+    minus_gradient = np.empty(N_DOF)
+    while not converged and iterations < max_iterations:
+        iterations += 1
+        system[:, :] = hessian
+        for j in range(N_DOF):
+            system[j, j] += mu
+            minus_gradient[j] = -gradient[j]
+        _solve_spd(system, minus_gradient, chol, step)
+        if use_box:
+            _integrate_one(theta, step, moved_state)
+            _clamp_box_one(moved_state, lower, upper, candidate)
+            moved = _difference_norm(theta, candidate)
+        else:
+            _integrate_one(theta, step, candidate)
+            moved = math.sqrt(np.dot(step, step))
+        if moved <= tolerance * (math.sqrt(np.dot(theta, theta)) + tolerance):
+            converged = True
+            break
+        _residual_only(candidate, chain, y_o, obs_index, whiten, points, raw, e_new)
+        cost_new = 0.5 * np.dot(e_new, e_new)
+        predicted = 0.5 * np.dot(step, mu * step - gradient)
+        gain = (cost - cost_new) / predicted if predicted > 0 else -1.0
+        if cost_new < cost and gain > 0:
+            theta[:] = candidate
+            cost = cost_new
+            _whitened(theta, chain, y_o, obs_index, whiten, points, jac_full, raw, raw_jac, e, jac)
+            jac_t[:, :] = jac.T
+            np.dot(jac_t, jac, hessian)
+            np.dot(jac_t, e, gradient)
+            mu *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
+            nu = 2.0
+            converged = np.max(np.abs(gradient)) <= tolerance
+        else:
+            mu *= nu
+            nu *= 2.0
+            if mu > max_damping:
+                converged = True
+                break
+    theta_out[:] = theta
+    return iterations, math.sqrt(np.dot(e, e)), converged
+
+
+def pose_jacobian(skeleton: Skeleton, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Forward kinematics and its Jacobian of one state: compiled ``kinematics.jacobian``.
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+    theta : array, shape (19,)
+
+    Returns
+    -------
+    points : array, shape (36,)
+        As :func:`forward_kinematics` (metres, body frame).
+    jacobian : array, shape (36, 19)
+        W.r.t. the local tangent, as :func:`jointbench.models.kinematics.jacobian`.
+    """
+    theta = np.ascontiguousarray(theta, dtype=np.float64).reshape(N_DOF)
+    points = np.empty(N_OBS)
+    jac = np.empty((N_OBS, N_DOF))
+    _pose_jacobian_kernel(theta, _chain_constants(skeleton), points, jac)
+    return points, jac
+
+
+def clamp_box(theta: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """``RangeOfMotion.clamp(θ, "attitude")`` of one state, given the box's bounds.
+
+    Parameters
+    ----------
+    theta : array, shape (19,)
+    lower, upper : array, shape (19,)
+        ``RangeOfMotion.lower`` and ``.upper`` (radians).
+
+    Returns
+    -------
+    array, shape (19,)
+    """
+    theta = np.ascontiguousarray(theta, dtype=np.float64).reshape(N_DOF)
+    out = np.empty(N_DOF)
+    _clamp_box_one(
+        theta,
+        np.ascontiguousarray(lower, dtype=np.float64),
+        np.ascontiguousarray(upper, dtype=np.float64),
+        out,
+    )
+    return out
+
+
+# --- rotation matrices to rotation vectors (the passthrough estimator's per-frame work) ---
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy")
+def _orthonormalised(m, out) -> None:
+    """The nearest rotation (polar factor) of a 3x3 ``m``, as scipy's ``from_matrix``.
+
+    scipy replaces a matrix whose Gram matrix is not within ``isclose(·, I, atol=1e-12)``
+    by ``U Vᵀ`` of its SVD: its polar factor. Here Newton's iteration
+    ``X <- (X + X⁻ᵀ) / 2`` computes the same factor (quadratic convergence; a sensor's
+    float32 matrix, 1e-7 off, takes three steps). Inputs must be near-orthonormal with
+    a positive determinant (the callers check ``|MᵀM - I| < 1e-3``).
+    """
+    gram_ok = True
+    for i in range(3):
+        for j in range(3):
+            g = m[i, 0] * m[j, 0] + m[i, 1] * m[j, 1] + m[i, 2] * m[j, 2]
+            target = 1.0 if i == j else 0.0
+            # numpy's isclose: |a - b| <= atol + rtol |b| (rtol 1e-5)
+            if not abs(g - target) <= 1e-12 + 1e-5 * abs(target):
+                gram_ok = False
+    out[:, :] = m
+    if gram_ok:
+        return
+    for _ in range(30):
+        # X^-T = cofactor(X) / det(X)
+        c00 = out[1, 1] * out[2, 2] - out[1, 2] * out[2, 1]
+        c01 = out[1, 2] * out[2, 0] - out[1, 0] * out[2, 2]
+        c02 = out[1, 0] * out[2, 1] - out[1, 1] * out[2, 0]
+        c10 = out[0, 2] * out[2, 1] - out[0, 1] * out[2, 2]
+        c11 = out[0, 0] * out[2, 2] - out[0, 2] * out[2, 0]
+        c12 = out[0, 1] * out[2, 0] - out[0, 0] * out[2, 1]
+        c20 = out[0, 1] * out[1, 2] - out[0, 2] * out[1, 1]
+        c21 = out[0, 2] * out[1, 0] - out[0, 0] * out[1, 2]
+        c22 = out[0, 0] * out[1, 1] - out[0, 1] * out[1, 0]
+        inv_det = 1.0 / (out[0, 0] * c00 + out[0, 1] * c01 + out[0, 2] * c02)
+        change = 0.0
+        for i, row in enumerate(((c00, c01, c02), (c10, c11, c12), (c20, c21, c22))):
+            for j in range(3):
+                new = 0.5 * (out[i, j] + row[j] * inv_det)
+                change = max(change, abs(new - out[i, j]))
+                out[i, j] = new
+        if change <= 1e-16:
+            break
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy")
+def _quat_from_matrix(m):
+    """Unit quaternion (x, y, z, w) of a near-rotation ``m``: scipy's ``from_matrix``.
+
+    The orthonormalisation above, then Markley's method with scipy's case choice (the
+    largest of the diagonal and the trace, first on ties) and its normalisation.
+    """
+    r = np.empty((3, 3))
+    _orthonormalised(m, r)
+    trace = r[0, 0] + r[1, 1] + r[2, 2]
+    choice = 0
+    best = r[0, 0]
+    if r[1, 1] > best:
+        choice = 1
+        best = r[1, 1]
+    if r[2, 2] > best:
+        choice = 2
+        best = r[2, 2]
+    if trace > best:
+        choice = 3
+    if choice == 0:
+        x = 1.0 - trace + 2.0 * r[0, 0]
+        y = r[1, 0] + r[0, 1]
+        z = r[2, 0] + r[0, 2]
+        w = r[2, 1] - r[1, 2]
+    elif choice == 1:
+        x = r[1, 0] + r[0, 1]
+        y = 1.0 - trace + 2.0 * r[1, 1]
+        z = r[2, 1] + r[1, 2]
+        w = r[0, 2] - r[2, 0]
+    elif choice == 2:
+        x = r[2, 0] + r[0, 2]
+        y = r[2, 1] + r[1, 2]
+        z = 1.0 - trace + 2.0 * r[2, 2]
+        w = r[1, 0] - r[0, 1]
+    else:
+        x = r[2, 1] - r[1, 2]
+        y = r[0, 2] - r[2, 0]
+        z = r[1, 0] - r[0, 1]
+        w = 1.0 + trace
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    return x / norm, y / norm, z / norm, w / norm
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _log_kernel(matrices, out) -> None:
+    for n in range(matrices.shape[0]):
+        x, y, z, w = _quat_from_matrix(matrices[n])
+        out[n, 0], out[n, 1], out[n, 2] = _rotvec_from_quat(x, y, z, w)
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy")
+def _twist_angle(m, a0: float, a1: float, a2: float) -> float:
+    """``rotations.revolute_angle``: twist of ``m`` about the unit axis ``a``, in [-pi, pi)."""
+    x, y, z, w = _quat_from_matrix(m)
+    angle = 2.0 * math.atan2(x * a0 + y * a1 + z * a2, w)
+    return ((angle + math.pi) % (2 * math.pi)) - math.pi
+
+
+def log_matrices(matrices: np.ndarray) -> np.ndarray:
+    """Rotation vectors of near-rotation matrices: the compiled ``rotations.log``.
+
+    Parameters
+    ----------
+    matrices : array, shape (N, 3, 3)
+        Rotation matrices to within ``|MᵀM - I| < 1e-3`` and with a positive
+        determinant (not checked; scipy's own orthonormalisation is reproduced).
+
+    Returns
+    -------
+    array, shape (N, 3)
+        Angle in [0, pi].
+    """
+    matrices = np.ascontiguousarray(matrices, dtype=np.float64)
+    if matrices.ndim != 3 or matrices.shape[1:] != (3, 3):
+        raise ValueError(f"matrices must have shape (N, 3, 3), got {matrices.shape}")
+    out = np.empty((matrices.shape[0], 3))
+    _log_kernel(matrices, out)
+    return out
+
+
+def twist_angles(matrices: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Twist about ``axis`` of near-rotation matrices: the compiled ``rotations.revolute_angle``.
+
+    Parameters
+    ----------
+    matrices : array, shape (N, 3, 3)
+        As :func:`log_matrices`.
+    axis : array, shape (3,)
+        Unit axis (``skeleton.REVOLUTE_AXES[joint]``).
+
+    Returns
+    -------
+    array, shape (N,)
+        Radians in [-pi, pi).
+    """
+    matrices = np.ascontiguousarray(matrices, dtype=np.float64)
+    if matrices.ndim != 3 or matrices.shape[1:] != (3, 3):
+        raise ValueError(f"matrices must have shape (N, 3, 3), got {matrices.shape}")
+    a = np.asarray(axis, dtype=np.float64).reshape(3)
+    return np.array([_twist_angle(m, a[0], a[1], a[2]) for m in matrices])
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy")
+def _matmul3(a, b, out) -> None:
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy")
+def _matmul3_tn(a, b, out) -> None:
+    """``aᵀ b``."""
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[0, i] * b[0, j] + a[1, i] * b[1, j] + a[2, i] * b[2, j]
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy")
+def _angle_of(m) -> float:
+    x, y, z, w = _quat_from_matrix(m)
+    r0, r1, r2 = _rotvec_from_quat(x, y, z, w)
+    return math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+
+
+@njit(cache=_CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _passthrough_kernel(
+    rots,
+    flipped,
+    previous,
+    half_turns,
+    limb_index,
+    threshold,
+    correct_flips,
+    orthonormal_tolerance,
+    joint_parent,
+    joint_child,
+    joint_start,
+    joint_axis,
+    state,
+    seen,
+    present,
+):
+    """One frame of ``SensorPassthrough.step`` (its reference: ``_step_reference``).
+
+    ``rots`` (9, 3, 3) is overwritten with the corrected orientations; ``flipped``,
+    ``previous``, ``state``, ``seen`` are the run state, updated; ``present`` (9,) is
+    written. Returns ``(flips, joints computed, segments present, segments flipped,
+    every joint seen)``.
+    """
+    n_seg = rots.shape[0]
+    work = np.empty((3, 3))
+    turned = np.empty((3, 3))
+    relative = np.empty((3, 3))
+    for c in range(n_seg):
+        m = rots[c]
+        ok = True
+        for i in range(3):
+            for j in range(3):
+                if not np.isfinite(m[i, j]):
+                    ok = False
+        if ok:
+            _matmul3_tn(m, m, work)
+            for i in range(3):
+                for j in range(3):
+                    target = 1.0 if i == j else 0.0
+                    if not abs(work[i, j] - target) < orthonormal_tolerance:
+                        ok = False
+            det = (
+                m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1])
+                - m[0, 1] * (m[1, 0] * m[2, 2] - m[1, 2] * m[2, 0])
+                + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0])
+            )
+            ok = ok and det > 0
+        present[c] = ok
+        if ok and flipped[c]:
+            _matmul3(m, half_turns[c], work)
+            m[:, :] = work
+    flips = 0
+    if correct_flips:
+        for c in limb_index:
+            if not present[c]:
+                continue
+            _matmul3_tn(previous[c], rots[c], work)
+            jump = _angle_of(work)
+            _matmul3(rots[c], half_turns[c], turned)
+            _matmul3_tn(previous[c], turned, work)
+            jump_turned = _angle_of(work)
+            if jump > threshold and jump_turned < math.pi - threshold:
+                rots[c, :, :] = turned
+                flipped[c] = not flipped[c]
+                flips += 1
+    for c in range(n_seg):
+        if present[c]:
+            previous[c, :, :] = rots[c]
+    computed = 0
+    for k in range(joint_child.shape[0]):
+        c = joint_child[k]
+        p = joint_parent[k]
+        if not present[c] or (p >= 0 and not present[p]):
+            continue
+        if p < 0:
+            relative[:, :] = rots[c]
+        else:
+            _matmul3_tn(rots[p], rots[c], relative)
+        s = joint_start[k]
+        a = joint_axis[k]
+        if a[0] == 0.0 and a[1] == 0.0 and a[2] == 0.0:
+            x, y, z, w = _quat_from_matrix(relative)
+            state[s], state[s + 1], state[s + 2] = _rotvec_from_quat(x, y, z, w)
+        else:
+            state[s] = _twist_angle(relative, a[0], a[1], a[2])
+        seen[k] = True
+        computed += 1
+    n_present = 0
+    n_flipped = 0
+    for c in range(n_seg):
+        n_present += present[c]
+        n_flipped += flipped[c]
+    all_seen = True
+    for k in range(seen.shape[0]):
+        all_seen = all_seen and seen[k]
+    return flips, computed, n_present, n_flipped, all_seen

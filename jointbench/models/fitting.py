@@ -296,9 +296,142 @@ def fit_pose(
     return FitResult(theta, iterations, float(np.linalg.norm(e[:m])), converged, m)
 
 
+class CompiledKinematics:
+    """Numba single-state kinematics (:mod:`jointbench.models.fast`) as a :class:`PoseKinematics`.
+
+    Tested equal to :class:`NumpyKinematics` (1e-12). Besides serving :func:`fit_pose`, it
+    is what :func:`fit_pose_box` compiles the whole solver around.
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+    """
+
+    def __init__(self, skeleton: Skeleton) -> None:
+        from jointbench.models import fast  # late: numba compiles on first use
+
+        self.skeleton = skeleton
+        self._fast = fast
+        self.chain = fast._chain_constants(skeleton)
+
+    def forward(self, theta: np.ndarray) -> np.ndarray:
+        """Tracked points, (19,) -> (36,), metres, body frame."""
+        points = np.empty(N_OBS)
+        self._fast._points_one(_one_state(theta), self.chain, points)
+        return points
+
+    def jacobian(self, theta: np.ndarray) -> np.ndarray:
+        """Jacobian of :meth:`forward`, (19,) -> (36, 19)."""
+        points, jac = np.empty(N_OBS), np.empty((N_OBS, N_DOF))
+        self._fast._pose_jacobian_kernel(_one_state(theta), self.chain, points, jac)
+        return jac
+
+    def integrate(self, theta: np.ndarray, delta: np.ndarray) -> np.ndarray:
+        """``rotations.integrate``, (19,), (19,) -> (19,)."""
+        out = np.empty(N_DOF)
+        self._fast._integrate_one(_one_state(theta), _one_state(delta), out)
+        return out
+
+
+def _one_state(theta: np.ndarray) -> np.ndarray:
+    theta = np.asarray(theta, dtype=np.float64)
+    if theta.shape != (N_DOF,) or not theta.flags.c_contiguous:
+        theta = np.ascontiguousarray(theta).reshape(N_DOF)
+    return theta
+
+
+def fit_pose_box(
+    kinematics: CompiledKinematics,
+    observation: np.ndarray,
+    observed: np.ndarray,
+    initial: np.ndarray,
+    whitener: Whitener,
+    *,
+    damping: float = 1e-3,
+    max_iterations: int = 50,
+    tolerance: float = 1e-8,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
+) -> FitResult:
+    """:func:`fit_pose` compiled whole: one call per fit, the projection a box clamp.
+
+    The same iteration as :func:`fit_pose` (same damping, acceptance and stopping rules)
+    with ``project`` the attitude-space clamp of the ranges of motion
+    (``RangeOfMotion.clamp(θ, "attitude")``, reproduced by ``fast.clamp_box``) or none,
+    and no prior. Tested to give the same states as :func:`fit_pose` (1e-6 rad or
+    better) on noiseless and noisy frames.
+
+    Parameters
+    ----------
+    kinematics : CompiledKinematics
+    observation, observed, initial, whitener, damping, max_iterations, tolerance
+        As :func:`fit_pose`.
+    bounds : (array (19,), array (19,)), optional
+        ``RangeOfMotion.lower`` and ``.upper`` (radians); None fits without limits.
+
+    Returns
+    -------
+    FitResult
+    """
+    y = np.asarray(observation, dtype=float).reshape(N_OBS)
+    mask = np.asarray(observed, bool).reshape(N_OBS) & np.isfinite(y)
+    theta = np.array(initial, dtype=float).reshape(N_DOF)
+    if not np.all(np.isfinite(theta)):
+        raise FittingError("initial posture must be finite")
+    if damping <= 0 or max_iterations < 0 or tolerance <= 0:
+        raise FittingError(
+            "damping and tolerance must be > 0 and max_iterations >= 0, got "
+            f"{damping}, {tolerance}, {max_iterations}"
+        )
+    fast = kinematics._fast
+    if bounds is None:
+        lower = upper = np.zeros(N_DOF)
+    else:
+        lower = np.ascontiguousarray(bounds[0], dtype=np.float64).reshape(N_DOF)
+        upper = np.ascontiguousarray(bounds[1], dtype=np.float64).reshape(N_DOF)
+    m = int(mask.sum())
+    if m == 0:
+        if bounds is not None:
+            theta = fast.clamp_box(theta, lower, upper)
+        return FitResult(theta, 0, 0.0, False, 0)
+    index = np.flatnonzero(mask)
+    out = np.empty(N_DOF)
+    iterations, residual_norm, converged = fast._fit_pose_kernel(
+        theta,
+        kinematics.chain,
+        np.ascontiguousarray(y[index]),
+        index,
+        np.ascontiguousarray(whitener.factor(mask)),
+        float(damping),
+        int(max_iterations),
+        float(tolerance),
+        bounds is not None,
+        lower,
+        upper,
+        _MAX_DAMPING,
+        out,
+    )
+    return FitResult(out, int(iterations), float(residual_norm), bool(converged), m)
+
+
 # --- the posture read straight off the points (no fit) ---------------------------------
 
 _POINT_INDEX = {name: i for i, name in enumerate(POINTS)}
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two 3-vectors, the same arithmetic without its per-call overhead."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def _log_rows(matrices: np.ndarray) -> np.ndarray:
+    """``rotations.log`` of (k, 3, 3) rotations: the compiled twin (tested equal)."""
+    from jointbench.models import fast  # late: numba compiles on first use
+
+    return fast.log_matrices(matrices)
+
+
 _TRUNK_POINTS = [_POINT_INDEX[k] for k in ("r_shoulder", "l_shoulder", "r_hip", "l_hip")]
 #: Per limb: (3-DOF joint, 1-DOF joint, upper segment, proximal, middle, distal point).
 _LIMB_POINTS = tuple(
@@ -341,18 +474,18 @@ def trunk_frame(
     if not norm > 1e-9:
         return None
     z = right / norm
-    return np.column_stack([np.cross(y, z), y, z])
+    return np.column_stack([_cross(y, z), y, z])
 
 
 def swing(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """The smallest rotation taking unit vector ``u`` onto unit vector ``v``, shape (3, 3)."""
-    axis = np.cross(u, v)
+    axis = _cross(u, v)
     sin, cos = np.linalg.norm(axis), float(u @ v)
     if sin < 1e-12:
         if cos > 0:
             return np.eye(3)
         # Opposite vectors: a half-turn about any axis perpendicular to u.
-        axis = np.cross(u, np.eye(3)[int(np.argmin(np.abs(u)))])
+        axis = _cross(u, np.eye(3)[int(np.argmin(np.abs(u)))])
         return rotations.exp(axis / np.linalg.norm(axis) * np.pi)
     return rotations.exp(axis / sin * np.arctan2(sin, cos))
 
@@ -377,8 +510,8 @@ def limb_rotation(direction: np.ndarray, normal: np.ndarray, upper: str, joint: 
         ``R`` with ``R @ bone = direction`` and ``R @ axis = normal``.
     """
     bone, axis = BONE_DIRECTIONS[upper], REVOLUTE_AXES[joint]
-    target = np.column_stack([direction, normal, np.cross(direction, normal)])
-    return target @ np.column_stack([bone, axis, np.cross(bone, axis)]).T
+    target = np.column_stack([direction, normal, _cross(direction, normal)])
+    return target @ np.column_stack([bone, axis, _cross(bone, axis)]).T
 
 
 @dataclass(frozen=True)
@@ -446,7 +579,8 @@ def geometric_pose(
     if observed is None or reference is None:
         return GeometricPose(state, limbs, ())
     r_trunk = observed @ reference.T
-    state[JOINT_SLICES["trunk"]] = rotations.log(r_trunk)
+    # One conversion for every joint's matrix at the end (per-call overhead dominates).
+    slices, matrices = [JOINT_SLICES["trunk"]], [r_trunk]
     for prox, rev, upper, i_prox, i_mid, i_dist in _LIMB_POINTS:
         if not (ok[i_prox] and ok[i_mid]):
             continue
@@ -458,7 +592,7 @@ def geometric_pose(
         s = r_trunk.T @ (points[i_dist] - points[i_mid]) if ok[i_dist] else np.zeros(3)
         if np.linalg.norm(s) > 1e-9:
             s = s / np.linalg.norm(s)
-            cross = np.cross(d, s)
+            cross = _cross(d, s)
             flexion = float(np.arctan2(np.linalg.norm(cross), d @ s))
             state[JOINT_SLICES[rev]] = flexion
             if flexion >= straight_threshold and flexion > 0.0:
@@ -471,5 +605,8 @@ def geometric_pose(
             bone = BONE_DIRECTIONS[upper]
             joint = swing(bone, d) if earlier is None else swing(earlier @ bone, d) @ earlier
         limbs[prox] = joint
-        state[JOINT_SLICES[prox]] = rotations.log(joint)
+        slices.append(JOINT_SLICES[prox])
+        matrices.append(joint)
+    for s, rotvec in zip(slices, _log_rows(np.stack(matrices)), strict=True):
+        state[s] = rotvec
     return GeometricPose(state, limbs, tuple(straight))
