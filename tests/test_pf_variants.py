@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conformance import noiseless_recording
+from test_pf import smooth_states  # the PF suite's smooth, bent-limb motion
 
 from jointbench.estimators import motion, registry
 from jointbench.estimators.base import Observations, run
@@ -55,25 +56,6 @@ VARIANTS = {
 #: its error on for ~1/(1-d) frames; measured 9-14 deg over seeds 5-7 (hips and knees
 #: 6-13 deg).
 TOLERANCES = {"constant-velocity": 0.3}
-
-
-def smooth_states(n_frames: int, period_s: float = 6.0) -> np.ndarray:
-    """A smooth θ(t) (T, 19) around a bent posture (elbows and knees bent: no straight limb)."""
-    t = np.arange(n_frames) / RATE_HZ
-    s = np.sin(2 * np.pi * t / period_s)
-    d = np.deg2rad
-    theta = np.zeros((n_frames, N_DOF))
-    theta[:, JOINT_SLICES["trunk"]] = np.stack([d(2) * s, d(4) * s, d(3) * s], -1)
-    for side, sign in (("r", 1.0), ("l", -1.0)):
-        theta[:, JOINT_SLICES[f"{side}_shoulder"]] = np.stack(
-            [d(5) * s, sign * d(30) + d(5) * s, d(-20) + d(5) * s], -1
-        )
-        theta[:, JOINT_SLICES[f"{side}_elbow"].start] = d(50) + d(10) * s
-        theta[:, JOINT_SLICES[f"{side}_hip"]] = np.stack(
-            [d(3) * s, sign * d(3) * s, d(25) + d(10) * s], -1
-        )
-        theta[:, JOINT_SLICES[f"{side}_knee"].start] = d(35) + d(10) * s
-    return theta
 
 
 def recording(truth: np.ndarray, noise_sd: float = 0.0, seed: int = 0):
