@@ -236,3 +236,43 @@ def trial_timeseries(
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI)
     return path
+
+
+def ess_over_time(series: dict[str, np.ndarray], path: Path) -> Path | None:
+    """Mean effective sample size over normalised trial time, one line per estimator.
+
+    Parameters
+    ----------
+    series : dict
+        ``label -> mean ESS per time bin, shape (B,)`` (bin centres are drawn at
+        ``(b + 0.5) / B`` of the trial).
+    path : Path
+        PNG to write.
+
+    Returns
+    -------
+    Path or None
+        None when no label has a finite positive value (a log axis needs one).
+    """
+    drawable = {
+        k: np.asarray(v, float)
+        for k, v in series.items()
+        if np.any(np.isfinite(v) & (np.asarray(v, float) > 0))
+    }
+    if not drawable:
+        return None
+    fig = Figure(figsize=(6.0, 3.8), layout="constrained")
+    ax = fig.subplots()
+    for i, (label, values) in enumerate(drawable.items()):
+        x = (np.arange(len(values)) + 0.5) / len(values)
+        shown = np.where(values > 0, values, np.nan)  # a log axis has no zero
+        ax.plot(x, shown, marker="o", ms=3, color=f"C{i % 10}", label=label)
+    ax.set_yscale("log")
+    ax.set_xlim(0.0, 1.0)
+    ax.set_xlabel("normalised trial time")
+    ax.set_ylabel("mean ESS (particles)")
+    ax.set_title("Effective sample size over the trial (mean over trials)")
+    ax.legend(fontsize="small")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    return path

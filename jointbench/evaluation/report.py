@@ -13,6 +13,10 @@ Output folder::
     comparisons.csv     Δ per (baseline, estimator) × exercise × side × joint × component,
                         with the Wilcoxon statistic (z) and p-value
     trials.csv          one row per unit: status, error, lag, offsets, timing, diagnostics
+    diagnostics.csv     per-frame numeric estimator diagnostics, long form (trial,
+                        estimator, params, seed, frame, time, key, value)
+    repetitions.csv     mean |error| per trial × estimator × seed × side × joint ×
+                        component (degrees; re-derived from frames.csv on every render)
     provenance.json     resolved config, seeds, package versions, git commit
     config.resolved.toml  the config as run (re-runnable)
     figures/*.png       Figure 2 and 3 analogues, timeseries/<trial>.png
@@ -31,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from jointbench.evaluation import metrics, plots, provenance
+from jointbench.evaluation import metrics, plots, provenance, results
 from jointbench.evaluation.stats import pair_errors
 from jointbench.evaluation.tables import Table
 
@@ -66,6 +70,13 @@ TABLE2_COLUMNS = (
 )
 
 
+#: Tables beyond :data:`TABLE_FILES` that older study folders may lack (never required).
+DIAGNOSTICS_FILE = "diagnostics.csv"
+REPETITIONS_FILE = "repetitions.csv"
+DIAGNOSTICS_TEXT = ("trial", "estimator", "params", "key")
+REPETITIONS_TEXT = tuple(k for k in results.REPETITION_KEYS if k != "seed")
+
+
 class ReportError(ValueError):
     """A folder does not hold a study's saved tables; the message says what is missing."""
 
@@ -84,6 +95,8 @@ def write_study(
         tables.frames.to_csv(out_dir / TABLE_FILES["frames"])
     for name in ("summary", "comparisons", "trials"):
         getattr(tables, name).to_csv(out_dir / TABLE_FILES[name])
+    if tables.diagnostics is not None:
+        tables.diagnostics.to_csv(out_dir / DIAGNOSTICS_FILE)
     prov = provenance.collect(config.path, config.seeds)
     prov["study"] = config.name
     prov["resolved_config"] = config.resolved
@@ -196,7 +209,21 @@ def render(out_dir: Path, frames: Table | None = None) -> Path:
         if output.get("figures", True)
         else []
     )
-    text = _markdown(prov, frames, summary, comparisons, trials, figures, out_dir)
+    diagnostics = read_diagnostics(out_dir)
+    ess = results.diagnostic_over_time(diagnostics, "ess") if diagnostics is not None else {}
+    if ess and output.get("figures", True):
+        path = plots.ess_over_time(
+            {k: v[0] for k, v in ess.items()}, out_dir / "figures" / "ess_over_time.png"
+        )
+        if path:
+            figures.append(("Effective sample size over time", str(path.relative_to(out_dir))))
+    repetitions = None
+    if frames is not None:
+        repetitions = results.repetitions_table(frames)
+        repetitions.to_csv(out_dir / REPETITIONS_FILE)
+    extra = _repetitions_md(repetitions, _pairs(comparisons))
+    extra += _diagnostics_md(diagnostics, ess, trials)
+    text = _markdown(prov, frames, summary, comparisons, trials, figures, out_dir, extra)
     path = out_dir / "report.md"
     tmp = path.with_name(".report.md.tmp")
     tmp.write_text(text)
@@ -493,6 +520,7 @@ def _markdown(
     trials: Table,
     figures: list[tuple[str, str]],
     out_dir: Path,
+    extra: Sequence[str] = (),
 ) -> str:
     name = prov.get("study", out_dir.name)
     resolved = prov.get("resolved_config", {})
@@ -560,6 +588,7 @@ def _markdown(
             "frames.csv was not written (output.frames = false): no per-frame figures.",
             "",
         ]
+    lines += list(extra)
     lines += ["## Trials", "", *_trials_md(trials), ""] if n_units else []
     lines += _method_md(prov)
     lines += ["## Provenance", ""]
@@ -604,3 +633,192 @@ def _method_md(prov: dict) -> list[str]:
             + ("compared as given." if unverified else "left out (scoring.unverified = false).")
         )
     return [*lines, ""]
+
+
+# --- per-repetition errors and particle-filter diagnostics -------------------------------
+
+
+def read_diagnostics(out_dir: Path) -> Table | None:
+    """``diagnostics.csv`` of a study folder, built from its unit files if missing.
+
+    A folder written before the table existed has only ``units/*.npz``: the table is then
+    built from those (in the order of ``plan.json`` when present) and saved. None when
+    there is neither; unreadable unit files are left out rather than failing the report.
+    """
+    out_dir = Path(out_dir)
+    path = out_dir / DIAGNOSTICS_FILE
+    if path.is_file():
+        try:
+            return Table.read_csv(path, text=DIAGNOSTICS_TEXT)
+        except ValueError:
+            pass  # a damaged file is rebuilt from the units below, if they exist
+    units_dir = out_dir / "units"
+    if not units_dir.is_dir():
+        return None
+    from jointbench.evaluation.units import UNIT_SUFFIX, load_unit
+
+    files = _unit_files_in_plan_order(out_dir, units_dir, UNIT_SUFFIX)
+    loaded = []
+    for file in files:
+        try:
+            loaded.append(load_unit(file))
+        except Exception:  # noqa: BLE001 - a bad unit file must not fail the report
+            continue
+    if not loaded:
+        return None
+    table = results.diagnostics_table(loaded)
+    table.to_csv(path)
+    return table
+
+
+def _unit_files_in_plan_order(out_dir: Path, units_dir: Path, suffix: str) -> list[Path]:
+    plan_path = out_dir / "plan.json"
+    if plan_path.is_file():
+        try:
+            ids = [entry["unit"] for entry in json.loads(plan_path.read_text())]
+            return [p for p in (units_dir / f"{u}{suffix}" for u in ids) if p.is_file()]
+        except (json.JSONDecodeError, KeyError, TypeError):
+            pass
+    return sorted(units_dir.glob(f"*{suffix}"))
+
+
+def per_repetition_flexion(repetitions: Table, estimator: str, joint: str) -> dict[str, float]:
+    """Flexion MAE of one estimator per trial (repetition), sides and seeds pooled.
+
+    Returns
+    -------
+    dict
+        ``trial -> mean of the trial's per-side, per-seed MAE`` (degrees), in table order.
+    """
+    rows = repetitions.take(
+        (repetitions["estimator"] == estimator)
+        & (repetitions["joint"] == joint)
+        & (repetitions["component"] == "flexion")
+    )
+    values: dict[str, list[float]] = {}
+    for trial, mae in zip(rows["trial"].tolist(), rows["mae"].astype(float), strict=True):
+        values.setdefault(trial, []).append(mae)
+    out = {}
+    for trial, v in values.items():
+        finite = [x for x in v if math.isfinite(x)]
+        out[trial] = float(np.mean(finite)) if finite else float("nan")
+    return out
+
+
+def repetition_wilcoxon(
+    repetitions: Table, baseline: str, estimator: str, joint: str
+) -> tuple[float, float, int, np.ndarray, np.ndarray]:
+    """Paired two-sided Wilcoxon signed-rank test of per-repetition flexion MAE.
+
+    Returns
+    -------
+    statistic, p_value : float
+        ``scipy.stats.wilcoxon(baseline, estimator)`` (NaN when it cannot be computed).
+    n : int
+        Repetitions with a finite value for both.
+    baseline_mae, estimator_mae : array, shape (n,)
+    """
+    import scipy.stats
+
+    b = per_repetition_flexion(repetitions, baseline, joint)
+    e = per_repetition_flexion(repetitions, estimator, joint)
+    trials = [t for t in b if t in e and math.isfinite(b[t]) and math.isfinite(e[t])]
+    xb = np.array([b[t] for t in trials], float)
+    xe = np.array([e[t] for t in trials], float)
+    stat = p = float("nan")
+    if len(trials) >= 2 and np.any(xb != xe):
+        res = scipy.stats.wilcoxon(xb, xe, alternative="two-sided")
+        stat, p = float(res.statistic), float(res.pvalue)
+    return stat, p, len(trials), xb, xe
+
+
+def _repetitions_md(repetitions: Table | None, pairs: list[tuple[str, str]]) -> list[str]:
+    lines = ["## Per-repetition errors", ""]
+    if repetitions is None or len(repetitions) == 0:
+        return [*lines, "frames.csv was not written: no per-repetition errors.", ""]
+    lines += [
+        "Mean absolute flexion error (degrees) per repetition (trial), both sides and all "
+        "seeds pooled within a repetition, then averaged over repetitions; the rest of "
+        "the components per side: repetitions.csv.",
+        "",
+    ]
+    rows = []
+    for est in repetitions.unique("estimator"):
+        hip = per_repetition_flexion(repetitions, est, "hip")
+        knee = per_repetition_flexion(repetitions, est, "knee")
+        cells = []
+        for values in (hip, knee):
+            v = np.array([x for x in values.values() if math.isfinite(x)])
+            cells.append(_num(v.mean()) if len(v) else "—")
+        rows.append([est, *cells, str(max(len(hip), len(knee)))])
+    lines += _md_table(["estimator", "hip flexion", "knee flexion", "repetitions"], rows)
+    if pairs:
+        lines += [
+            "",
+            "Paired Wilcoxon signed-rank test of the per-repetition flexion MAE "
+            "(`scipy.stats.wilcoxon(baseline, estimator)`, two-sided; n = repetitions, "
+            "not frames, so unlike the per-instant test above it does not treat the "
+            "frames of a trial as independent). Δ = mean baseline MAE − mean estimator "
+            "MAE (positive: the estimator is better).",
+            "",
+        ]
+        body = []
+        for baseline, estimator in pairs:
+            for joint in ("hip", "knee"):
+                stat, p, n, xb, xe = repetition_wilcoxon(repetitions, baseline, estimator, joint)
+                if n == 0:
+                    continue
+                body.append(
+                    [
+                        baseline,
+                        estimator,
+                        f"{joint} flexion",
+                        _num(xb.mean()),
+                        _num(xe.mean()),
+                        _num(xb.mean() - xe.mean()),
+                        _num(stat, 1),
+                        _p(p),
+                        str(n),
+                    ]
+                )
+        header = ["baseline", "estimator", "angle", "MAE baseline", "MAE estimator", "Δ"]
+        lines += _md_table([*header, "W", "P", "n"], body)
+    return [*lines, ""]
+
+
+def _diagnostics_md(
+    diagnostics: Table | None, ess: dict[str, tuple[np.ndarray, float, int]], trials: Table
+) -> list[str]:
+    lines = ["## Particle filter diagnostics", ""]
+    if diagnostics is None:
+        return [
+            *lines,
+            "No diagnostics.csv and no unit files in this folder: no per-frame diagnostics.",
+            "",
+        ]
+    if not ess:
+        return [*lines, "No estimator in this study reports an effective sample size.", ""]
+    bins = len(next(iter(ess.values()))[0])
+    lines += [
+        f"Mean effective sample size (ESS) per tenth of the trial (each unit's frames cut "
+        f"into {bins} equal parts, averaged within each, then over units), its mean over "
+        "the whole trial, and the run speed (frames per second of the estimator's run, "
+        "mean over its successful units in trials.csv).",
+        "",
+    ]
+    rows = []
+    for label, (tenths, overall, n_units) in ess.items():
+        t = trials.take((trials["estimator"] == label) & (trials["status"] == "ok"))
+        fps = t["frames_per_s"].astype(float) if len(t) else np.zeros(0)
+        fps = fps[np.isfinite(fps)]
+        rows.append(
+            [
+                label,
+                *[_num(v) for v in tenths],
+                _num(overall),
+                _num(fps.mean() if len(fps) else np.nan, 0),
+                str(n_units),
+            ]
+        )
+    header = ["estimator", *[f"{b + 1}/{bins}" for b in range(bins)], "mean", "frames/s", "units"]
+    return [*lines, *_md_table(header, rows), ""]

@@ -161,3 +161,170 @@ _TEXT = (
     "error",
     "gold_kind",
 )
+
+
+DIAGNOSTIC_COLUMNS = ("trial", "estimator", "params", "seed", "frame", "time", "key", "value")
+
+
+def unit_diagnostics(result: UnitResult) -> Table:
+    """The per-frame numeric diagnostics of one unit, long form (empty if it has none).
+
+    Returns
+    -------
+    Table
+        Columns :data:`DIAGNOSTIC_COLUMNS`, one row per diagnostic key × frame, keys in
+        sorted order, frames in order. Non-numeric diagnostics and any whose length is not
+        the unit's frame count are left out.
+    """
+    if not result.ok:
+        return Table()
+    t = len(result.time)
+    keys = [
+        k
+        for k in sorted(result.diagnostics)
+        if np.asarray(result.diagnostics[k]).dtype.kind in "fiub"
+        and np.asarray(result.diagnostics[k]).shape == (t,)
+    ]
+    if not keys or t == 0:
+        return Table()
+    n = t * len(keys)
+    m = result.meta
+    return Table(
+        {
+            "trial": np.full(n, m["trial"], dtype=object),
+            "estimator": np.full(n, m["estimator"], dtype=object),
+            "params": np.full(n, m["params"], dtype=object),
+            "seed": np.full(n, int(m["seed"]), dtype=np.int64),
+            "frame": np.tile(np.arange(t, dtype=np.int64), len(keys)),
+            "time": np.tile(np.asarray(result.time, float), len(keys)),
+            "key": np.repeat(np.array(keys, dtype=object), t),
+            "value": np.concatenate([np.asarray(result.diagnostics[k], float) for k in keys]),
+        }
+    )
+
+
+def diagnostics_table(results: Sequence[UnitResult]) -> Table:
+    """Per-frame diagnostics of a study, long form, units in the given order.
+
+    Columns :data:`DIAGNOSTIC_COLUMNS`; failed units and units without numeric
+    diagnostics contribute no rows (an empty table keeps the columns).
+    """
+    table = Table.concat([unit_diagnostics(r) for r in results])
+    if len(table.columns) == 0:
+        kinds = {"seed": np.int64, "frame": np.int64, "time": float, "value": float}
+        return Table({c: np.zeros(0, kinds.get(c, object)) for c in DIAGNOSTIC_COLUMNS})
+    return table
+
+
+REPETITION_KEYS = (
+    "trial",
+    "subject",
+    "exercise",
+    "estimator",
+    "family",
+    "params",
+    "seed",
+    "side",
+    "joint",
+    "component",
+)
+
+
+def repetitions_table(frames: Table) -> Table:
+    """Mean absolute error of each trial (repetition) per estimator, side, joint, component.
+
+    Parameters
+    ----------
+    frames : Table
+        The per-frame table (:func:`frames_table`), errors in degrees.
+
+    Returns
+    -------
+    Table
+        Columns :data:`REPETITION_KEYS` plus ``mae`` (mean of ``|error|`` over the trial's
+        finite frames, degrees; NaN when none) and ``n`` (those frames), in the order the
+        rows first appear in ``frames``.
+    """
+    cols: dict[str, list] = {k: [] for k in (*REPETITION_KEYS, "mae", "n")}
+    if len(frames):
+        groups = list(frames.groups(list(REPETITION_KEYS)))
+        groups.sort(key=lambda g: g[1][0])  # first appearance, i.e. plan order
+        error = np.abs(frames["error"].astype(float))
+        for key, idx in groups:
+            e = error[idx]
+            e = e[np.isfinite(e)]
+            for name, value in zip(REPETITION_KEYS, key, strict=True):
+                cols[name].append(value)
+            cols["mae"].append(float(e.mean()) if len(e) else np.nan)
+            cols["n"].append(len(e))
+    text = set(REPETITION_KEYS) - {"seed"}
+    return Table(
+        {
+            k: np.array(v, dtype=object)
+            if k in text
+            else np.array(v, dtype=float if k == "mae" else np.int64)
+            for k, v in cols.items()
+        }
+    )
+
+
+def diagnostic_over_time(
+    diagnostics: Table, key: str = "ess", bins: int = 10
+) -> dict[str, tuple[np.ndarray, float, int]]:
+    """Mean of one diagnostic over normalised trial time, per estimator label.
+
+    Each unit's frames are split into ``bins`` equal tenths (by default) of its length
+    (frame ``i`` of ``T`` falls in bin ``floor(bins * i / T)``), averaged within each bin,
+    and the unit means are averaged over units (trials × seeds), so a long trial weighs as
+    much as a short one.
+
+    Parameters
+    ----------
+    diagnostics : Table
+        The long-form diagnostics (:func:`diagnostics_table`).
+    key : str
+        Which diagnostic.
+    bins : int
+        Number of time bins.
+
+    Returns
+    -------
+    dict
+        ``label -> (per-bin mean, shape (bins,); overall mean over units of each unit's
+        frame mean; number of units)``, labels in order of first appearance; only labels
+        that report ``key``.
+    """
+    out: dict[str, tuple[np.ndarray, float, int]] = {}
+    if len(diagnostics) == 0:
+        return out
+    rows = diagnostics.take(diagnostics["key"] == key)
+    if len(rows) == 0:
+        return out
+    value = rows["value"].astype(float)
+    frame = rows["frame"].astype(np.int64)
+    per_label: dict[str, tuple[list[np.ndarray], list[float]]] = {}
+    units = list(rows.groups(["estimator", "trial", "params", "seed"]))
+    units.sort(key=lambda g: g[1][0])
+    for (label, *_), idx in units:
+        t = int(frame[idx].max()) + 1
+        which = np.minimum(bins * frame[idx] // t, bins - 1)
+        v = value[idx]
+        ok = np.isfinite(v)
+        binned = np.array(
+            [
+                v[ok & (which == b)].mean() if np.any(ok & (which == b)) else np.nan
+                for b in range(bins)
+            ]
+        )
+        tenths, overall = per_label.setdefault(label, ([], []))
+        tenths.append(binned)
+        overall.append(float(v[ok].mean()) if ok.any() else np.nan)
+    for label, (tenths, overall) in per_label.items():
+        stacked = np.vstack(tenths)
+        with np.errstate(invalid="ignore"):
+            mean_bins = np.array(
+                [np.nanmean(c) if np.isfinite(c).any() else np.nan for c in stacked.T]
+            )
+        finite = [o for o in overall if np.isfinite(o)]
+        out[label] = (mean_bins, float(np.mean(finite)) if finite else np.nan, len(tenths))
+    return out

@@ -31,7 +31,7 @@ import numpy as np
 from jointbench.estimators import base, registry
 from jointbench.evaluation import sources
 from jointbench.evaluation.executors import Executor, ExecutorSettings, UnitLost, make_executor
-from jointbench.evaluation.results import frames_table, trials_table
+from jointbench.evaluation.results import diagnostics_table, frames_table, trials_table
 from jointbench.evaluation.scoring import score_trajectory
 from jointbench.evaluation.sources import TrialKey
 from jointbench.evaluation.stats import comparison_table, summary_table
@@ -204,6 +204,8 @@ class StudyTables:
     trials: Table
     summary: Table
     comparisons: Table
+    #: Per-frame numeric diagnostics, long form (``diagnostics.csv``); None: not built.
+    diagnostics: Table | None = None
 
 
 @dataclass(frozen=True)
@@ -300,6 +302,7 @@ def build_tables(specs: list[UnitSpec], out_dir: Path, config: StudyConfig) -> S
         trials=trials_table(results),
         summary=summary_table(frames),
         comparisons=comparison_table(frames, list(config.comparisons)),
+        diagnostics=diagnostics_table(results),
     )
 
 

@@ -1,0 +1,144 @@
+"""Per-frame diagnostics, the ESS figure and per-repetition errors of a study report."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+import scipy.stats
+from test_study import standin_estimators, tiny_doc  # noqa: F401
+
+from jointbench.evaluation import report, study
+from jointbench.evaluation.studyconfig import parse_study
+from jointbench.evaluation.tables import Table
+
+
+@pytest.fixture(scope="module")
+def pf_study(tmp_path_factory):
+    """A tiny study: still stand-in, passthrough and a 32-particle pf on 2 short trials."""
+    out = tmp_path_factory.mktemp("diag")
+    doc = tiny_doc(
+        out,
+        estimators=[
+            {"name": "test-still"},
+            {"name": "passthrough"},
+            {"name": "pf", "params": {"particles": 32}},
+        ],
+        comparisons={"baselines": ["passthrough"]},
+        output={"dir": str(out), "timeseries": 0, "figures": True},
+    )
+    doc["study"]["seeds"] = [0]
+    outcome = study.run_study(parse_study(doc, "tiny.toml"))
+    assert outcome.failed == 0
+    return out, outcome
+
+
+def _labels(out):
+    trials = Table.read_csv(out / "trials.csv")
+    return {str(e) for e in trials["estimator"]}
+
+
+def test_diagnostics_has_pf_ess_and_nothing_for_passthrough(pf_study):
+    out, outcome = pf_study
+    diag = Table.read_csv(out / "diagnostics.csv", text=report.DIAGNOSTICS_TEXT)
+    pf_label = next(e for e in _labels(out) if e.startswith("pf"))
+    ess = diag.take((diag["estimator"] == pf_label) & (diag["key"] == "ess"))
+    trials = Table.read_csv(out / "trials.csv", text=report.TEXT_COLUMNS["trials"])
+    pf_units = trials.take(trials["estimator"] == pf_label)
+    # One ESS row per frame of every pf unit, each within [1, particles].
+    assert len(ess) == int(pf_units["n_frames"].sum()) > 0
+    assert np.all((ess["value"] >= 1.0 - 1e-9) & (ess["value"] <= 32 + 1e-9))
+    assert not np.any(diag["key"][diag["estimator"] == "passthrough"] == "ess")
+    # The unit's own per-frame array, unchanged.
+    assert len(diag.take(diag["estimator"] == "test-still")) > 0  # "calls" diagnostic
+    assert outcome.tables.diagnostics is not None
+    assert len(outcome.tables.diagnostics) == len(diag)
+
+
+def test_ess_figure_and_section_are_written(pf_study):
+    out, _ = pf_study
+    assert (out / "figures" / "ess_over_time.png").is_file()
+    text = (out / "report.md").read_text()
+    assert "## Particle filter diagnostics" in text
+    section = text.split("## Particle filter diagnostics")[1].split("\n## ")[0]
+    pf_label = next(e for e in _labels(out) if e.startswith("pf"))
+    assert f"| {pf_label} |" in section
+    assert "| passthrough |" not in section
+
+
+def test_repetitions_are_the_trial_means_of_abs_error(pf_study):
+    out, _ = pf_study
+    frames = Table.read_csv(out / "frames.csv", text=report.TEXT_COLUMNS["frames"])
+    reps = Table.read_csv(out / "repetitions.csv", text=report.REPETITIONS_TEXT)
+    assert set(reps["component"].tolist()) == set(frames["component"].tolist())
+    checked = 0
+    for r in reps.rows():
+        sel = (
+            (frames["trial"] == r["trial"])
+            & (frames["estimator"] == r["estimator"])
+            & (frames["seed"] == r["seed"])
+            & (frames["side"] == r["side"])
+            & (frames["joint"] == r["joint"])
+            & (frames["component"] == r["component"])
+        )
+        e = np.abs(frames["error"][sel].astype(float))
+        e = e[np.isfinite(e)]
+        assert r["n"] == len(e)
+        if len(e):
+            assert r["mae"] == pytest.approx(e.mean(), rel=1e-5)
+            checked += 1
+    assert checked > 0
+
+
+def test_repetition_wilcoxon_is_scipys_on_the_per_trial_values(pf_study):
+    out, _ = pf_study
+    reps = Table.read_csv(out / "repetitions.csv", text=report.REPETITIONS_TEXT)
+    pf_label = next(e for e in _labels(out) if e.startswith("pf"))
+    for joint in ("hip", "knee"):
+        stat, p, n, xb, xe = report.repetition_wilcoxon(reps, "passthrough", pf_label, joint)
+        # Recompute the per-trial pooled values independently of the function.
+        expect_b, expect_e = [], []
+        for trial in reps.unique("trial"):
+            for who, dest in (("passthrough", expect_b), (pf_label, expect_e)):
+                sel = (
+                    (reps["trial"] == trial)
+                    & (reps["estimator"] == who)
+                    & (reps["joint"] == joint)
+                    & (reps["component"] == "flexion")
+                )
+                dest.append(float(np.mean(reps["mae"][sel].astype(float))))
+        assert n == 2
+        np.testing.assert_allclose(xb, expect_b)
+        np.testing.assert_allclose(xe, expect_e)
+        ref = scipy.stats.wilcoxon(expect_b, expect_e)
+        assert stat == pytest.approx(ref.statistic)
+        assert p == pytest.approx(ref.pvalue)
+    text = (out / "report.md").read_text()
+    assert "## Per-repetition errors" in text
+    assert f"| passthrough | {pf_label} | hip flexion |" in text
+
+
+def test_old_folder_without_diagnostics_is_rebuilt_from_units(pf_study, tmp_path):
+    out, _ = pf_study
+    old = tmp_path / "old"
+    shutil.copytree(out, old)
+    reference = (out / "diagnostics.csv").read_text()
+    (old / "diagnostics.csv").unlink()
+    report.render(old)
+    assert (old / "diagnostics.csv").read_text() == reference
+    assert "## Particle filter diagnostics" in (old / "report.md").read_text()
+
+
+def test_old_folder_without_diagnostics_or_units_still_renders(pf_study, tmp_path):
+    out, _ = pf_study
+    old = tmp_path / "bare"
+    shutil.copytree(out, old)
+    (old / "diagnostics.csv").unlink()
+    shutil.rmtree(old / "units")
+    shutil.rmtree(old / "figures")
+    report.render(old)
+    text = (old / "report.md").read_text()
+    assert "No diagnostics.csv and no unit files" in text
+    assert not (old / "figures" / "ess_over_time.png").exists()
+    assert "## Per-repetition errors" in text
