@@ -167,6 +167,28 @@ class FitResult:
     n_observed: int
 
 
+def _checked_inputs(
+    observation: np.ndarray,
+    observed: np.ndarray,
+    initial: np.ndarray,
+    damping: float,
+    max_iterations: int,
+    tolerance: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(y (36,), observed mask without NaN coordinates (36,), initial state copy (19,))."""
+    y = np.asarray(observation, dtype=float).reshape(N_OBS)
+    mask = np.asarray(observed, bool).reshape(N_OBS) & np.isfinite(y)
+    theta = np.array(initial, dtype=float).reshape(N_DOF)
+    if not np.all(np.isfinite(theta)):
+        raise FittingError("initial posture must be finite")
+    if damping <= 0 or max_iterations < 0 or tolerance <= 0:
+        raise FittingError(
+            "damping and tolerance must be > 0 and max_iterations >= 0, got "
+            f"{damping}, {tolerance}, {max_iterations}"
+        )
+    return y, mask, theta
+
+
 def fit_pose(
     kinematics: PoseKinematics,
     observation: np.ndarray,
@@ -219,16 +241,9 @@ def fit_pose(
         ``residual_norm = 0`` and ``converged = False``. ``residual_norm`` is the data
         term's alone, without the prior.
     """
-    y = np.asarray(observation, dtype=float).reshape(N_OBS)
-    mask = np.asarray(observed, bool).reshape(N_OBS) & np.isfinite(y)
-    theta = np.array(initial, dtype=float).reshape(N_DOF)
-    if not np.all(np.isfinite(theta)):
-        raise FittingError("initial posture must be finite")
-    if damping <= 0 or max_iterations < 0 or tolerance <= 0:
-        raise FittingError(
-            "damping and tolerance must be > 0 and max_iterations >= 0, got "
-            f"{damping}, {tolerance}, {max_iterations}"
-        )
+    y, mask, theta = _checked_inputs(
+        observation, observed, initial, damping, max_iterations, tolerance
+    )
     if project is not None:
         theta = np.asarray(project(theta), float)
     m = int(mask.sum())
@@ -372,16 +387,9 @@ def fit_pose_box(
     -------
     FitResult
     """
-    y = np.asarray(observation, dtype=float).reshape(N_OBS)
-    mask = np.asarray(observed, bool).reshape(N_OBS) & np.isfinite(y)
-    theta = np.array(initial, dtype=float).reshape(N_DOF)
-    if not np.all(np.isfinite(theta)):
-        raise FittingError("initial posture must be finite")
-    if damping <= 0 or max_iterations < 0 or tolerance <= 0:
-        raise FittingError(
-            "damping and tolerance must be > 0 and max_iterations >= 0, got "
-            f"{damping}, {tolerance}, {max_iterations}"
-        )
+    y, mask, theta = _checked_inputs(
+        observation, observed, initial, damping, max_iterations, tolerance
+    )
     fast = kinematics._fast
     if bounds is None:
         lower = upper = np.zeros(N_DOF)
