@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from jointbench.evaluation import alignment
+from jointbench.evaluation.scoring import alignment
 from jointbench.models import kinematics, rotations
 from jointbench.models.skeleton import JOINT_SLICES, N_DOF, Skeleton
 

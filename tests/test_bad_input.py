@@ -24,16 +24,17 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from jointbench import cli
 from jointbench.estimators import registry
 from jointbench.estimators.noise import NoiseModel, NoiseModelError
 from jointbench.estimators.registry import ConfigError
-from jointbench.evaluation import cli, synthetic
-from jointbench.evaluation.readers import nite_csv, uiprmd
-from jointbench.evaluation.studyconfig import parse_study
+from jointbench.evaluation.data import synthetic
+from jointbench.evaluation.data.readers import nite_csv, uiprmd
+from jointbench.evaluation.studies.config import parse_study
 from jointbench.models.calibration import CalibrationError, calibrate, calibrate_stream
 from jointbench.models.sensors import model_points
 from jointbench.models.skeleton import LIMB_SEGMENTS, MODEL_POINTS, N_DOF, N_OBS, Skeleton
-from jointbench.recordings import RecordingError
+from jointbench.types.recordings import RecordingError
 
 UIPRMD_ROOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "ui-prmd"
 FAST = settings(

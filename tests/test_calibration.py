@@ -13,7 +13,7 @@ from jointbench.models.calibration import (
     standing_postures,
 )
 from jointbench.models.kinematics import forward_kinematics, segment_rotations
-from jointbench.models.sensors import KINECT_V2, model_points, sensor_segment_rotations
+from jointbench.models.sensors import model_points, sensor_segment_rotations
 from jointbench.models.skeleton import (
     BONE_DIRECTIONS,
     JOINT_SLICES,
@@ -27,7 +27,8 @@ from jointbench.models.skeleton import (
     TRUNK_ATTACHMENTS,
     Skeleton,
 )
-from jointbench.recordings import SensorStream
+from jointbench.types.recordings import SensorStream
+from jointbench.types.sensors import KINECT_V2
 
 SENSOR_R_BODY = rotations.exp(np.array([0.08, 2.8, -0.04]))
 SENSOR_ORIGIN = np.array([-0.2, 0.95, 2.6])

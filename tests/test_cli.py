@@ -12,8 +12,10 @@ import numpy as np
 import pytest
 from test_study import standin_estimators  # noqa: F401 - registers the stand-ins here
 
-from jointbench.evaluation import cli, export, synthetic
-from jointbench.evaluation.readers.nite_csv import write_gold_csv, write_nite_csv
+from jointbench import cli
+from jointbench.evaluation.data import synthetic
+from jointbench.evaluation.data.readers.nite_csv import write_gold_csv, write_nite_csv
+from jointbench.evaluation.reporting import export
 
 
 def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
@@ -201,16 +203,16 @@ def test_train_writes_a_noise_model(capsys, tmp_path):
 
 def test_bench_slot_passes_its_arguments(capsys, monkeypatch):
     seen = {}
-    fake = types.ModuleType("jointbench.benchmarks")
+    fake = types.ModuleType("jointbench.evaluation.benchmark")
     fake.main = lambda argv: seen.setdefault("argv", argv) and 0
-    monkeypatch.setitem(sys.modules, "jointbench.benchmarks", fake)
+    monkeypatch.setitem(sys.modules, "jointbench.evaluation.benchmark", fake)
     code, _, _ = run_cli(capsys, "bench", "--estimator", "pf", "--frames", "10")
     assert code == 0 and seen["argv"] == ["--estimator", "pf", "--frames", "10"]
 
 
 def test_console_script_shows_no_traceback(tmp_path):
     script = Path(sys.executable).with_name("jointbench")
-    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "jointbench.evaluation.cli"]
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "jointbench.cli"]
     proc = subprocess.run(
         [*cmd, "study", str(tmp_path / "missing.toml")], capture_output=True, text=True, timeout=120
     )

@@ -15,10 +15,14 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
+from jointbench import cli  # noqa: E402
 from jointbench.estimators.registry import ConfigError  # noqa: E402
-from jointbench.evaluation import cli, executors, report, study  # noqa: E402
-from jointbench.evaluation.executors import ExecutorSettings  # noqa: E402
-from jointbench.evaluation.studyconfig import parse_study  # noqa: E402
+from jointbench.evaluation import pipeline  # noqa: E402
+from jointbench.evaluation.reporting import report  # noqa: E402
+from jointbench.evaluation.studies import executors  # noqa: E402
+from jointbench.evaluation.studies import runner as study  # noqa: E402
+from jointbench.evaluation.studies.config import parse_study  # noqa: E402
+from jointbench.evaluation.studies.executors import ExecutorSettings  # noqa: E402
 from jointbench.evaluation.tables import Table  # noqa: E402
 
 TABLES = ("frames.csv", "summary.csv", "comparisons.csv")
@@ -57,7 +61,7 @@ def assert_same_tables(a: Path, b: Path) -> None:
 def local_run(tmp_path_factory) -> Path:
     """The study on the local process pool: the reference."""
     out = tmp_path_factory.mktemp("local")
-    outcome = study.run_study(parse_study(small_doc(out, {"name": "local"}), "small.toml"))
+    outcome = pipeline.run_study(parse_study(small_doc(out, {"name": "local"}), "small.toml"))
     assert outcome.total == 8 and outcome.failed == 0
     return out
 
@@ -80,7 +84,7 @@ def test_dask_on_an_existing_cluster_gives_the_local_tables(local_run, cluster, 
     assert address.startswith("tcp://127.0.0.1:")
     config = parse_study(small_doc(tmp_path, {"name": "dask", "scheduler": address}), "small.toml")
     assert config.executor == ExecutorSettings(name="dask", workers=2, scheduler=address)
-    outcome = study.run_study(config)
+    outcome = pipeline.run_study(config)
     assert (outcome.total, outcome.ran, outcome.failed) == (8, 8, 0)
     assert_same_tables(local_run, tmp_path)
     # The units really ran in the cluster's worker processes, not in this one.
@@ -132,7 +136,7 @@ def test_cli_dask_executor_gives_the_local_tables(local_run, cluster, tmp_path, 
 
 
 def test_unreachable_scheduler_is_bad_input(capsys, tmp_path, monkeypatch):
-    from jointbench.evaluation import dask_executor
+    from jointbench.evaluation.studies import dask_executor
 
     monkeypatch.setattr(dask_executor, "CONNECT_TIMEOUT_S", 1)
     path = tmp_path / "small.toml"
@@ -150,7 +154,7 @@ def test_unreachable_scheduler_is_bad_input(capsys, tmp_path, monkeypatch):
 
 def test_missing_dask_names_the_extra(monkeypatch, capsys, tmp_path):
     monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed now fails
-    monkeypatch.delitem(sys.modules, "jointbench.evaluation.dask_executor", raising=False)
+    monkeypatch.delitem(sys.modules, "jointbench.evaluation.studies.dask_executor", raising=False)
     monkeypatch.delitem(executors._FACTORIES, "dask", raising=False)
     with pytest.raises(ConfigError, match=r"pip install 'jointbench\[dask\]'"):
         executors.make_executor(ExecutorSettings(name="dask"))
@@ -192,8 +196,8 @@ def test_a_unit_whose_worker_dies_is_yielded_as_lost(cluster):
     """Dask reschedules a unit whose worker died; once it has killed workers more than
     ``allowed-failures`` times it comes back as UnitLost (recorded as failed), and the
     other units still give their results. (Last in this module: it costs a worker.)"""
-    from jointbench.evaluation import dask_executor
-    from jointbench.evaluation.executors import UnitLost
+    from jointbench.evaluation.studies import dask_executor
+    from jointbench.evaluation.studies.executors import UnitLost
 
     cluster.scheduler.allowed_failures = 0  # give up on the first death (default 3)
     ex = dask_executor.DaskExecutor(workers=1, scheduler=cluster.scheduler_address)

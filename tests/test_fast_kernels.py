@@ -469,7 +469,7 @@ def test_twist_angles_equal_the_revolute_angle():
 @pytest.fixture
 def one_thread_env(monkeypatch):
     """The thread variables set, so that the benchmark runs in this process."""
-    from jointbench import benchmarks
+    from jointbench.evaluation import benchmark as benchmarks
 
     for var in benchmarks.THREAD_VARIABLES:
         monkeypatch.setenv(var, "1")
@@ -486,7 +486,7 @@ def _json_lines(text: str) -> list[dict]:
 
 
 def test_benchmark_main_prints_one_json_line_per_case(one_thread_env, capsys):
-    from jointbench import benchmarks
+    from jointbench.evaluation import benchmark as benchmarks
 
     argv = ["--estimator", "passthrough", "pf", "--particles", "16", "40", "--frames", "12",
             "--warmup", "2", "--kernels", "--kernel-frames", "3"]  # fmt: skip
@@ -509,7 +509,7 @@ def test_benchmark_main_prints_one_json_line_per_case(one_thread_env, capsys):
 
 
 def test_benchmark_overrides_and_bad_options(one_thread_env, capsys):
-    from jointbench import benchmarks
+    from jointbench.evaluation import benchmark as benchmarks
 
     argv = ["--estimator", "pf", "--particles", "8", "--frames", "5", "--warmup", "0",
             "--set", "resampling=systematic"]  # fmt: skip

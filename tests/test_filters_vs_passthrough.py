@@ -21,9 +21,9 @@ import pytest
 from jointbench.estimators import registry
 from jointbench.estimators.base import run
 from jointbench.estimators.noise import NoiseModel
-from jointbench.evaluation import metrics, synthetic
-from jointbench.models.calibration import calibrate_stream
-from jointbench.models.sensors import to_observations
+from jointbench.evaluation.data import synthetic
+from jointbench.evaluation.scoring import metrics
+from jointbench.models.calibration import calibrate_stream, to_observations
 
 JOINTS = ("r_hip", "l_hip", "r_knee", "l_knee")
 EXERCISES = ("back-knee", "side-hip", "step")

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from jointbench.evaluation import metrics
+from jointbench.evaluation.scoring import metrics
 from jointbench.models import rotations
 from jointbench.models.skeleton import JOINT_SLICES, N_DOF
 

@@ -9,9 +9,8 @@ from jointbench.estimators import registry
 from jointbench.estimators.base import Observations, run
 from jointbench.estimators.noise import NoiseModel
 from jointbench.models import rotations
-from jointbench.models.calibration import Calibration, calibrate_stream
+from jointbench.models.calibration import Calibration, calibrate_stream, to_observations
 from jointbench.models.kinematics import forward_kinematics, segment_rotations
-from jointbench.models.sensors import KINECT_V2, NITE, SensorLayout, to_observations
 from jointbench.models.skeleton import (
     BONE_DIRECTIONS,
     JOINT_SLICES,
@@ -21,7 +20,8 @@ from jointbench.models.skeleton import (
     SEGMENT_NAMES,
     Skeleton,
 )
-from jointbench.recordings import SensorStream
+from jointbench.types.recordings import SensorStream
+from jointbench.types.sensors import KINECT_V2, NITE, SensorLayout
 
 SKELETON = Skeleton.default()
 R_THIGH = SEGMENT_NAMES.index("r_thigh")

@@ -208,9 +208,8 @@ UIPRMD_WINDOW = 20
 def uiprmd_observations():
     if not (UIPRMD_ROOT / "Segmented Movements").is_dir():
         pytest.skip(f"the UI-PRMD sample is not at {UIPRMD_ROOT}")
-    from jointbench.evaluation.readers.uiprmd import read_uiprmd_trial
-    from jointbench.models.calibration import calibrate_stream
-    from jointbench.models.sensors import to_observations
+    from jointbench.evaluation.data.readers.uiprmd import read_uiprmd_trial
+    from jointbench.models.calibration import calibrate_stream, to_observations
 
     sensor = read_uiprmd_trial(UIPRMD_ROOT, 5, 1, 1).sensor
     assert len(sensor.time) >= UIPRMD_BLANK.stop + SETTLE + UIPRMD_WINDOW

@@ -352,9 +352,8 @@ def test_pf_real_config_loads_and_keeps_pf_toml_paper_faithful() -> None:
 
 @pytest.mark.skipif(not SAMPLE.is_dir(), reason=f"UI-PRMD sample not found at {SAMPLE}")
 def test_pf_real_runs_on_one_real_uiprmd_repetition() -> None:
-    from jointbench.evaluation.readers.uiprmd import read_uiprmd
-    from jointbench.models.calibration import calibrate_stream
-    from jointbench.models.sensors import to_observations
+    from jointbench.evaluation.data.readers.uiprmd import read_uiprmd
+    from jointbench.models.calibration import calibrate_stream, to_observations
 
     trial = read_uiprmd(SAMPLE, ["m05"], ["s01"], [1])[0]
     calibration = calibrate_stream(trial.sensor, n_static=8)

@@ -9,15 +9,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jointbench.evaluation import synthetic
-from jointbench.evaluation.readers import (
+from jointbench.evaluation.data import synthetic
+from jointbench.evaluation.data.readers import (
     read_gold_csv,
     read_nite_csv,
     write_gold_csv,
     write_nite_csv,
 )
-from jointbench.models.sensors import NITE
-from jointbench.recordings import GoldStandard, RecordingError, SensorStream
+from jointbench.types.recordings import GoldStandard, RecordingError, SensorStream
+from jointbench.types.sensors import NITE
 
 DATA = Path(__file__).parent / "data"
 STREAM = DATA / "nite_small.csv"
@@ -123,7 +123,7 @@ def test_gold_round_trip_keeps_missing_and_convention(tmp_path: Path) -> None:
 
 
 def test_writer_refuses_other_layouts(tmp_path: Path) -> None:
-    from jointbench.models.sensors import KINECT_V2
+    from jointbench.types.sensors import KINECT_V2
 
     n = len(KINECT_V2.joints)
     stream = SensorStream(np.zeros(1), np.zeros((1, n, 3)), np.ones((1, n), bool), None, KINECT_V2)

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jointbench.evaluation.readers import read_uiprmd, read_uiprmd_trial
-from jointbench.evaluation.readers.uiprmd import VICON_MARKERS
-from jointbench.models.sensors import KINECT_V2
-from jointbench.recordings import RecordingError
+from jointbench.evaluation.data.readers import read_uiprmd, read_uiprmd_trial
+from jointbench.evaluation.data.readers.uiprmd import VICON_MARKERS
+from jointbench.types.recordings import RecordingError
+from jointbench.types.sensors import KINECT_V2
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO.parent / "shared" / "data" / "ui-prmd"

@@ -10,8 +10,11 @@ import pytest
 import test_study
 from test_study import standin_estimators  # noqa: F401 - registers the stand-ins here
 
-from jointbench.evaluation import export, metrics, report, study
-from jointbench.evaluation.studyconfig import parse_study
+from jointbench.evaluation import pipeline
+from jointbench.evaluation.reporting import export, report
+from jointbench.evaluation.scoring import metrics
+from jointbench.evaluation.studies import runner as study
+from jointbench.evaluation.studies.config import parse_study
 from jointbench.evaluation.tables import Table
 from jointbench.models.skeleton import JOINT_SLICES, N_DOF
 
@@ -122,7 +125,7 @@ def rendered(tmp_path_factory):
     doc["study"]["seeds"] = [0]
     doc["output"] = {"dir": str(out), "timeseries": 1, "mot": True}
     config = parse_study(doc, "tiny.toml")
-    study.run_study(config)
+    pipeline.run_study(config)
     return out, config
 
 

@@ -9,8 +9,9 @@ import pytest
 import scipy.stats
 from test_study import standin_estimators, tiny_doc  # noqa: F401
 
-from jointbench.evaluation import report, study
-from jointbench.evaluation.studyconfig import parse_study
+from jointbench.evaluation import pipeline
+from jointbench.evaluation.reporting import report
+from jointbench.evaluation.studies.config import parse_study
 from jointbench.evaluation.tables import Table
 
 
@@ -29,7 +30,7 @@ def pf_study(tmp_path_factory):
         output={"dir": str(out), "timeseries": 0, "figures": True},
     )
     doc["study"]["seeds"] = [0]
-    outcome = study.run_study(parse_study(doc, "tiny.toml"))
+    outcome = pipeline.run_study(parse_study(doc, "tiny.toml"))
     assert outcome.failed == 0
     return out, outcome
 

@@ -24,14 +24,16 @@ import numpy as np
 import pytest
 from test_study import standin_estimators  # noqa: F401 - registers the stand-ins here
 
+from jointbench import cli
 from jointbench.estimators import registry
 from jointbench.estimators.base import Estimate, Estimator
-from jointbench.evaluation import cli, study, synthetic
-from jointbench.evaluation.executors import ExecutorSettings
-from jointbench.evaluation.readers.nite_csv import write_gold_csv, write_nite_csv
-from jointbench.evaluation.studyconfig import load_study, parse_study
+from jointbench.evaluation import pipeline
+from jointbench.evaluation.data import synthetic
+from jointbench.evaluation.data.readers.nite_csv import write_gold_csv, write_nite_csv
+from jointbench.evaluation.studies.config import load_study, parse_study
+from jointbench.evaluation.studies.executors import ExecutorSettings
+from jointbench.evaluation.studies.units import load_unit
 from jointbench.evaluation.tables import Table
-from jointbench.evaluation.units import load_unit
 
 STUDY_TOML = """
 [study]
@@ -77,7 +79,7 @@ def reference(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("uninterrupted")
     path = out / "killme.toml"
     path.write_text(STUDY_TOML.format(out=out))
-    outcome = study.run_study(load_study(path, ["executor.name=serial"]))
+    outcome = pipeline.run_study(load_study(path, ["executor.name=serial"]))
     assert outcome.total == N_UNITS and outcome.failed == 0
     return out
 
@@ -85,8 +87,7 @@ def reference(tmp_path_factory) -> Path:
 def _start_study(config: Path, *extra: str) -> subprocess.Popen:
     """``jointbench study`` in a new session: its group holds it and its pool workers."""
     return subprocess.Popen(
-        [sys.executable, "-m", "jointbench.evaluation.cli", "study", str(config), "--quiet"]
-        + list(extra),
+        [sys.executable, "-m", "jointbench.cli", "study", str(config), "--quiet"] + list(extra),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -149,7 +150,7 @@ def test_ctrl_c_exits_130_with_a_resume_hint_and_resumes(reference, tmp_path):
     assert "--resume" in err.strip().splitlines()[-1]
     n_saved = len(_saved(tmp_path / "units"))
     assert 2 <= n_saved < N_UNITS
-    resumed = study.run_study(load_study(config, ["executor.name=serial"]), resume=True)
+    resumed = pipeline.run_study(load_study(config, ["executor.name=serial"]), resume=True)
     assert resumed.skipped == n_saved and resumed.ran == N_UNITS - n_saved
     assert_same_tables(reference, tmp_path)
 
@@ -218,10 +219,10 @@ def test_a_worker_dying_once_is_retried_and_loses_nothing(tmp_path):
     marker.write_text("")  # the reference run never dies
     ref = tmp_path / "ref"
     doc = _worker_doc(ref, marker)
-    study.run_study(parse_study(doc, "dying.toml"), executor=ExecutorSettings(name="serial"))
+    pipeline.run_study(parse_study(doc, "dying.toml"), executor=ExecutorSettings(name="serial"))
     marker.unlink()  # now the first unit of the self-killing estimator kills its worker
     out = tmp_path / "out"
-    outcome = study.run_study(parse_study(_worker_doc(out, marker), "dying.toml"))
+    outcome = pipeline.run_study(parse_study(_worker_doc(out, marker), "dying.toml"))
     assert marker.read_text() == "died once\n"  # a worker really died
     assert (outcome.total, outcome.ran, outcome.failed) == (12, 12, 0)
     assert_same_tables(ref, out)
@@ -230,7 +231,7 @@ def test_a_worker_dying_once_is_retried_and_loses_nothing(tmp_path):
 def test_a_unit_that_always_kills_its_worker_is_recorded_and_the_rest_completes(tmp_path):
     out = tmp_path / "out"
     doc = _worker_doc(out, tmp_path / "marker", always=True)
-    outcome = study.run_study(parse_study(doc, "dying.toml"))
+    outcome = pipeline.run_study(parse_study(doc, "dying.toml"))
     trials = Table.read_csv(out / "trials.csv")
     dying = trials["estimator"] == "test-self-killing"
     assert outcome.failed == 4 and dying.sum() == 4
@@ -240,7 +241,7 @@ def test_a_unit_that_always_kills_its_worker_is_recorded_and_the_rest_completes(
     report = (out / "report.md").read_text()
     assert "## Failures" in report and "WorkerDied" in report
     # A resume redoes only the failed units (which fail again, the same way).
-    again = study.run_study(parse_study(doc, "dying.toml"), resume=True)
+    again = pipeline.run_study(parse_study(doc, "dying.toml"), resume=True)
     assert (again.skipped, again.ran, again.failed) == (8, 4, 4)
 
 

@@ -366,7 +366,7 @@ def test_knee_flexion_moves_the_foot_backward(side: str) -> None:
     np.testing.assert_allclose(d, [-shank * np.sin(60 * DEG), shank * 0.5, 0], atol=1e-12)
     # The Z-X'-Y'' decomposition reads flexion in the hip's sense (about +z, distal end
     # forward); the knee flexes about -z, so its z angle is *minus* the knee flexion, with
-    # no abduction or rotation. Callers negate it (jointbench.evaluation.metrics does).
+    # no abduction or rotation. Callers negate it (jointbench.evaluation.scoring.metrics does).
     knee = rotations.axis_angle(REVOLUTE_AXES[f"{side}_knee"], 60 * DEG)
     full = "right" if side == "r" else "left"
     np.testing.assert_allclose(

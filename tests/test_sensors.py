@@ -6,17 +6,9 @@ import numpy as np
 import pytest
 
 from jointbench.models import rotations
-from jointbench.models.calibration import Calibration
+from jointbench.models.calibration import Calibration, to_observations
 from jointbench.models.kinematics import forward_kinematics, segment_rotations
-from jointbench.models.sensors import (
-    KINECT_V2,
-    NITE,
-    SensorLayout,
-    SensorMappingError,
-    model_points,
-    sensor_segment_rotations,
-    to_observations,
-)
+from jointbench.models.sensors import model_points, sensor_segment_rotations
 from jointbench.models.skeleton import (
     JOINT_SLICES,
     MODEL_POINTS,
@@ -25,7 +17,8 @@ from jointbench.models.skeleton import (
     SEGMENT_NAMES,
     Skeleton,
 )
-from jointbench.recordings import SensorStream
+from jointbench.types.recordings import SensorStream
+from jointbench.types.sensors import KINECT_V2, NITE, SensorLayout, SensorMappingError
 
 SENSOR_R_BODY = rotations.exp(np.array([0.1, 2.9, -0.05]))
 SENSOR_ORIGIN = np.array([0.1, 0.9, 2.4])  # where the trunk joint stands, sensor frame

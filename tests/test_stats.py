@@ -5,7 +5,7 @@ import math
 import numpy as np
 import scipy.stats
 
-from jointbench.evaluation import stats
+from jointbench.evaluation.scoring import stats
 from jointbench.evaluation.tables import Table
 
 

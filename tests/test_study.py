@@ -15,11 +15,12 @@ import pytest
 
 from jointbench.estimators import registry
 from jointbench.estimators.base import Estimate, Estimator
-from jointbench.evaluation import study
-from jointbench.evaluation.executors import ExecutorSettings
-from jointbench.evaluation.studyconfig import load_study, parse_study
+from jointbench.evaluation import pipeline
+from jointbench.evaluation.studies import runner as study
+from jointbench.evaluation.studies.config import load_study, parse_study
+from jointbench.evaluation.studies.executors import ExecutorSettings
+from jointbench.evaluation.studies.units import load_unit, unit_path
 from jointbench.evaluation.tables import Table
-from jointbench.evaluation.units import load_unit, unit_path
 
 
 @dataclass(kw_only=True)
@@ -134,7 +135,7 @@ def _same_tables(a: Path, b: Path) -> None:
 def reference_run(tmp_path_factory):
     """The tiny study run once, uninterrupted, serially."""
     out = tmp_path_factory.mktemp("reference")
-    outcome = study.run_study(tiny_config(out))
+    outcome = pipeline.run_study(tiny_config(out))
     return out, outcome
 
 
@@ -175,7 +176,7 @@ def test_failed_unit_is_recorded_and_the_study_completes(tmp_path):
     doc = tiny_doc(tmp_path)
     doc["estimators"].append({"name": "test-broken"})
     doc["study"]["seeds"] = [0]
-    outcome = study.run_study(parse_study(doc, "tiny.toml"))
+    outcome = pipeline.run_study(parse_study(doc, "tiny.toml"))
     trials = Table.read_csv(tmp_path / "trials.csv")
     broken = trials.take(trials["estimator"] == "test-broken")
     assert outcome.failed == 2 and len(broken) == 2
@@ -256,7 +257,7 @@ def test_frame_rows_match_the_units(reference_run):
 def test_local_executor_gives_identical_tables(reference_run, tmp_path):
     out, _ = reference_run
     config = tiny_config(tmp_path)
-    study.run_study(config, executor=ExecutorSettings(name="local", workers=2))
+    pipeline.run_study(config, executor=ExecutorSettings(name="local", workers=2))
     _same_tables(out, tmp_path)
 
 
@@ -269,12 +270,12 @@ def test_resume_after_an_interruption_gives_identical_tables(reference_run, tmp_
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        study.run_study(config, progress=stop_after_five)
+        pipeline.run_study(config, progress=stop_after_five)
     saved = sorted((tmp_path / "units").glob("*.npz"))
     assert len(saved) == 5
     # A half-written file left by a killed process is never mistaken for a result.
     (tmp_path / "units" / ".dead.npz.123.tmp").write_bytes(b"partial")
-    outcome = study.run_study(config, resume=True)
+    outcome = pipeline.run_study(config, resume=True)
     assert outcome.skipped == 5 and outcome.ran == 11 and outcome.failed == 0
     _same_tables(out, tmp_path)
 
@@ -286,7 +287,7 @@ def test_resume_redoes_corrupt_and_failed_units(reference_run, tmp_path):
     specs = study.plan(config)
     unit_path(tmp_path / "units", specs[0].unit_id).write_bytes(b"not a unit file")
     unit_path(tmp_path / "units", specs[1].unit_id).unlink()
-    outcome = study.run_study(config, resume=True)
+    outcome = pipeline.run_study(config, resume=True)
     assert (outcome.ran, outcome.skipped) == (2, 14)
     _same_tables(out, tmp_path)
 
@@ -305,7 +306,7 @@ def test_a_changed_config_does_not_reuse_stale_units(reference_run, tmp_path):
     shutil.copytree(out / "units", tmp_path / "units")
     doc = tiny_doc(tmp_path)
     doc["data"]["duration_s"] = 2.5
-    outcome = study.run_study(parse_study(doc, "tiny.toml"), resume=True)
+    outcome = pipeline.run_study(parse_study(doc, "tiny.toml"), resume=True)
     assert outcome.skipped == 0 and outcome.ran == 16
 
 
@@ -346,7 +347,7 @@ def test_shipped_paper_synthetic_runs_on_a_tiny_case(tmp_path):
         "ukf",
         "dls-ik",
     ]
-    outcome = study.run_study(config)
+    outcome = pipeline.run_study(config)
     assert outcome.total == 6
     trials = Table.read_csv(tmp_path / "trials.csv")
     assert list(trials["status"]) == ["ok"] * 6, list(trials["error"])
@@ -370,7 +371,7 @@ def test_shipped_ui_prmd_runs_on_a_tiny_case(tmp_path):
     )
     assert config.comparisons[0][0] == "passthrough"
     assert {b for b, _ in config.comparisons} == {"passthrough", "geometric"}
-    outcome = study.run_study(config)
+    outcome = pipeline.run_study(config)
     trials = Table.read_csv(tmp_path / "trials.csv")
     n_estimators = len(config.estimators)  # one trial: one unit per estimator
     assert n_estimators == 6
@@ -381,7 +382,7 @@ def test_shipped_ui_prmd_runs_on_a_tiny_case(tmp_path):
 
 def test_executors_are_chosen_by_name_and_pluggable(reference_run, tmp_path):
     from jointbench.estimators.registry import ConfigError
-    from jointbench.evaluation import executors
+    from jointbench.evaluation.studies import executors
 
     assert {"serial", "local", "dask"} <= set(executors.names())
     with pytest.raises(ConfigError, match="unknown executor 'cloud'; available: "):
@@ -398,6 +399,6 @@ def test_executors_are_chosen_by_name_and_pluggable(reference_run, tmp_path):
 
     executors.register_executor("test-reversed", lambda settings: Reversed())
     out, _ = reference_run
-    study.run_study(tiny_config(tmp_path), executor=ExecutorSettings(name="test-reversed"))
+    pipeline.run_study(tiny_config(tmp_path), executor=ExecutorSettings(name="test-reversed"))
     assert calls == list(range(15, -1, -1))
     _same_tables(out, tmp_path)

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from jointbench.estimators.registry import ConfigError
-from jointbench.evaluation import studyconfig
-from jointbench.evaluation.studyconfig import (
+from jointbench.evaluation.studies import config as studyconfig
+from jointbench.evaluation.studies.config import (
     STUDIES_DIR,
     apply_overrides,
     load_study,

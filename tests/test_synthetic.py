@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 
 from jointbench.estimators.noise import NoiseModel
-from jointbench.evaluation import synthetic
-from jointbench.evaluation.synthetic import SensorArtefacts, SyntheticError
+from jointbench.evaluation.data import synthetic
+from jointbench.evaluation.data.synthetic import SensorArtefacts, SyntheticError
 from jointbench.models import kinematics, rotations
+from jointbench.models.calibration import to_observations
 from jointbench.models.limits import RangeOfMotion
-from jointbench.models.sensors import NITE, to_observations
 from jointbench.models.skeleton import BONE_DIRECTIONS, JOINT_SLICES, N_DOF, SEGMENT_NAMES
-from jointbench.recordings import RecordingError
+from jointbench.types.recordings import RecordingError
+from jointbench.types.sensors import NITE
 
 DEG = np.pi / 180
 QUIET = SensorArtefacts.none()
@@ -189,7 +190,7 @@ def test_position_noise_has_the_noise_models_covariance() -> None:
 
 
 def test_default_noise_model_is_the_papers_sds_and_mirror_symmetric() -> None:
-    from jointbench.evaluation.training import observation_mirror
+    from jointbench.evaluation.training.noise_model import observation_mirror
 
     model = synthetic.default_noise_model()
     np.testing.assert_allclose(model.obs_sd, NoiseModel.paper().obs_sd)

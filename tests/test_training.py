@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 from jointbench.estimators.noise import NoiseModel
-from jointbench.evaluation import synthetic, training
+from jointbench.evaluation.data import synthetic
+from jointbench.evaluation.training import noise_model as training
 from jointbench.models import kinematics
-from jointbench.models.sensors import NITE
 from jointbench.models.skeleton import DOF_NAMES, JOINT_SLICES, N_DOF, N_OBS, Skeleton
-from jointbench.recordings import GoldStandard, SensorStream, Trial, TrialMeta
+from jointbench.types.recordings import GoldStandard, SensorStream, Trial, TrialMeta
+from jointbench.types.sensors import NITE
 
 SAMPLE = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ui-prmd"
 needs_sample = pytest.mark.skipif(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from jointbench.evaluation.studyconfig import load_training
+from jointbench.evaluation.studies.config import load_training
 
 SHIPPED = Path(__file__).resolve().parents[1] / "jointbench" / "configs" / "training"
 

@@ -12,167 +12,17 @@ from __future__ import annotations
 import dataclasses
 from abc import ABC, abstractmethod
 from collections.abc import Iterable, Iterator, Mapping
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
-from jointbench.models.skeleton import N_DOF, N_OBS, N_POINTS, SEGMENT_NAMES, Skeleton
+from jointbench.estimators.noise import NoiseModel
+from jointbench.models.calibration import Calibration
+from jointbench.models.skeleton import Skeleton
+from jointbench.types.contract import Estimate, Frame, Observations, Trajectory
 
-if TYPE_CHECKING:
-    from jointbench.estimators.noise import NoiseModel
-    from jointbench.models.calibration import Calibration
-
-
-@dataclass(frozen=True)
-class Frame:
-    """One sensor frame in model terms (body frame, relative to the trunk joint).
-
-    Attributes
-    ----------
-    time : float
-        Seconds from the start of the recording.
-    points : array, shape (12, 3)
-        Tracked points (``skeleton.POINTS`` order) in metres; NaN where not tracked.
-    tracked : array of bool, shape (12,)
-        Which points were tracked in this frame.
-    segment_rotations : array, shape (9, 3, 3), or None
-        The sensor's own orientation of each segment (``SEGMENT_NAMES``), already mapped
-        to the model's segment frames and body axes by the calibration; NaN where the
-        sensor gave none. None when the sensor gives no orientations at all.
-    """
-
-    time: float
-    points: np.ndarray
-    tracked: np.ndarray
-    segment_rotations: np.ndarray | None = None
-
-    @property
-    def observation(self) -> np.ndarray:
-        """The 36 observed coordinates (NaN where not tracked)."""
-        return self.points.reshape(N_OBS)
-
-    @property
-    def observed_mask(self) -> np.ndarray:
-        """Which of the 36 coordinates are observed, shape (36,)."""
-        return np.repeat(self.tracked, 3)
-
-    @property
-    def complete(self) -> bool:
-        return bool(self.tracked.all())
-
-
-@dataclass(frozen=True)
-class Observations:
-    """A recording in model terms: what :func:`run` feeds an estimator, time first.
-
-    Attributes
-    ----------
-    time : array, shape (T,)
-        Seconds, strictly increasing.
-    points : array, shape (T, 12, 3)
-        Metres, body frame, relative to the trunk joint; NaN where not tracked.
-    tracked : array of bool, shape (T, 12)
-    segment_rotations : array, shape (T, 9, 3, 3), or None
-    """
-
-    time: np.ndarray
-    points: np.ndarray
-    tracked: np.ndarray
-    segment_rotations: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        t = len(self.time)
-        if self.points.shape != (t, N_POINTS, 3):
-            raise ValueError(
-                f"points must have shape ({t}, {N_POINTS}, 3), got {self.points.shape}"
-            )
-        if self.tracked.shape != (t, N_POINTS):
-            raise ValueError(f"tracked must have shape ({t}, {N_POINTS}), got {self.tracked.shape}")
-        if self.segment_rotations is not None and self.segment_rotations.shape != (
-            t,
-            len(SEGMENT_NAMES),
-            3,
-            3,
-        ):
-            raise ValueError(
-                f"segment_rotations must have shape ({t}, {len(SEGMENT_NAMES)}, 3, 3), "
-                f"got {self.segment_rotations.shape}"
-            )
-
-    def __len__(self) -> int:
-        return len(self.time)
-
-    def frames(self) -> Iterator[Frame]:
-        rots = self.segment_rotations
-        for i in range(len(self.time)):
-            yield Frame(
-                time=float(self.time[i]),
-                points=self.points[i],
-                tracked=self.tracked[i],
-                segment_rotations=None if rots is None else rots[i],
-            )
-
-
-@dataclass(frozen=True)
-class Estimate:
-    """What an estimator returns for one frame.
-
-    Attributes
-    ----------
-    state : array, shape (19,)
-        Joint relative attitude vectors (radians), ``skeleton.DOF_NAMES`` order.
-    covariance : array, shape (19, 19), or None
-        In the tangent space at ``state``, radians squared.
-    valid : bool
-        False when the estimator had nothing to base a state on (the state is then NaN).
-    partial : bool
-        True when the frame had missing joints (the estimate rests on partial data).
-    diagnostics : Mapping[str, float]
-        Estimator-specific numbers (ESS, log-likelihood, iterations, residual...).
-        Each estimator always reports the same keys.
-    """
-
-    state: np.ndarray
-    covariance: np.ndarray | None = None
-    valid: bool = True
-    partial: bool = False
-    diagnostics: Mapping[str, float] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """Estimates stacked time first: the only thing the harness reads from a run."""
-
-    time: np.ndarray  # (T,)
-    states: np.ndarray  # (T, 19)
-    covariances: np.ndarray | None  # (T, 19, 19) or None
-    valid: np.ndarray  # (T,) bool
-    partial: np.ndarray  # (T,) bool
-    diagnostics: dict[str, np.ndarray]  # each (T,)
-
-    def __len__(self) -> int:
-        return len(self.time)
-
-    @classmethod
-    def from_estimates(cls, times: np.ndarray, estimates: list[Estimate]) -> Trajectory:
-        n = len(estimates)
-        states = np.full((n, N_DOF), np.nan)
-        valid = np.zeros(n, bool)
-        partial = np.zeros(n, bool)
-        has_cov = n > 0 and all(e.covariance is not None for e in estimates)
-        covs = np.full((n, N_DOF, N_DOF), np.nan) if has_cov else None
-        keys = sorted({k for e in estimates for k in e.diagnostics})
-        diags = {k: np.full(n, np.nan) for k in keys}
-        for i, e in enumerate(estimates):
-            states[i] = e.state
-            valid[i] = e.valid
-            partial[i] = e.partial
-            if covs is not None:
-                covs[i] = e.covariance
-            for k, v in e.diagnostics.items():
-                diags[k][i] = v
-        return cls(np.asarray(times, float), states, covs, valid, partial, diags)
+# The contract types are defined in jointbench.types.contract; estimators import them from here.
+__all__ = ["Estimate", "Estimator", "Frame", "Observations", "Trajectory", "run", "stream"]
 
 
 class Estimator(ABC):

@@ -245,8 +245,8 @@ class ParticleFilter(Estimator):
     ------------------------------
     Trained noise, scaled (``step_scale``, ``obs_scale``)
         The noise model given to ``reset`` (e.g. one trained by
-        :mod:`jointbench.evaluation.training`, the paper's "Model training") with its step
-        SDs and observation SDs multiplied by these factors.
+        :mod:`jointbench.evaluation.training.noise_model`, the paper's "Model training")
+        with its step SDs and observation SDs multiplied by these factors.
     Partitioned sampling (``sampling="partitioned"``)
         MacCormick & Isard (2000), "Partitioned sampling, articulated objects, and
         interface-quality hand tracking", ECCV; hierarchical as Deutscher & Reid (2005),

@@ -33,18 +33,18 @@ frame 8 at the 10th percentile and frame 12 at the median. With 8 frames (0.27 s
 repetition has at least half of its calibration frames before the motion starts, which
 the medians tolerate, and 94 % have all 8 before it; 10 frames would leave 2 % with the
 majority of the frames moving, and 15 frames 6 %. (Measured on the positions of
-:mod:`jointbench.evaluation.readers.uiprmd`, points relative to the trunk joint.)
+:mod:`jointbench.evaluation.data.readers.uiprmd`, points relative to the trunk joint.)
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import numpy as np
 
-from jointbench.models import rotations
+from jointbench.models import limits, rotations
 from jointbench.models.fitting import (
     FitResult,
     NumpyKinematics,
@@ -53,6 +53,7 @@ from jointbench.models.fitting import (
     geometric_pose,
 )
 from jointbench.models.kinematics import forward_kinematics, segment_rotations
+from jointbench.models.sensors import model_points, sensor_segment_rotations
 from jointbench.models.skeleton import (
     JOINT_SLICES,
     MODEL_POINTS,
@@ -63,9 +64,8 @@ from jointbench.models.skeleton import (
     TRUNK_ATTACHMENTS,
     Skeleton,
 )
-
-if TYPE_CHECKING:
-    from jointbench.recordings import SensorStream
+from jointbench.types.contract import Observations
+from jointbench.types.recordings import SensorStream
 
 #: Static frames used by default (see the module docstring for why 8).
 DEFAULT_N_STATIC = 8
@@ -141,7 +141,6 @@ def range_of_motion_projection(space: str = "attitude") -> Callable[[np.ndarray]
     space : {"attitude", "anatomical"}
         Where :meth:`jointbench.models.limits.RangeOfMotion.clamp` clamps.
     """
-    from jointbench.models import limits  # late: limits is optional for most of models/
 
     rom = limits.RangeOfMotion.healthy_adult()
 
@@ -272,7 +271,6 @@ def calibrate_stream(
     n_static, theta0, **kwargs
         As :func:`calibrate`.
     """
-    from jointbench.models.sensors import model_points, sensor_segment_rotations
 
     points, tracked = model_points(stream)
     return calibrate(
@@ -431,3 +429,42 @@ def _robust_mean_rotation(matrices: np.ndarray) -> np.ndarray:
     to_medoid = rotations.rotation_angle(np.swapaxes(medoid, -1, -2) @ matrices)
     inliers = matrices[to_medoid <= _ALIGNMENT_INLIER_ANGLE]
     return rotations.exp(rotations.mean_rotvec(rotations.log(inliers)))
+
+
+def to_observations(stream: SensorStream, calibration: Calibration) -> Observations:
+    """A sensor stream in model terms: what estimators consume.
+
+    Points become positions relative to the trunk joint in body axes,
+    ``body_R_sensor @ (p - p_trunk)``; a frame whose trunk joint is not tracked has
+    every point untracked (there is nothing to measure them from). Segment orientations
+    become ``body_R_sensor @ R_sensor @ segment_alignment``.
+
+    Parameters
+    ----------
+    stream : SensorStream
+    calibration : Calibration
+        Its ``body_R_sensor`` and ``segment_alignment``.
+
+    Returns
+    -------
+    Observations
+        ``segment_rotations`` is None when the stream has no orientations or the
+        calibration no ``segment_alignment``; NaN where the sensor gave none.
+    """
+    points, tracked = model_points(stream)
+    body_r_sensor = np.asarray(calibration.body_R_sensor, float)
+    relative = points[:, 1:] - points[:, :1]
+    body_points = relative @ body_r_sensor.T
+    body_tracked = tracked[:, 1:] & tracked[:, :1]
+    body_points[~body_tracked] = np.nan
+    rotations = None
+    sensor_rots = sensor_segment_rotations(stream)
+    if sensor_rots is not None and calibration.segment_alignment is not None:
+        # NaN matrices stay NaN through the products.
+        rotations = body_r_sensor @ sensor_rots @ np.asarray(calibration.segment_alignment)
+    return Observations(
+        time=np.array(stream.time, dtype=float),
+        points=body_points,
+        tracked=body_tracked,
+        segment_rotations=rotations,
+    )

@@ -4,7 +4,7 @@ Two formats, specified in ``docs/formats.md`` (read that first; this docstring i
 short version), each with a reader and a writer that round-trip:
 
 ``jointbench-nite-stream 1``
-    One row per frame: ``time_s``, then per NITE joint (``models.sensors.NITE``)
+    One row per frame: ``time_s``, then per NITE joint (``types.sensors.NITE``)
     ``<JOINT>_x_mm, _y_mm, _z_mm, _pos_conf`` and optionally the orientation
     ``<JOINT>_r11 ... _r33, _ori_conf`` (row-major 3x3, the joint's axes as columns in
     the sensor frame). Missing value: an empty cell or ``nan``. A position whose
@@ -18,7 +18,7 @@ short version), each with a reader and a writer that round-trip:
     rotation (body axes). A ``# convention: <name>`` comment line names the angle
     convention (``recordings.GOLD_CONVENTIONS``; default ``jointbench``).
 
-Every problem with a file raises :class:`~jointbench.recordings.RecordingError` with
+Every problem with a file raises :class:`~jointbench.types.recordings.RecordingError` with
 the file and the line or column: a missing file, a wrong column count, a non-numeric
 cell, non-increasing timestamps, an unknown joint or column name.
 """
@@ -30,9 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from jointbench.models import rotations
-from jointbench.models.sensors import NITE
 from jointbench.models.skeleton import JOINT_NAMES
-from jointbench.recordings import GOLD_CONVENTIONS, GoldStandard, RecordingError, SensorStream
+from jointbench.types.recordings import GOLD_CONVENTIONS, GoldStandard, RecordingError, SensorStream
+from jointbench.types.sensors import NITE
 
 STREAM_FORMAT = "jointbench-nite-stream 1"
 GOLD_FORMAT = "jointbench-gold 1"

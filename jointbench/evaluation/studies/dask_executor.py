@@ -8,14 +8,14 @@ thread each, scheduler and workers on loopback (127.0.0.1), no dashboard. Needs 
 optional extra: ``pip install 'jointbench[dask]'``.
 
 Every worker must be able to import the same jointbench (and its data paths must be
-readable there): units are sent as :class:`~jointbench.evaluation.units.UnitSpec` and run
-by :func:`jointbench.evaluation.study.run_unit`, which is importable, pure and seeds its
+readable there): units are sent as :class:`~jointbench.evaluation.studies.units.UnitSpec` and run
+by :func:`jointbench.evaluation.studies.runner.run_unit`, which is importable, pure and seeds its
 own generator, so the results are those of the local executor, number for number.
 
 A unit whose worker dies is rescheduled by Dask on another worker; after
 ``distributed.scheduler.allowed-failures`` deaths (Dask's default, 3) Dask gives up on it
 (:class:`distributed.KilledWorker`) and the unit is yielded as
-:class:`~jointbench.evaluation.executors.UnitLost`, recorded as failed; the study goes on.
+:class:`~jointbench.evaluation.studies.executors.UnitLost`, recorded as failed; the study goes on.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from typing import Any
 import distributed  # the optional dependency: its absence is reported by make_executor
 
 from jointbench.estimators.registry import ConfigError
-from jointbench.evaluation.executors import Executor, ExecutorSettings, UnitLost
+from jointbench.evaluation.studies.executors import Executor, ExecutorSettings, UnitLost
 
 #: Seconds to wait for an existing scheduler to answer before giving up.
 CONNECT_TIMEOUT_S = 10
@@ -126,5 +126,5 @@ class DaskExecutor(Executor):
 
 
 def make_executor(settings: ExecutorSettings) -> Executor:
-    """The factory :func:`jointbench.evaluation.executors.make_executor` calls for ``dask``."""
+    """The factory :func:`.executors.make_executor` calls for ``dask``."""
     return DaskExecutor(settings.workers, settings.scheduler)

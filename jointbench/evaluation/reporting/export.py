@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jointbench.evaluation import metrics
+from jointbench.evaluation.scoring import metrics
 from jointbench.models.skeleton import DOF_NAMES
 
 #: OpenSim coordinate of each (joint, component) exported.

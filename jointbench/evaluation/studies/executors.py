@@ -13,7 +13,7 @@ Built in:
     A :class:`concurrent.futures.ProcessPoolExecutor` with ``workers`` processes on this
     machine (the default, 2 workers).
 ``dask``
-    A Dask distributed cluster (:mod:`jointbench.evaluation.dask_executor`; optional).
+    A Dask distributed cluster (:mod:`jointbench.evaluation.studies.dask_executor`; optional).
 
 Another executor is one factory ``(settings) -> Executor`` registered with
 :func:`register_executor`, or named in ``_LAZY`` (``"name": "module:factory"``) when it
@@ -186,7 +186,7 @@ _FACTORIES: dict[str, Callable[[ExecutorSettings], Executor]] = {
 }
 #: Executors in modules with optional dependencies: name -> "module:factory", imported
 #: when first asked for (issue 7's Dask executor lives in its own module).
-_LAZY: dict[str, str] = {"dask": "jointbench.evaluation.dask_executor:make_executor"}
+_LAZY: dict[str, str] = {"dask": "jointbench.evaluation.studies.dask_executor:make_executor"}
 
 
 def register_executor(name: str, factory: Callable[[ExecutorSettings], Executor]) -> None:

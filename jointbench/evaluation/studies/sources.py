@@ -15,8 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from jointbench.estimators.registry import ConfigError
-from jointbench.evaluation.studyconfig import CSVData, DataSettings, SyntheticData, UIPRMDData
-from jointbench.recordings import Trial, TrialMeta
+from jointbench.evaluation.studies.config import CSVData, DataSettings, SyntheticData, UIPRMDData
+from jointbench.types.recordings import Trial, TrialMeta
 
 _UIPRMD_NAME = re.compile(r"^m(\d+)_s(\d+)_e(\d+)_positions\.txt(\.gz)?$")
 _UIPRMD_FOLDER = "Segmented Movements"
@@ -138,11 +138,11 @@ def load_trial(data: DataSettings, key: TrialKey, require_gold: bool = True) -> 
     if isinstance(data, SyntheticData):
         return _synthetic_trial(data, key)
     if isinstance(data, UIPRMDData):
-        from jointbench.evaluation.readers.uiprmd import read_uiprmd_trial
+        from jointbench.evaluation.data.readers.uiprmd import read_uiprmd_trial
 
         m, s, e = key.locator
         return read_uiprmd_trial(data.root, m, s, e, require_gold=require_gold)
-    from jointbench.evaluation.readers.nite_csv import read_gold_csv, read_nite_csv
+    from jointbench.evaluation.data.readers.nite_csv import read_gold_csv, read_nite_csv
 
     t = data.trials[key.locator[0]]
     sensor = read_nite_csv(t.sensor)
@@ -157,7 +157,7 @@ def _synthetic_trial(data: SyntheticData, key: TrialKey) -> Trial:
     Generating a trial takes milliseconds, so the set is made and one trial picked: the
     trials are exactly those of ``make_trials(data.exercises, data.seed, ...)``.
     """
-    from jointbench.evaluation import synthetic
+    from jointbench.evaluation.data import synthetic
 
     kwargs = {"gold_lag": data.gold_lag_s}
     if data.duration_s is not None:

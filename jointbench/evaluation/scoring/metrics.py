@@ -56,7 +56,7 @@ class AngleConvention:
     Attributes
     ----------
     name : str
-        One of :data:`jointbench.recordings.GOLD_CONVENTIONS`.
+        One of :data:`jointbench.types.recordings.GOLD_CONVENTIONS`.
     signs : dict[str, tuple of 3 floats]
         Per joint kind (hip, knee...), the factor taking each gold component (flexion,
         abduction, rotation, in the gold's column order) to jointbench's sign.
@@ -86,7 +86,7 @@ GOLD_CONVENTIONS: dict[str, AngleConvention] = {
     # rotation: the same meanings and signs as jointbench's, hence factors of one. Their
     # zero is the Plug-in-Gait anatomical frames' (hip relative to the pelvis, not to the
     # trunk). The UI-PRMD reader checked the hip's three components and the knee's
-    # flexion against the raw markers (jointbench/evaluation/readers/uiprmd.py); the
+    # flexion against the raw markers (jointbench/evaluation/data/readers/uiprmd.py); the
     # knee's abduction and rotation are unverified.
     "plug-in-gait": AngleConvention(
         name="plug-in-gait",

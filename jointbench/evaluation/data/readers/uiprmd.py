@@ -9,7 +9,7 @@ folder layout, for any subset of it, with plain or gzipped files::
     <root>/Segmented Movements/Vicon/Positions/mMM_sSS_eEE_positions.txt[.gz]
     <root>/Segmented Movements/Vicon/Angles/mMM_sSS_eEE_angles.txt[.gz]
 
-Sensor stream (Kinect v2, 30 Hz, 22 joints, layout ``models.sensors.KINECT_V2``)
+Sensor stream (Kinect v2, 30 Hz, 22 joints, layout ``types.sensors.KINECT_V2``)
     The files hold, per frame, joint 0's absolute position and every other joint's offset
     from its parent in the parent's local frame (cm), plus per-joint Euler angles relative
     to the parent (degrees). World positions and global joint rotations are rebuilt down
@@ -100,8 +100,8 @@ from pathlib import Path
 import numpy as np
 
 from jointbench.models import rotations
-from jointbench.models.sensors import KINECT_V2, KINECT_V2_PARENTS
-from jointbench.recordings import GoldStandard, RecordingError, SensorStream, Trial, TrialMeta
+from jointbench.types.recordings import GoldStandard, RecordingError, SensorStream, Trial, TrialMeta
+from jointbench.types.sensors import KINECT_V2, KINECT_V2_PARENTS
 
 KINECT_RATE = 30.0
 VICON_RATE = 100.0

@@ -26,7 +26,7 @@ The camera frame
     up, z depth (away from the camera). ``GroundTruth.sensor_R_body`` is the subject's
     body axes in it (body x forward = camera -z when facing it squarely).
 
-What the sensor reports (layout ``models.sensors.NITE``, ``rate`` Hz, default 30)
+What the sensor reports (layout ``types.sensors.NITE``, ``rate`` Hz, default 30)
     * positions: the model's points (plus NECK and HEAD on the trunk) with noise drawn
       from ``noise_model.obs_cov`` (the full 36x36 ``Σy`` in body axes, rotated into the
       camera frame), the points relative to the trunk joint having exactly that
@@ -81,10 +81,9 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from jointbench.estimators.noise import NoiseModel
-from jointbench.evaluation import metrics
+from jointbench.evaluation.scoring import metrics
 from jointbench.models import rotations
 from jointbench.models.kinematics import forward_kinematics, segment_rotations
-from jointbench.models.sensors import NITE
 from jointbench.models.skeleton import (
     BONE_DIRECTIONS,
     JOINT_NAMES,
@@ -96,7 +95,8 @@ from jointbench.models.skeleton import (
     SEGMENT_NAMES,
     Skeleton,
 )
-from jointbench.recordings import GoldStandard, GroundTruth, SensorStream, Trial, TrialMeta
+from jointbench.types.recordings import GoldStandard, GroundTruth, SensorStream, Trial, TrialMeta
+from jointbench.types.sensors import NITE
 
 #: The paper's five exercises, in its order.
 EXERCISES: tuple[str, ...] = ("back-knee", "sit-front-knee", "side-hip", "step", "tandem")
@@ -454,7 +454,7 @@ def render_trial(
     exercise: str = "custom",
     subject: str = "synthetic",
     repetition: int = 1,
-    source: str = "jointbench.evaluation.synthetic.render_trial",
+    source: str = "jointbench.evaluation.data.synthetic.render_trial",
 ) -> Trial:
     """A trial from a known motion: what a NITE-era Kinect reports, and the gold standard.
 
@@ -492,7 +492,7 @@ def render_trial(
     Returns
     -------
     Trial
-        With ``truth`` set (:class:`~jointbench.recordings.GroundTruth`).
+        With ``truth`` set (:class:`~jointbench.types.recordings.GroundTruth`).
     """
     time = np.asarray(time, float)
     states = np.asarray(states, float)
@@ -751,7 +751,7 @@ def make_trial(
         exercise=exercise,
         subject=subject,
         repetition=repetition,
-        source=f"jointbench.evaluation.synthetic.make_trial({exercise!r})",
+        source=f"jointbench.evaluation.data.synthetic.make_trial({exercise!r})",
     )
 
 

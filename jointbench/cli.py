@@ -184,7 +184,7 @@ def _parser() -> argparse.ArgumentParser:
         "bench",
         help="measure estimator speed (frames/s)",
         add_help=False,
-        description="Benchmarks (jointbench.benchmarks); --help lists their options.",
+        description="Benchmarks (jointbench.evaluation.benchmark); --help lists their options.",
     )
     p.add_argument("args", nargs=argparse.REMAINDER)
     return parser
@@ -194,10 +194,10 @@ def _bad_input_errors() -> tuple[type[BaseException], ...]:
     """Exception types that mean bad input: reported in one line, exit code 2."""
     from jointbench.estimators.noise import NoiseModelError
     from jointbench.estimators.registry import ConfigError
-    from jointbench.evaluation.report import ReportError
-    from jointbench.evaluation.scoring import ScoringError
-    from jointbench.models.sensors import SensorMappingError
-    from jointbench.recordings import RecordingError
+    from jointbench.evaluation.reporting.report import ReportError
+    from jointbench.evaluation.scoring.score import ScoringError
+    from jointbench.types.recordings import RecordingError
+    from jointbench.types.sensors import SensorMappingError
 
     errors: list[type[BaseException]] = [
         ConfigError,
@@ -212,8 +212,8 @@ def _bad_input_errors() -> tuple[type[BaseException], ...]:
     ]
     for module, name in (
         ("jointbench.models.calibration", "CalibrationError"),
-        ("jointbench.evaluation.synthetic", "SyntheticError"),
-        ("jointbench.evaluation.training", "TrainingError"),
+        ("jointbench.evaluation.data.synthetic", "SyntheticError"),
+        ("jointbench.evaluation.training.noise_model", "TrainingError"),
     ):
         try:
             errors.append(getattr(importlib.import_module(module), name))
@@ -271,14 +271,14 @@ def _study(args: argparse.Namespace) -> int:
     from concurrent.futures.process import BrokenProcessPool
     from dataclasses import replace
 
-    from jointbench.evaluation.progress import ProgressBar
-    from jointbench.evaluation.study import run_study
-    from jointbench.evaluation.studyconfig import ConfigError, load_study
+    from jointbench.evaluation.pipeline import run_study
+    from jointbench.evaluation.studies.config import ConfigError, load_study
+    from jointbench.evaluation.studies.progress import ProgressBar
 
     config = load_study(args.config, args.overrides, out=args.out)
     executor = config.executor
     if args.executor is not None or args.workers is not None or args.scheduler is not None:
-        from jointbench.evaluation import executors
+        from jointbench.evaluation.studies import executors
 
         if args.executor is not None and args.executor not in executors.names():
             raise ConfigError(
@@ -354,7 +354,7 @@ def _quote(text: str) -> str:
 def _estimator_from_arg(text: str, params: Sequence[str]):
     """(name, label, params) of the run command's ESTIMATOR and --set PARAM=VALUE."""
     from jointbench.estimators import registry
-    from jointbench.evaluation.studyconfig import (
+    from jointbench.evaluation.studies.config import (
         CONFIGS_DIR,
         ConfigError,
         find_estimator_config,
@@ -382,14 +382,14 @@ def _estimator_from_arg(text: str, params: Sequence[str]):
 def _recording(args: argparse.Namespace):
     """The run command's RECORDING as a Trial."""
     from jointbench.estimators.registry import ConfigError
-    from jointbench.evaluation.sources import TrialKey, load_trial
-    from jointbench.evaluation.studyconfig import (
+    from jointbench.evaluation.studies.config import (
         SYNTHETIC_EXERCISES,
         CSVData,
         CSVTrial,
         SyntheticData,
         UIPRMDData,
     )
+    from jointbench.evaluation.studies.sources import TrialKey, load_trial
 
     text = args.recording
     if text.startswith("synthetic:"):
@@ -426,12 +426,12 @@ def _run(args: argparse.Namespace) -> int:
 
     from jointbench.estimators import base, registry
     from jointbench.estimators.noise import NoiseModel
-    from jointbench.evaluation import export, metrics
-    from jointbench.evaluation.alignment import AlignmentSettings
-    from jointbench.evaluation.plots import slug
-    from jointbench.evaluation.scoring import score_trajectory
-    from jointbench.models.calibration import DEFAULT_N_STATIC, calibrate_stream
-    from jointbench.models.sensors import to_observations
+    from jointbench.evaluation.reporting import export
+    from jointbench.evaluation.reporting.figures import slug
+    from jointbench.evaluation.scoring import metrics
+    from jointbench.evaluation.scoring.alignment import AlignmentSettings
+    from jointbench.evaluation.scoring.score import score_trajectory
+    from jointbench.models.calibration import DEFAULT_N_STATIC, calibrate_stream, to_observations
 
     name, label, params = _estimator_from_arg(args.estimator, args.params)
     estimator = registry.build(name, params, where=args.estimator)
@@ -494,7 +494,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from jointbench.evaluation.report import render
+    from jointbench.evaluation.reporting.report import render
 
     path = render(Path(args.dir))
     print(f"wrote {path}")
@@ -502,9 +502,13 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from jointbench.evaluation import sources
-    from jointbench.evaluation.studyconfig import load_training
-    from jointbench.evaluation.training import TrainingError, format_comparison, train_noise_model
+    from jointbench.evaluation.studies import sources
+    from jointbench.evaluation.studies.config import load_training
+    from jointbench.evaluation.training.noise_model import (
+        TrainingError,
+        format_comparison,
+        train_noise_model,
+    )
 
     config = load_training(args.config, args.overrides)
 
@@ -537,11 +541,11 @@ def _train(args: argparse.Namespace) -> int:
 
 def _bench(args: argparse.Namespace) -> int:
     try:
-        benchmarks = importlib.import_module("jointbench.benchmarks")
+        benchmarks = importlib.import_module("jointbench.evaluation.benchmark")
     except ModuleNotFoundError as e:
-        if e.name != "jointbench.benchmarks":
+        if e.name != "jointbench.evaluation.benchmark":
             raise
-        _error("benchmarks are not available in this installation (no jointbench.benchmarks)")
+        _error("benchmarks are not available in this installation")
         return EXIT_BAD_INPUT
     return int(benchmarks.main(list(args.args)) or 0)
 

@@ -17,7 +17,7 @@ relative to the configs folder (``jointbench/configs``; then the current directo
                                       # from one of these and its identity
     [data]
     source = "synthetic"              # required: synthetic | ui-prmd | csv
-    # synthetic: the seeded generator (jointbench.evaluation.synthetic)
+    # synthetic: the seeded generator (jointbench.evaluation.data.synthetic)
     seed = 2014
     exercises = ["back-knee", "sit-front-knee", "side-hip", "step", "tandem"]
     duration_s = 12.0                 # per trial; default: the generator's own (10 s)
@@ -28,7 +28,7 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     movements = [2, 5, 6]             # numbers; default all found
     subjects = [1, 2]
     repetitions = [1, 2]
-    # csv: NITE-style CSV recordings (jointbench.evaluation.readers.nite_csv)
+    # csv: NITE-style CSV recordings (jointbench.evaluation.data.readers.nite_csv)
     [[data.trials]]
     sensor = "recordings/a.csv"       # required
     gold = "recordings/a_gold.csv"
@@ -57,7 +57,7 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     baselines = ["passthrough"]       # labels or families (pf = every pf[...])
     estimators = []                   # compared with each baseline; default all others
 
-    [alignment]                       # jointbench.evaluation.alignment
+    [alignment]                       # jointbench.evaluation.scoring.alignment
     lag = "none"                      # none | xcorr
     angle = "r_knee.flexion"          # reference angle of the lag ("hip.flexion": the
                                       # side doing the exercise)
@@ -97,16 +97,17 @@ from typing import Any
 from jointbench.estimators import registry
 from jointbench.estimators.noise import NoiseModel, NoiseModelError
 from jointbench.estimators.registry import ConfigError
-from jointbench.evaluation import alignment as alignment_mod
-from jointbench.evaluation import executors, metrics
-from jointbench.evaluation.alignment import AlignmentSettings
-from jointbench.evaluation.executors import ExecutorSettings
+from jointbench.evaluation.scoring import alignment as alignment_mod
+from jointbench.evaluation.scoring import metrics
+from jointbench.evaluation.scoring.alignment import AlignmentSettings
+from jointbench.evaluation.studies import executors
+from jointbench.evaluation.studies.executors import ExecutorSettings
 
 #: The configs folder shipped with the package (the repository's ``configs`` symlink).
-CONFIGS_DIR = Path(__file__).resolve().parent.parent / "configs"
+CONFIGS_DIR = Path(__file__).resolve().parents[2] / "configs"
 STUDIES_DIR = CONFIGS_DIR / "studies"
 DATA_SOURCES = ("synthetic", "ui-prmd", "csv")
-#: The synthetic generator's exercises (jointbench.evaluation.synthetic.EXERCISES) and
+#: The synthetic generator's exercises (jointbench.evaluation.data.synthetic.EXERCISES) and
 #: "static", the T-posture held throughout (for training Σy).
 SYNTHETIC_EXERCISES = ("back-knee", "sit-front-knee", "side-hip", "step", "tandem", "static")
 THETA0_MODES = ("fit", "null")
@@ -637,7 +638,7 @@ def _synthetic_hold() -> float:
     """Seconds of T-posture the synthetic generator holds at the start (its default)."""
     import inspect
 
-    from jointbench.evaluation import synthetic
+    from jointbench.evaluation.data import synthetic
 
     return float(inspect.signature(synthetic.make_trial).parameters["hold"].default)
 

@@ -1,7 +1,7 @@
 """One trajectory scored against its trial's gold standard: alignment, then metrics.
 
 The explicit, ordered pipeline of a unit's scoring (each step a pure function of
-:mod:`~jointbench.evaluation.alignment` or :mod:`~jointbench.evaluation.metrics`):
+:mod:`~jointbench.evaluation.scoring.alignment` or :mod:`~jointbench.evaluation.scoring.metrics`):
 
 1. the gold standard's reference angle and the sensor side's give the lag
    (``alignment.lag = "xcorr"``; 0 for ``"none"``);
@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from jointbench.estimators.base import Observations, Trajectory
-from jointbench.evaluation import alignment, metrics
-from jointbench.evaluation.alignment import AlignmentSettings, LagEstimate
-from jointbench.recordings import GoldStandard
+from jointbench.evaluation.scoring import alignment, metrics
+from jointbench.evaluation.scoring.alignment import AlignmentSettings, LagEstimate
+from jointbench.types.recordings import GoldStandard
 
 
 class ScoringError(ValueError):

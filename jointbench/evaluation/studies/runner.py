@@ -1,12 +1,12 @@
 """The study runner: a grid of units, each a pure function, results saved as they finish.
 
 A study is the grid trial × estimator (× params, sweeps expanded) × seed. Each unit is
-:func:`run_unit`, a pure function of its :class:`~jointbench.evaluation.units.UnitSpec`:
+:func:`run_unit`, a pure function of its :class:`~jointbench.evaluation.studies.units.UnitSpec`:
 load the trial, calibrate on its first static frames, map the sensor stream to model
 observations, build the estimator from the registry, :func:`jointbench.estimators.base.run`
 it with a generator spawned from the study seed and the unit's identity, and score the
 trajectory against the gold standard after alignment. Any exception inside becomes a
-failed :class:`~jointbench.evaluation.units.UnitResult` carrying its message: the rest of
+failed :class:`~jointbench.evaluation.studies.units.UnitResult` carrying its message: the rest of
 the study goes on.
 
 :func:`run_study` runs the units through an executor (:mod:`executors`), writes each
@@ -29,15 +29,19 @@ from pathlib import Path
 import numpy as np
 
 from jointbench.estimators import base, registry
-from jointbench.evaluation import sources
-from jointbench.evaluation.executors import Executor, ExecutorSettings, UnitLost, make_executor
-from jointbench.evaluation.results import diagnostics_table, frames_table, trials_table
-from jointbench.evaluation.scoring import score_trajectory
-from jointbench.evaluation.sources import TrialKey
-from jointbench.evaluation.stats import comparison_table, summary_table
-from jointbench.evaluation.studyconfig import DataSettings, StudyConfig
-from jointbench.evaluation.tables import Table
-from jointbench.evaluation.units import (
+from jointbench.evaluation.scoring.score import score_trajectory
+from jointbench.evaluation.scoring.stats import comparison_table, summary_table
+from jointbench.evaluation.studies import sources
+from jointbench.evaluation.studies.config import DataSettings, StudyConfig
+from jointbench.evaluation.studies.executors import (
+    Executor,
+    ExecutorSettings,
+    UnitLost,
+    make_executor,
+)
+from jointbench.evaluation.studies.results import diagnostics_table, frames_table, trials_table
+from jointbench.evaluation.studies.sources import TrialKey
+from jointbench.evaluation.studies.units import (
     UnitResult,
     UnitSpec,
     load_unit,
@@ -46,6 +50,7 @@ from jointbench.evaluation.units import (
     unit_path,
     unit_rng,
 )
+from jointbench.evaluation.tables import Table
 
 UNITS_DIR = "units"
 
@@ -110,8 +115,7 @@ def _identity_meta(spec: UnitSpec) -> dict:
 def _calibrated(data: DataSettings, key: TrialKey, n_static: int, theta0: str):
     """(calibration, observations) of a trial, cached per process: calibration is
     deterministic and the same for every estimator and seed of the trial."""
-    from jointbench.models.calibration import calibrate_stream
-    from jointbench.models.sensors import to_observations
+    from jointbench.models.calibration import calibrate_stream, to_observations
 
     trial = sources.load_trial(data, key)
     calibration = calibrate_stream(trial.sensor, n_static=n_static, theta0=theta0)
@@ -218,6 +222,7 @@ class StudyOutcome:
     failed: int
     out_dir: Path
     tables: StudyTables
+    specs: list[UnitSpec]
 
 
 def run_units(
@@ -321,9 +326,11 @@ def run_study(
     resume: bool = False,
     executor: ExecutorSettings | None = None,
     progress: Callable[[Progress], None] | None = None,
-    render: bool = True,
 ) -> StudyOutcome:
-    """Run a study end to end: plan, units, tables, figures and report.
+    """Run a study's units and build its tables (plan, units, tables; nothing rendered).
+
+    :func:`jointbench.evaluation.pipeline.run_study` also writes the tables, figures and
+    report.
 
     Parameters
     ----------
@@ -334,10 +341,7 @@ def run_study(
         Overrides the config's.
     progress : callable, optional
         Called with a :class:`Progress` after each unit.
-    render : bool
-        Write the tables, figures and report (False: only the unit files).
     """
-    from jointbench.evaluation import report  # late: matplotlib is not needed to run units
 
     out_dir = Path(config.output.dir)
     specs = plan(config)
@@ -345,9 +349,13 @@ def run_study(
     write_plan(specs, out_dir)
     ran, skipped = run_units(specs, out_dir, ex, resume, progress)
     tables = build_tables(specs, out_dir, config)
-    if render:
-        report.write_study(out_dir, config, tables, specs)
     failed = int(np.sum(tables.trials["status"] != "ok")) if len(tables.trials) else 0
     return StudyOutcome(
-        total=len(specs), ran=ran, skipped=skipped, failed=failed, out_dir=out_dir, tables=tables
+        total=len(specs),
+        ran=ran,
+        skipped=skipped,
+        failed=failed,
+        out_dir=out_dir,
+        tables=tables,
+        specs=specs,
     )

@@ -10,7 +10,7 @@ import sys
 import time
 from typing import TextIO
 
-from jointbench.evaluation.study import Progress
+from jointbench.evaluation.studies.runner import Progress
 
 
 def _clock(seconds: float) -> str:
@@ -19,7 +19,7 @@ def _clock(seconds: float) -> str:
 
 
 class ProgressBar:
-    """Callable progress reporter for :func:`jointbench.evaluation.study.run_study`."""
+    """Callable progress reporter for :func:`jointbench.evaluation.studies.runner.run_study`."""
 
     def __init__(self, stream: TextIO | None = None, width: int = 30, label: str = "") -> None:
         self.stream = stream or sys.stderr

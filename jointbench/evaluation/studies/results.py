@@ -16,9 +16,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from jointbench.evaluation import metrics
+from jointbench.evaluation.scoring import metrics
+from jointbench.evaluation.studies.units import UnitResult
 from jointbench.evaluation.tables import Table
-from jointbench.evaluation.units import UnitResult
 
 IDENTITY_COLUMNS = ("trial", "subject", "exercise", "estimator", "family", "params", "seed")
 

@@ -1,7 +1,7 @@
 """A study's unit of work (trial × estimator × params × seed), its result and its file.
 
 A :class:`UnitSpec` is plain, picklable data: everything
-:func:`jointbench.evaluation.study.run_unit` needs, so a unit runs the same in any process
+:func:`jointbench.evaluation.studies.runner.run_unit` needs, so a unit runs the same in any process
 or on any machine. Its ``unit_id`` names
 its file and ends in a hash of everything that determines its result, so a changed
 config never resumes from stale files. A :class:`UnitResult` is saved atomically (a
@@ -23,15 +23,15 @@ from typing import Any
 
 import numpy as np
 
-from jointbench.evaluation.alignment import AlignmentSettings
-from jointbench.evaluation.metrics import JointScore
-from jointbench.evaluation.sources import TrialKey
-from jointbench.evaluation.studyconfig import (
+from jointbench.evaluation.scoring.alignment import AlignmentSettings
+from jointbench.evaluation.scoring.metrics import JointScore
+from jointbench.evaluation.studies.config import (
     CalibrationSettings,
     DataSettings,
     EstimatorEntry,
     NoiseSpec,
 )
+from jointbench.evaluation.studies.sources import TrialKey
 
 #: Bumped when the unit file layout changes (part of every unit's hash).
 FORMAT_VERSION = 1

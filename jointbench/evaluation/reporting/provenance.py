@@ -12,7 +12,7 @@ from typing import Any
 
 #: Distributions whose versions decide the numbers.
 PACKAGES = ("jointbench", "numpy", "scipy", "filterpy", "pin", "numba", "matplotlib", "dask")
-_REPO = Path(__file__).resolve().parents[2]
+_REPO = Path(__file__).resolve().parents[3]
 
 
 def package_versions() -> dict[str, str]:

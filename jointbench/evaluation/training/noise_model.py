@@ -8,7 +8,7 @@ rotations during cyclic movements, both made left-right symmetric by averaging.
     Each static trial's sensor stream (its first ``n_static`` frames, or all) is put in
     model terms with :func:`jointbench.models.calibration.calibrate_stream` (its body
     frame, from that trial's own static frames; ``theta0="null"``: no pose fit is needed)
-    and :func:`jointbench.models.sensors.to_observations`: the 12 points relative to the
+    and :func:`jointbench.models.calibration.to_observations`: the 12 points relative to the
     trunk joint, body axes (x forward, y up, z right). Frames with every point tracked
     are kept; their deviations about the trial's own mean are pooled over trials, with
     ``sum(n_i) - n_trials`` degrees of freedom (each trial's mean costs one).
@@ -37,7 +37,7 @@ Symmetry (both)
     flips the signs of some rotation-vector components, which does not change a
     variance); if only one twin is informed, its variance serves both.
 
-CLI: ``python -m jointbench.evaluation.training --help`` (also ``jointbench train`` when
+CLI: ``python -m jointbench.evaluation.training.noise_model --help`` (also ``jointbench train`` when
 the CLI wires it in).
 """
 
@@ -61,7 +61,7 @@ from jointbench.models.skeleton import (
     N_OBS,
     POINTS,
 )
-from jointbench.recordings import SensorStream, Trial
+from jointbench.types.recordings import SensorStream, Trial
 
 #: Fewest finite steps for a DOF's SD to be estimated rather than taken from the prior.
 MIN_STEPS = 10
@@ -158,8 +158,7 @@ def static_observations(stream: SensorStream) -> tuple[np.ndarray, np.ndarray]:
         Metres, body axes, relative to the trunk joint; NaN where not tracked.
     tracked : array of bool, shape (T, 12)
     """
-    from jointbench.models.calibration import calibrate_stream
-    from jointbench.models.sensors import to_observations
+    from jointbench.models.calibration import calibrate_stream, to_observations
 
     # Positions only: the orientations' segment alignment is not needed here (and costly).
     positions_only = SensorStream(
@@ -530,12 +529,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="noise-model file to write")
     args = parser.parse_args(argv)
 
-    from jointbench.evaluation.readers import (
+    from jointbench.evaluation.data.readers import (
         read_gold_csv,
         read_nite_csv,
         read_uiprmd,
     )
-    from jointbench.recordings import RecordingError, TrialMeta
+    from jointbench.types.recordings import RecordingError, TrialMeta
 
     try:
         static, cyclic = [], []

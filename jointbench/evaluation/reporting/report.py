@@ -35,14 +35,17 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from jointbench.evaluation import metrics, plots, provenance, results
-from jointbench.evaluation.stats import pair_errors
+from jointbench.evaluation.reporting import figures as plots
+from jointbench.evaluation.reporting import provenance
+from jointbench.evaluation.scoring import metrics
+from jointbench.evaluation.scoring.stats import pair_errors
+from jointbench.evaluation.studies import results
 from jointbench.evaluation.tables import Table
 
 if TYPE_CHECKING:
-    from jointbench.evaluation.study import StudyTables
-    from jointbench.evaluation.studyconfig import StudyConfig
-    from jointbench.evaluation.units import UnitSpec
+    from jointbench.evaluation.studies.config import StudyConfig
+    from jointbench.evaluation.studies.runner import StudyTables
+    from jointbench.evaluation.studies.units import UnitSpec
 
 TABLE_FILES = {
     "frames": "frames.csv",
@@ -88,7 +91,7 @@ def write_study(
     out_dir: Path, config: StudyConfig, tables: StudyTables, specs: Sequence[UnitSpec]
 ) -> Path:
     """Write tables, provenance, .mot files, figures and report of a finished study."""
-    from jointbench.evaluation.studyconfig import to_toml
+    from jointbench.evaluation.studies.config import to_toml
 
     out_dir.mkdir(parents=True, exist_ok=True)
     if config.output.frames:
@@ -113,8 +116,8 @@ def write_study(
 
 
 def _write_mot_files(out_dir: Path, specs: Sequence[UnitSpec]) -> None:
-    from jointbench.evaluation.export import write_mot
-    from jointbench.evaluation.units import load_unit, unit_path
+    from jointbench.evaluation.reporting.export import write_mot
+    from jointbench.evaluation.studies.units import load_unit, unit_path
 
     for spec in specs:
         path = unit_path(out_dir / "units", spec.unit_id)
@@ -604,7 +607,7 @@ def _markdown(
         "",
     ]
     if resolved:
-        from jointbench.evaluation.studyconfig import to_toml
+        from jointbench.evaluation.studies.config import to_toml
 
         lines += ["Config as resolved:", "", "```toml", to_toml(resolved).rstrip(), "```", ""]
     return "\n".join(lines)
@@ -655,7 +658,7 @@ def read_diagnostics(out_dir: Path) -> Table | None:
     units_dir = out_dir / "units"
     if not units_dir.is_dir():
         return None
-    from jointbench.evaluation.units import UNIT_SUFFIX, load_unit
+    from jointbench.evaluation.studies.units import UNIT_SUFFIX, load_unit
 
     files = _unit_files_in_plan_order(out_dir, units_dir, UNIT_SUFFIX)
     loaded = []

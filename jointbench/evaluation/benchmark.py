@@ -1,7 +1,7 @@
 """Benchmarks: frames per second of every estimator, of the PF's kernels and of a study.
 
 ``jointbench bench`` (and ``python benchmarks/bench.py``) runs, on one core, a fixed
-seeded synthetic recording (:func:`jointbench.evaluation.synthetic.make_trial`, at least
+seeded synthetic recording (:func:`jointbench.evaluation.data.synthetic.make_trial`, at least
 2,000 frames by default) through :func:`jointbench.estimators.base.run` for every
 registered estimator, and for the particle filter at 128, 512, 2048 and 8192 particles.
 It prints one JSON object per case on its own line::
@@ -196,7 +196,7 @@ def _relaunch(argv: Sequence[str]) -> int:
     """Run this benchmark again in a child whose BLAS pools start with one thread."""
     env = dict(os.environ)
     env.update({v: "1" for v in THREAD_VARIABLES})
-    cmd = [sys.executable, "-m", "jointbench.benchmarks", *argv]
+    cmd = [sys.executable, "-m", "jointbench.evaluation.benchmark", *argv]
     return subprocess.call(cmd, env=env)
 
 
@@ -250,9 +250,8 @@ def make_recording(
         paper's Table 1 (diagonal Σy).
     """
     from jointbench.estimators.noise import NoiseModel
-    from jointbench.evaluation import synthetic
-    from jointbench.models.calibration import calibrate_stream
-    from jointbench.models.sensors import to_observations
+    from jointbench.evaluation.data import synthetic
+    from jointbench.models.calibration import calibrate_stream, to_observations
 
     rate = 30.0
     duration = frames / rate
@@ -429,8 +428,8 @@ def time_kernel_loop(
 
 def time_study(config: str, overrides: Sequence[str], affinity: set[int] | None) -> dict:
     """A study end to end (plan, units, tables, figures, report) into a temporary folder."""
-    from jointbench.evaluation.study import run_study
-    from jointbench.evaluation.studyconfig import load_study
+    from jointbench.evaluation.pipeline import run_study
+    from jointbench.evaluation.studies.config import load_study
 
     if affinity is not None:  # the study's workers use every core, as `jointbench study`
         os.sched_setaffinity(0, affinity)

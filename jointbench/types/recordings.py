@@ -1,18 +1,20 @@
 """The trial type: a sensor stream, its gold standard and metadata, validated once.
 
-Readers (:mod:`jointbench.evaluation.readers`) and the synthetic generator
-(:mod:`jointbench.evaluation.synthetic`) build these; everything downstream trusts them.
+Readers (:mod:`jointbench.evaluation.data.readers`) and the synthetic generator
+(:mod:`jointbench.evaluation.data.synthetic`) build these; everything downstream trusts them.
 Shared by every layer, so it sits at the top of the package.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
-from jointbench.models.sensors import SensorLayout
-from jointbench.models.skeleton import N_DOF, Skeleton
+from jointbench.types.layout import N_DOF
+from jointbench.types.sensors import SensorLayout
 
 
 class RecordingError(ValueError):
@@ -129,6 +131,14 @@ class TrialMeta:
     source: str = ""  # file or generator that produced the trial
 
 
+class BodyModel(Protocol):
+    """What a trial's ground truth says of the body: :class:`jointbench.models.skeleton.Skeleton`
+    satisfies it (the types layer names no model class)."""
+
+    segment_lengths: Mapping[str, float]
+    attachments: Mapping[str, np.ndarray]
+
+
 @dataclass(frozen=True)
 class GroundTruth:
     """What a synthetic trial was made from: known exactly, so tests can compare.
@@ -137,7 +147,7 @@ class GroundTruth:
     ----------
     states : array, shape (T, 19)
         The true state at each sensor frame (``skeleton.DOF_NAMES`` order, radians).
-    skeleton : Skeleton
+    skeleton : BodyModel
         The true body model (segment lengths, trunk attachments).
     sensor_R_body : array, shape (3, 3)
         The subject's body axes in the sensor frame at the start (``sensor_R_body @ v_body
@@ -147,7 +157,7 @@ class GroundTruth:
     """
 
     states: np.ndarray
-    skeleton: Skeleton
+    skeleton: BodyModel
     sensor_R_body: np.ndarray
     gold_lag: float = 0.0
 

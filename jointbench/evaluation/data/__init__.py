@@ -1,0 +1,1 @@
+"""Data in: readers of recordings on disk and the synthetic trial generator."""

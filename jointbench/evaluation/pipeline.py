@@ -1,0 +1,42 @@
+"""A study end to end: its units and tables (:mod:`.studies`), then its report (:mod:`.reporting`).
+
+The one place where running and rendering meet, so that neither room imports the other
+upward.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from jointbench.evaluation.reporting import report
+from jointbench.evaluation.studies import runner
+from jointbench.evaluation.studies.config import StudyConfig
+from jointbench.evaluation.studies.executors import ExecutorSettings
+from jointbench.evaluation.studies.runner import Progress, StudyOutcome
+
+
+def run_study(
+    config: StudyConfig,
+    resume: bool = False,
+    executor: ExecutorSettings | None = None,
+    progress: Callable[[Progress], None] | None = None,
+    render: bool = True,
+) -> StudyOutcome:
+    """Run a study end to end: plan, units, tables, figures and report.
+
+    Parameters
+    ----------
+    config : StudyConfig
+    resume : bool
+        Skip units whose files already hold a successful result.
+    executor : ExecutorSettings, optional
+        Overrides the config's.
+    progress : callable, optional
+        Called with a :class:`~.studies.runner.Progress` after each unit.
+    render : bool
+        Write the tables, figures and report (False: only the unit files).
+    """
+    outcome = runner.run_study(config, resume=resume, executor=executor, progress=progress)
+    if render:
+        report.write_study(outcome.out_dir, config, outcome.tables, outcome.specs)
+    return outcome

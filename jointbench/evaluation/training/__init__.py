@@ -1,0 +1,1 @@
+"""Training what estimators learn from data (the paper's "Model training": noise models)."""
