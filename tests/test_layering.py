@@ -26,6 +26,7 @@ LAYERS: tuple[str, ...] = (
     "jointbench.evaluation.studies",
     "jointbench.evaluation.reporting",
     "jointbench.evaluation.pipeline",
+    "jointbench.evaluation.reference_kernel",
     "jointbench.evaluation.benchmark",
     "jointbench.testing",
     "jointbench.cli",
