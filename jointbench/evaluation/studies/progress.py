@@ -2,15 +2,40 @@
 
 On a terminal it redraws one line (``\\r``); elsewhere (a log file, CI) it prints a line
 every tenth of the way, so logs stay short.
+
+The ETA is the remaining units times the median interval between recent completions. The
+first units of a fresh install also compile the numba kernels (tens of seconds, once per
+machine): those few long intervals are outliers to a median, so compilation is not
+extrapolated as if every unit paid it. No ETA is shown before a few completions.
 """
 
 from __future__ import annotations
 
+import statistics
 import sys
 import time
 from typing import TextIO
 
+import numpy as np
+
 from jointbench.evaluation.studies.runner import Progress
+
+#: Completions needed before an ETA is shown, and how many recent intervals it uses.
+MIN_INTERVALS = 3
+RECENT_INTERVALS = 50
+
+
+def eta_seconds(completion_times: list[float], remaining: int) -> float | None:
+    """Remaining units times the median of the recent intervals between completions.
+
+    ``completion_times`` are monotonic clock readings, one per unit completed in this run
+    (resumed units excluded), the first being the run's start. None until
+    :data:`MIN_INTERVALS` intervals are known.
+    """
+    intervals = list(np.diff(completion_times))
+    if len(intervals) < MIN_INTERVALS or remaining <= 0:
+        return None
+    return statistics.median(intervals[-RECENT_INTERVALS:]) * remaining
 
 
 def _clock(seconds: float) -> str:
@@ -28,15 +53,19 @@ class ProgressBar:
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.start = time.monotonic()
         self._last_decile = -1
-        self._first_done: int | None = None
+        self._completions = [self.start]
+        self._seen = 0
 
     def __call__(self, p: Progress) -> None:
-        if self._first_done is None:
-            self._first_done = p.done  # units skipped by --resume do not count for the ETA
-        elapsed = time.monotonic() - self.start
-        new = p.done - self._first_done
-        remaining = p.total - p.done
-        eta = f", eta {_clock(elapsed / new * remaining)}" if new and remaining else ""
+        now = time.monotonic()
+        elapsed = now - self.start
+        # Units skipped by --resume arrive at once and do not count for the ETA.
+        ran = p.done - p.skipped
+        if ran > self._seen:
+            self._completions.extend([now] * (ran - self._seen))
+            self._seen = ran
+        left = eta_seconds(self._completions, p.total - p.done)
+        eta = f", eta {_clock(left)}" if left is not None else ""
         frac = p.done / p.total if p.total else 1.0
         filled = int(round(frac * self.width))
         bar = "#" * filled + "-" * (self.width - filled)
