@@ -15,6 +15,17 @@ Warm-up (numba compilation, caches) is not counted: each case first runs
 
 Also, on request:
 
+``--config FILE [FILE ...]``
+    Shipped (or your own) estimator config files, timed as configured
+    (``"estimator"`` is the file's label). ``--noise-model FILE`` gives them a trained
+    noise model instead of the recording's own.
+``--reference``
+    The independent fused reference kernel (:mod:`jointbench.evaluation.reference_kernel`:
+    random walk, forward kinematics, full-covariance Gaussian likelihood, systematic
+    resampling, nothing else) at each ``--particles`` count, on the same recording and
+    noise model, in the same run: ``"estimator": "reference"``. Every ``pf`` case then
+    also prints ``"vs_reference"``, its frames/s over the reference's at its particle count.
+
 ``--kernels``
     A particle-filter-like step loop (random walk, range-of-motion check, likelihood,
     normalisation, manifold mean, systematic resampling) with the compiled kernels of
@@ -68,6 +79,9 @@ examples:
   jointbench bench --estimator pf --set compiled=true
   jointbench bench --estimator none --kernels    compiled kernels vs numpy, PF-like loop
   jointbench bench --estimator none --study      paper-synthetic end to end
+  jointbench bench --estimator none --config configs/estimators/pf-real.toml \
+      --noise-model configs/noise/uiprmd-s01.toml  a shipped configuration
+  jointbench bench --estimator pf --particles 512 --reference   pf vs the fused reference
 """
 
 
@@ -130,6 +144,24 @@ def _parser() -> argparse.ArgumentParser:
         default="synthetic",
         help="the estimators' noise model: the recording's own full Σy (default) or Table 1's "
         "diagonal one",
+    )
+    p.add_argument(
+        "--config",
+        nargs="+",
+        default=[],
+        metavar="FILE",
+        help="estimator config files to time as configured (e.g. configs/estimators/pf-real.toml)",
+    )
+    p.add_argument(
+        "--noise-model",
+        default=None,
+        metavar="FILE",
+        help="a noise-model file for the --config cases (default: the recording's own)",
+    )
+    p.add_argument(
+        "--reference",
+        action="store_true",
+        help="also time the independent fused reference PF kernel at each --particles count",
     )
     p.add_argument("--kernels", action="store_true", help="also time the PF-like kernel loop")
     p.add_argument(
@@ -300,15 +332,25 @@ def _cases(names: Sequence[str], particles: Sequence[int], overrides: dict[str, 
 
 
 def time_estimator(
-    name: str, params: dict[str, Any], recording: Recording, warmup: int, repeat: int, seed: int
+    name: str,
+    params: dict[str, Any],
+    recording: Recording,
+    warmup: int,
+    repeat: int,
+    seed: int,
+    label: str | None = None,
+    where: str = "--set",
 ) -> dict[str, Any]:
-    """Time one estimator over the recording through ``base.run``; warm-up excluded."""
+    """Time one estimator over the recording through ``base.run``; warm-up excluded.
+
+    ``label`` names the case in the output (default: the registry name).
+    """
     import numpy as np
 
     from jointbench.estimators import base, registry
 
     def fresh():
-        return registry.build(name, params, where="--set"), np.random.default_rng(seed)
+        return registry.build(name, params, where=where), np.random.default_rng(seed)
 
     if warmup > 0:
         estimator, rng = fresh()
@@ -321,7 +363,44 @@ def time_estimator(
         base.run(estimator, recording.observations, recording.calibration,
                  recording.noise_model, rng)  # fmt: skip
         best = min(best, time.perf_counter() - started)
-    return _result(name, params, len(recording.observations), best)
+    return _result(label or name, params, len(recording.observations), best)
+
+
+def time_reference(recording: Recording, particles: int, repeat: int, seed: int) -> dict:
+    """Time the fused reference kernel on the recording's first frame's fit and noise model.
+
+    The reference needs every point observed: frames with a missing point are dropped
+    (the synthetic recording loses a few), and ``frames`` counts those it ran.
+    """
+    import numpy as np
+
+    from jointbench.evaluation import reference_kernel
+
+    o = recording.observations
+    complete = np.all(o.tracked, axis=1)
+    y = o.points[complete].reshape(int(complete.sum()), -1)
+    fps = reference_kernel.time_reference(
+        recording.calibration.skeleton,
+        recording.calibration.theta0,
+        y,
+        recording.noise_model.step_sd,
+        recording.noise_model.obs_cov,
+        particles,
+        repeats=repeat,
+        seed=seed,
+    )
+    return _result("reference", {"particles": int(particles)}, len(y), len(y) / fps)
+
+
+def _config_cases(paths: Sequence[str]) -> list[tuple[str, str, dict[str, Any]]]:
+    """(label, registry name, params) of each estimator config file."""
+    from jointbench.estimators import registry
+
+    out = []
+    for path in paths:
+        name, label, params = registry.load_config(path)
+        out.append((label, name, params))
+    return out
 
 
 # --- the PF-like kernel loop ----------------------------------------------------------
@@ -478,9 +557,10 @@ def run(args: argparse.Namespace) -> int:
                 raise BenchmarkError(
                     f"--set {key}: no timed estimator ({', '.join(names) or 'none'}) has it"
                 )
+    configs = _config_cases(args.config)
     affinity, cpu = _pin(args.cpu)
     recording = None
-    if names or args.kernels:
+    if names or args.kernels or configs or args.reference:
         recording = make_recording(args.frames, args.seed, args.exercise, args.noise)
         print(
             f"# jointbench bench: cpu {cpu}, BLAS threads "
@@ -489,8 +569,36 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
+    reference: dict[int, float] = {}
+    if args.reference:
+        for n in args.particles:
+            result = time_reference(recording, n, args.repeat, args.seed)
+            reference[int(n)] = result["frames_per_s"]
+            _emit(result)
+
+    def emit_vs_reference(result: dict[str, Any], name: str) -> None:
+        n = result["params"].get("particles")
+        if name == "pf" and reference:
+            n = 512 if n is None else int(n)  # the registered default
+            if n in reference:
+                result["vs_reference"] = round(result["frames_per_s"] / reference[n], 3)
+        _emit(result)
+
     for name, params in _cases(names, args.particles, overrides):
-        _emit(time_estimator(name, params, recording, args.warmup, args.repeat, args.seed))
+        result = time_estimator(name, params, recording, args.warmup, args.repeat, args.seed)
+        emit_vs_reference(result, name)
+    if configs:
+        from dataclasses import replace
+
+        from jointbench.estimators.noise import NoiseModel
+
+        config_recording = recording
+        if args.noise_model is not None:
+            config_recording = replace(recording, noise_model=NoiseModel.load(args.noise_model))
+        for label, name, params in configs:
+            result = time_estimator(name, params, config_recording, args.warmup, args.repeat,
+                                    args.seed, label=label, where=label)  # fmt: skip
+            emit_vs_reference(result, name)
     if args.kernels:
         for n in args.particles:
             for kernels in ("fast", "numpy"):

@@ -62,6 +62,21 @@ def _exp(r0: float, r1: float, r2: float, out: np.ndarray) -> None:
 
 
 @numba.njit(cache=True, inline="always")
+def _mm(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    # Written out: numba's ``@`` calls BLAS, slow for 3x3.
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+
+
+@numba.njit(cache=True, inline="always")
+def _mv_add(a: np.ndarray, v: np.ndarray, base: np.ndarray, out: np.ndarray, k: int) -> None:
+    """out[k:k+3] = base + a @ v."""
+    for i in range(3):
+        out[k + i] = base[i] + a[i, 0] * v[0] + a[i, 1] * v[1] + a[i, 2] * v[2]
+
+
+@numba.njit(cache=True, inline="always")
 def _log(m: np.ndarray, out: np.ndarray, k: int) -> None:
     c = min(1.0, max(-1.0, 0.5 * (m[0, 0] + m[1, 1] + m[2, 2] - 1.0)))
     th = np.arccos(c)
@@ -107,6 +122,7 @@ def _filter(
     ra, rb, rc = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     rt, ru, rl = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     new = np.empty_like(particles)
+    zero3 = np.zeros(3)
     for t in range(n_frames):
         y = observations[t]
         for p in range(n):
@@ -116,7 +132,7 @@ def _filter(
             for s in spherical_starts:
                 _exp(x[s], x[s + 1], x[s + 2], ra)
                 _exp(step_sd[s] * z[s], step_sd[s + 1] * z[s + 1], step_sd[s + 2] * z[s + 2], rb)
-                rc[:] = ra @ rb
+                _mm(ra, rb, rc)
                 _log(rc, x, s)
             for k in range(limb_table.shape[0]):
                 r = limb_table[k, 1]
@@ -126,27 +142,31 @@ def _filter(
             for k in range(limb_table.shape[0]):
                 s, r, a = limb_table[k, 0], limb_table[k, 1], limb_table[k, 2]
                 _exp(x[s], x[s + 1], x[s + 2], ra)
-                ru[:] = rt @ ra
+                _mm(rt, ra, ru)
                 _exp(x[r] * axes[k, 0], x[r] * axes[k, 1], x[r] * axes[k, 2], rb)
-                rl[:] = ru @ rb
-                prox = rt @ attach[a]
-                mid = prox + ru @ bones[2 * k]
-                dist = mid + rl @ bones[2 * k + 1]
-                pts[9 * k : 9 * k + 3] = prox
-                pts[9 * k + 3 : 9 * k + 6] = mid
-                pts[9 * k + 6 : 9 * k + 9] = dist
+                _mm(ru, rb, rl)
+                _mv_add(rt, attach[a], zero3, pts, 9 * k)
+                _mv_add(ru, bones[2 * k], pts[9 * k : 9 * k + 3], pts, 9 * k + 3)
+                _mv_add(rl, bones[2 * k + 1], pts[9 * k + 3 : 9 * k + 6], pts, 9 * k + 6)
             # 3. Gaussian log-likelihood, full covariance: forward substitution L w = y - h(x)
             for i in range(N_OBS):
                 acc = y[i] - pts[i]
                 for j in range(i):
                     acc -= chol[i, j] * resid[j]
                 resid[i] = acc / chol[i, i]
-            logw[p] = -0.5 * np.dot(resid, resid)
+            acc = 0.0
+            for i in range(N_OBS):
+                acc += resid[i] * resid[i]
+            logw[p] = -0.5 * acc
         # 4. normalise, estimate (weighted mean of the tangent coordinates), resample
         mx = logw.max()
         w = np.exp(logw - mx)
         w /= w.sum()
-        means[t] = w @ particles
+        for d in range(particles.shape[1]):
+            acc = 0.0
+            for i in range(n):
+                acc += w[i] * particles[i, d]
+            means[t, d] = acc
         cdf = np.cumsum(w)
         u = uniforms[t] / n
         j = 0

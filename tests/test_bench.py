@@ -1,0 +1,49 @@
+"""``jointbench bench --config`` times shipped configurations; ``--reference`` the fused kernel."""
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from jointbench.evaluation import benchmark
+
+CONFIGS = Path(__file__).resolve().parents[1] / "jointbench" / "configs"
+
+
+@pytest.fixture
+def one_core(monkeypatch):
+    """The thread variables set, so that the benchmark runs in this process; affinity restored."""
+    for var in benchmark.THREAD_VARIABLES:
+        monkeypatch.setenv(var, "1")
+    affinity = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    yield
+    if affinity is not None:
+        os.sched_setaffinity(0, affinity)
+
+
+def _lines(text: str) -> list[dict]:
+    return [json.loads(line) for line in text.splitlines() if line.strip()]
+
+
+def test_config_and_reference_cases(one_core, capsys) -> None:
+    argv = ["--estimator", "pf", "--particles", "16", "--frames", "20", "--warmup", "2",
+            "--reference", "--config", str(CONFIGS / "estimators" / "pf-real.toml"),
+            "--noise-model", str(CONFIGS / "noise" / "uiprmd-s01.toml")]  # fmt: skip
+    assert benchmark.main(argv) == 0
+    ref, pf, real = _lines(capsys.readouterr().out)
+    assert (ref["estimator"], ref["params"]) == ("reference", {"particles": 16})
+    assert 0 < ref["frames"] <= 20 and ref["frames_per_s"] > 0
+    assert (pf["estimator"], pf["params"]) == ("pf", {"particles": 16})
+    assert pf["vs_reference"] == pytest.approx(pf["frames_per_s"] / ref["frames_per_s"], abs=1e-3)
+    # The shipped config, as configured: its label, its own particle count (512), no
+    # reference at that count in this run, so no ratio.
+    assert real["estimator"] == "pf-real" and real["params"]["particles"] == 512
+    assert real["params"]["sampling"] == "partitioned"
+    assert "vs_reference" not in real
+
+
+def test_a_bad_config_path_is_one_clean_error(one_core, capsys) -> None:
+    assert benchmark.main(["--estimator", "none", "--config", "no/such.toml"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("jointbench bench: error: ") and "no/such.toml" in err
