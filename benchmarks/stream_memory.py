@@ -3,17 +3,14 @@
 Run from the repository root: python benchmarks/stream_memory.py
 """
 
-import sys
 import tracemalloc
 
 import numpy as np
 
-sys.path.insert(0, "tests")  # the conformance recording
-from conformance import noiseless_recording
-
 from jointbench.estimators.base import stream
 from jointbench.estimators.noise import NoiseModel
 from jointbench.estimators.pf import ParticleFilter
+from jointbench.testing import noiseless_recording
 
 obs, cal, _ = noiseless_recording(100)
 frames = list(obs.frames())

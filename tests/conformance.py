@@ -1,84 +1,14 @@
-"""Shared fixtures of the estimator conformance suite: a noiseless recording in model terms.
+"""Transitional re-export: the conformance recording lives in ``jointbench.testing``.
 
-The recording bypasses readers and calibration on purpose: the suite checks the
-estimator contract alone, on data whose true states are known exactly.
+Kept only because ``test_pf_variants.py`` and ``test_ukf.py`` (owned by the estimators'
+engineer, not edited in the tests change) still ``from conformance import ...``. Delete
+this file when they import :mod:`jointbench.testing.recordings` instead.
 """
 
-from __future__ import annotations
-
-import numpy as np
-
-from jointbench.estimators.base import Observations
-from jointbench.models import rotations
-from jointbench.models.calibration import Calibration
-from jointbench.models.kinematics import forward_kinematics, segment_rotations
-from jointbench.models.skeleton import JOINT_SLICES, N_DOF, N_POINTS, SEGMENT_NAMES, Skeleton
-
-RATE_HZ = 30.0
-
-
-def smooth_motion(n_frames: int = 60) -> np.ndarray:
-    """True states (T, 19): slow, smooth motion with bent elbows and knees.
-
-    Limbs stay bent (>= 15 deg) so that every estimator, the geometric one included,
-    can see the limbs' axial rotation; speeds stay well inside Table 1's random walk.
-    """
-    t = np.arange(n_frames) / RATE_HZ
-    s = np.sin(2 * np.pi * t / 4.0)
-    c = 1.0 - np.cos(2 * np.pi * t / 4.0)
-    deg = np.deg2rad
-    theta = np.zeros((n_frames, N_DOF))
-    theta[:, JOINT_SLICES["trunk"]] = np.stack([deg(3) * s, deg(5) * s, deg(4) * c], -1)
-    for side, sign in (("r", 1.0), ("l", -1.0)):
-        theta[:, JOINT_SLICES[f"{side}_shoulder"]] = np.stack(
-            [deg(10) * s, sign * deg(8) * c, deg(-20) + deg(10) * s], -1
-        )
-        theta[:, JOINT_SLICES[f"{side}_elbow"].start] = deg(40) + deg(20) * c
-        # Hip: flexion about z grows with the motion; small adduction and rotation.
-        hip_angles = np.stack([deg(20) + deg(15) * c, deg(4) * s, deg(6) * s], -1)
-        side_name = "right" if side == "r" else "left"
-        hip = rotations.log(rotations.from_anatomical(hip_angles, side_name))
-        theta[:, JOINT_SLICES[f"{side}_hip"]] = hip
-        theta[:, JOINT_SLICES[f"{side}_knee"].start] = deg(25) + deg(20) * c
-    return theta
-
-
-def noiseless_recording(
-    n_frames: int = 60, skeleton: Skeleton | None = None
-) -> tuple[Observations, Calibration, np.ndarray]:
-    """(observations, calibration, true states) of :func:`smooth_motion`."""
-    skeleton = skeleton or Skeleton.default()
-    truth = smooth_motion(n_frames)
-    points = forward_kinematics(skeleton, truth).reshape(n_frames, N_POINTS, 3)
-    obs = Observations(
-        time=np.arange(n_frames) / RATE_HZ,
-        points=points,
-        tracked=np.ones((n_frames, N_POINTS), bool),
-        segment_rotations=segment_rotations(skeleton, truth),
-    )
-    calibration = Calibration(
-        skeleton=skeleton,
-        theta0=truth[0].copy(),
-        body_R_sensor=np.eye(3),
-        segment_alignment=np.broadcast_to(np.eye(3), (len(SEGMENT_NAMES), 3, 3)).copy(),
-        n_static=1,
-    )
-    return obs, calibration, truth
-
-
-def with_missing(obs: Observations, frames: slice, points: list[int] | None) -> Observations:
-    """A copy of ``obs`` with ``points`` (all when None) missing in ``frames``."""
-    pts = obs.points.copy()
-    tracked = obs.tracked.copy()
-    rots = None if obs.segment_rotations is None else obs.segment_rotations.copy()
-    idx = slice(None) if points is None else points
-    pts[frames, idx] = np.nan
-    tracked[frames, idx] = False
-    if rots is not None and points is None:
-        rots[frames] = np.nan
-    return Observations(obs.time, pts, tracked, rots)
-
-
-def state_error_rms(states: np.ndarray, truth: np.ndarray) -> float:
-    """RMS over frames and DOF of the manifold difference, radians."""
-    return float(np.sqrt(np.mean(rotations.difference(truth, states) ** 2)))
+from jointbench.testing.recordings import (  # noqa: F401 - re-exported
+    RATE_HZ,
+    noiseless_recording,
+    smooth_motion,
+    state_error_rms,
+    with_missing,
+)

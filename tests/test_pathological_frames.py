@@ -1,6 +1,6 @@
 """Pathological frames: every registered estimator keeps running and recovers.
 
-Recordings are built as in ``tests/conformance.py`` (noiseless smooth motion, exact
+Recordings are built as in ``jointbench.testing.recordings`` (noiseless smooth motion, exact
 model points and segment rotations) with one fault each:
 
 - every joint missing for 3 s (90 frames at 30 Hz);
@@ -47,7 +47,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conformance import RATE_HZ, noiseless_recording, smooth_motion, with_missing
 
 from jointbench.estimators import registry
 from jointbench.estimators.base import Observations, Trajectory, run
@@ -55,6 +54,7 @@ from jointbench.estimators.noise import NoiseModel
 from jointbench.models import rotations
 from jointbench.models.kinematics import forward_kinematics, segment_rotations
 from jointbench.models.skeleton import N_DOF, N_POINTS, POINTS
+from jointbench.testing import RATE_HZ, noiseless_recording, smooth_motion, with_missing
 
 UIPRMD_ROOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "ui-prmd"
 N_FRAMES = 150

@@ -6,11 +6,11 @@ import re
 from pathlib import Path
 
 import numpy as np
-from conformance import noiseless_recording
 
 from jointbench.estimators import registry
 from jointbench.estimators.base import run
 from jointbench.estimators.noise import NoiseModel
+from jointbench.testing import noiseless_recording
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 

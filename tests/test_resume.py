@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_study import standin_estimators  # noqa: F401 - registers the stand-ins here
 
 from jointbench import cli
 from jointbench.estimators import registry
@@ -34,6 +33,8 @@ from jointbench.evaluation.studies.config import load_study, parse_study
 from jointbench.evaluation.studies.executors import ExecutorSettings
 from jointbench.evaluation.studies.units import load_unit
 from jointbench.evaluation.tables import Table
+
+pytestmark = pytest.mark.usefixtures("standin_estimators")
 
 STUDY_TOML = """
 [study]

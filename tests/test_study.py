@@ -1,111 +1,37 @@
 """The study runner: plan, pure units, seeds, failures, executors and resume.
 
-Small stand-in estimators (registered here) keep these tests fast and independent of
+Small stand-in estimators (``jointbench.testing.standins``) keep these tests fast and independent of
 the real estimators' speed; one real estimator (passthrough) runs through the same path.
 """
 
 from __future__ import annotations
 
 import shutil
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from jointbench.estimators import registry
-from jointbench.estimators.base import Estimate, Estimator
 from jointbench.evaluation import pipeline
 from jointbench.evaluation.studies import runner as study
 from jointbench.evaluation.studies.config import load_study, parse_study
 from jointbench.evaluation.studies.executors import ExecutorSettings
 from jointbench.evaluation.studies.units import load_unit, unit_path
 from jointbench.evaluation.tables import Table
+from jointbench.testing.standins import registered, tiny_study_doc
 
-
-@dataclass(kw_only=True)
-class StillEstimator(Estimator):
-    """Test stand-in: the calibration posture at every frame."""
-
-    name = "test-still"
-
-    def reset(self, model, calibration, noise_model, rng) -> None:
-        self.theta_ = np.array(calibration.theta0, float)
-
-    def step(self, frame) -> Estimate:
-        return Estimate(state=self.theta_.copy(), diagnostics={"calls": 1.0})
-
-
-@dataclass(kw_only=True)
-class JitterEstimator(Estimator):
-    """Test stand-in: the calibration posture plus noise from the unit's generator."""
-
-    name = "test-jitter"
-    sd: float = 0.05
-
-    def check_params(self) -> None:
-        if not self.sd >= 0:
-            raise ValueError(f"sd must be non-negative, got {self.sd}")
-
-    def reset(self, model, calibration, noise_model, rng) -> None:
-        self.theta_ = np.array(calibration.theta0, float)
-        self.rng_ = rng
-
-    def step(self, frame) -> Estimate:
-        return Estimate(state=self.theta_ + self.rng_.normal(0.0, self.sd, self.theta_.shape))
-
-
-@dataclass(kw_only=True)
-class BrokenEstimator(Estimator):
-    """Test stand-in: fails every recording."""
-
-    name = "test-broken"
-
-    def reset(self, model, calibration, noise_model, rng) -> None:
-        raise RuntimeError("deliberately broken")
-
-    def step(self, frame) -> Estimate:  # pragma: no cover - never reached
-        raise AssertionError
-
-
-STANDINS = (StillEstimator, JitterEstimator, BrokenEstimator)
+# test_cli.py, test_report.py and test_report_diagnostics.py (owned by other engineers)
+# still import ``standin_estimators`` and ``tiny_doc`` from this module. These two names
+# keep them working; once they use the conftest fixture and jointbench.testing instead,
+# this module needs only ``pytestmark = pytest.mark.usefixtures("standin_estimators")``.
+tiny_doc = tiny_study_doc
 
 
 @pytest.fixture(autouse=True, scope="module")
 def standin_estimators():
-    """Register the stand-ins for this module only, so no other suite sees them.
-
-    Process-pool workers are forked while they are registered, so they see them too.
-    """
-    for cls in STANDINS:
-        registry.register(cls)
-    yield
-    for cls in STANDINS:
-        registry.unregister(cls.name)
-
-
-def tiny_doc(out: Path, **changes) -> dict:
-    """A study document: two short synthetic trials, stand-ins and the passthrough."""
-    doc = {
-        "study": {"name": "tiny", "seeds": [0, 1]},
-        "data": {
-            "source": "synthetic",
-            "seed": 5,
-            "exercises": ["back-knee", "side-hip"],
-            "duration_s": 2.0,
-        },
-        "estimators": [
-            {"name": "test-still"},
-            {"name": "test-jitter", "sweep": {"sd": [0.02, 0.1]}},
-            {"name": "passthrough"},
-        ],
-        "comparisons": {"baselines": ["test-still"]},
-        "executor": {"name": "serial"},
-        "output": {"dir": str(out), "timeseries": 1, "figures": False},
-    }
-    for key, value in changes.items():
-        doc[key] = value
-    return doc
+    """The conftest fixture of the same name, autouse for the modules importing it."""
+    with registered():
+        yield
 
 
 def tiny_config(out: Path, **changes):
