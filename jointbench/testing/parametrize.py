@@ -14,8 +14,16 @@ from jointbench.testing.checks import estimator_checks
 
 
 def estimator_id(estimator: Estimator) -> str:
-    """The first half of a case id: the registry name, else the class name."""
-    return type(estimator).name or type(estimator).__name__
+    """The first half of a case id: the registry name, with the non-default hyperparameters.
+
+    ``"pf"`` for ``ParticleFilter()``, ``"pf(particles=64)"`` for
+    ``ParticleFilter(particles=64)``; the class name when the class has no registry name.
+    """
+    cls = type(estimator)
+    defaults = cls().get_params()
+    changed = [f"{k}={v!r}" for k, v in estimator.get_params().items() if defaults.get(k) != v]
+    base = cls.name or cls.__name__
+    return f"{base}({','.join(changed)})" if changed else base
 
 
 def parametrize_with_checks(estimators: Iterable[Estimator]) -> Callable[[Any], Any]:
@@ -42,7 +50,7 @@ def parametrize_with_checks(estimators: Iterable[Estimator]) -> Callable[[Any], 
     ------
     ValueError
         When an ``expected_failures`` key is not a check name, or two estimators would
-        get the same ids.
+        get the same ids (same class and hyperparameters).
 
     Examples
     --------
