@@ -59,7 +59,6 @@ __all__ = [
     "BONE_DIRECTIONS",
     "REVOLUTE_AXES",
     "Skeleton",
-    "null_state",
 ]
 
 
@@ -187,8 +186,3 @@ class Skeleton:
                 "l_hip": [0.0, -0.25, -0.09],
             },
         )
-
-
-def null_state() -> np.ndarray:
-    """The reference posture, shape (19,)."""
-    return np.zeros(N_DOF)

@@ -98,5 +98,3 @@ KINECT_V2 = SensorLayout(
 KINECT_V2_PARENTS: tuple[int, ...] = (
     -1, 0, 1, 2, 3, 4, 2, 6, 7, 8, 2, 10, 11, 12, 0, 14, 15, 16, 0, 18, 19, 20,
 )  # fmt: skip
-
-LAYOUTS: dict[str, SensorLayout] = {NITE.name: NITE, KINECT_V2.name: KINECT_V2}
