@@ -20,7 +20,10 @@ def estimator_id(estimator: Estimator) -> str:
     ``ParticleFilter(particles=64)``; the class name when the class has no registry name.
     """
     cls = type(estimator)
-    defaults = cls().get_params()
+    try:
+        defaults = cls().get_params()
+    except Exception:  # noqa: BLE001 - no defaults: defaults-do-no-work reports it, not the id
+        defaults = {}
     changed = [f"{k}={v!r}" for k, v in estimator.get_params().items() if defaults.get(k) != v]
     base = cls.name or cls.__name__
     return f"{base}({','.join(changed)})" if changed else base
