@@ -93,6 +93,7 @@ def test_dask_on_an_existing_cluster_gives_the_local_tables(local_run, cluster, 
     assert len(pids) == 2 and __import__("os").getpid() not in pids
 
 
+@pytest.mark.slow  # 7.0 s measured (--durations): starts and stops a local Dask cluster
 def test_dask_without_an_address_starts_a_local_cluster(local_run, tmp_path):
     config = parse_study(small_doc(tmp_path, {"name": "dask", "workers": 2}), "small.toml")
     ex = executors.make_executor(config.executor)
