@@ -23,9 +23,7 @@ from jointbench.evaluation.studies import executors  # noqa: E402
 from jointbench.evaluation.studies import runner as study  # noqa: E402
 from jointbench.evaluation.studies.config import parse_study  # noqa: E402
 from jointbench.evaluation.studies.executors import ExecutorSettings  # noqa: E402
-from jointbench.evaluation.tables import Table  # noqa: E402
-
-TABLES = ("frames.csv", "summary.csv", "comparisons.csv")
+from jointbench.testing.study_outputs import assert_same_study_tables  # noqa: E402
 
 
 def small_doc(out: Path, executor: dict) -> dict:
@@ -43,18 +41,6 @@ def small_doc(out: Path, executor: dict) -> dict:
         "executor": executor,
         "output": {"dir": str(out), "figures": False, "timeseries": 0},
     }
-
-
-def _deterministic_trials(path: Path) -> dict[str, list[str]]:
-    """trials.csv without its wall-clock columns."""
-    t = Table.read_csv(path)
-    return {k: list(t[k].astype(str)) for k in t.columns if k not in ("run_s", "frames_per_s")}
-
-
-def assert_same_tables(a: Path, b: Path) -> None:
-    for name in TABLES:
-        assert (a / name).read_text() == (b / name).read_text(), name
-    assert _deterministic_trials(a / "trials.csv") == _deterministic_trials(b / "trials.csv")
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +72,7 @@ def test_dask_on_an_existing_cluster_gives_the_local_tables(local_run, cluster, 
     assert config.executor == ExecutorSettings(name="dask", workers=2, scheduler=address)
     outcome = pipeline.run_study(config)
     assert (outcome.total, outcome.ran, outcome.failed) == (8, 8, 0)
-    assert_same_tables(local_run, tmp_path)
+    assert_same_study_tables(local_run, tmp_path)
     # The units really ran in the cluster's worker processes, not in this one.
     with distributed.Client(address, set_as_default=False) as client:
         pids = set(client.run(lambda: __import__("os").getpid()).values())
@@ -112,7 +98,7 @@ def test_dask_without_an_address_starts_a_local_cluster(local_run, tmp_path):
     assert (ran, skipped) == (8, 0)
     assert ex._cluster is None  # the cluster it started is stopped
     report.write_study(tmp_path, config, study.build_tables(specs, tmp_path, config), specs)
-    assert_same_tables(local_run, tmp_path)
+    assert_same_study_tables(local_run, tmp_path)
 
 
 def test_cli_dask_executor_gives_the_local_tables(local_run, cluster, tmp_path, capsys):
@@ -133,7 +119,7 @@ def test_cli_dask_executor_gives_the_local_tables(local_run, cluster, tmp_path, 
     err = capsys.readouterr().err
     assert code == 0, err
     assert "8 units, none failed" in err
-    assert_same_tables(local_run, tmp_path / "out")
+    assert_same_study_tables(local_run, tmp_path / "out")
 
 
 def test_unreachable_scheduler_is_bad_input(capsys, tmp_path, monkeypatch):

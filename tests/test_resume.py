@@ -33,6 +33,7 @@ from jointbench.evaluation.studies.config import load_study, parse_study
 from jointbench.evaluation.studies.executors import ExecutorSettings
 from jointbench.evaluation.studies.units import load_unit
 from jointbench.evaluation.tables import Table
+from jointbench.testing.study_outputs import assert_same_study_tables
 
 pytestmark = pytest.mark.usefixtures("standin_estimators")
 
@@ -61,17 +62,6 @@ figures = false
 timeseries = 0
 """
 N_UNITS = 2 * 2 * 3
-
-
-def _deterministic_trials(path: Path) -> dict[str, list[str]]:
-    t = Table.read_csv(path)
-    return {k: list(t[k].astype(str)) for k in t.columns if k not in ("run_s", "frames_per_s")}
-
-
-def assert_same_tables(a: Path, b: Path) -> None:
-    for name in ("frames.csv", "summary.csv", "comparisons.csv"):
-        assert (a / name).read_text() == (b / name).read_text(), name
-    assert _deterministic_trials(a / "trials.csv") == _deterministic_trials(b / "trials.csv")
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +117,7 @@ def test_sigkilled_study_resumes_to_the_uninterrupted_tables(reference, tmp_path
     before = {path: path.stat().st_mtime_ns for path in saved}
     code = cli.main(["study", str(config), "--resume", "--quiet"])
     assert code == 0
-    assert_same_tables(reference, tmp_path)
+    assert_same_study_tables(reference, tmp_path)
     # The units saved before the kill were kept, not redone.
     assert {path: path.stat().st_mtime_ns for path in saved} == before
     trials = Table.read_csv(tmp_path / "trials.csv")
@@ -153,7 +143,7 @@ def test_ctrl_c_exits_130_with_a_resume_hint_and_resumes(reference, tmp_path):
     assert 2 <= n_saved < N_UNITS
     resumed = pipeline.run_study(load_study(config, ["executor.name=serial"]), resume=True)
     assert resumed.skipped == n_saved and resumed.ran == N_UNITS - n_saved
-    assert_same_tables(reference, tmp_path)
+    assert_same_study_tables(reference, tmp_path)
 
 
 # --- a worker process that dies ------------------------------------------------------
@@ -226,7 +216,7 @@ def test_a_worker_dying_once_is_retried_and_loses_nothing(tmp_path):
     outcome = pipeline.run_study(parse_study(_worker_doc(out, marker), "dying.toml"))
     assert marker.read_text() == "died once\n"  # a worker really died
     assert (outcome.total, outcome.ran, outcome.failed) == (12, 12, 0)
-    assert_same_tables(ref, out)
+    assert_same_study_tables(ref, out)
 
 
 def test_a_unit_that_always_kills_its_worker_is_recorded_and_the_rest_completes(tmp_path):

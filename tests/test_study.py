@@ -19,6 +19,7 @@ from jointbench.evaluation.studies.executors import ExecutorSettings
 from jointbench.evaluation.studies.units import load_unit, unit_path
 from jointbench.evaluation.tables import Table
 from jointbench.testing.standins import registered, tiny_study_doc
+from jointbench.testing.study_outputs import assert_same_study_tables
 
 # test_cli.py, test_report.py and test_report_diagnostics.py (owned by other engineers)
 # still import ``standin_estimators`` and ``tiny_doc`` from this module. These two names
@@ -36,25 +37,6 @@ def standin_estimators():
 
 def tiny_config(out: Path, **changes):
     return parse_study(tiny_doc(out, **changes), "tiny.toml")
-
-
-def _csv(path: Path) -> str:
-    return path.read_text()
-
-
-def _deterministic_trials(path: Path) -> Table:
-    """trials.csv without its timing columns (wall-clock times differ between runs)."""
-    t = Table.read_csv(path)
-    return Table({k: t[k] for k in t.columns if k not in ("run_s", "frames_per_s")})
-
-
-def _same_tables(a: Path, b: Path) -> None:
-    for name in ("frames.csv", "summary.csv", "comparisons.csv"):
-        assert _csv(a / name) == _csv(b / name), name
-    ta, tb = _deterministic_trials(a / "trials.csv"), _deterministic_trials(b / "trials.csv")
-    assert ta.columns == tb.columns
-    for k in ta.columns:
-        assert list(ta[k].astype(str)) == list(tb[k].astype(str)), k
 
 
 @pytest.fixture(scope="module")
@@ -184,7 +166,7 @@ def test_local_executor_gives_identical_tables(reference_run, tmp_path):
     out, _ = reference_run
     config = tiny_config(tmp_path)
     pipeline.run_study(config, executor=ExecutorSettings(name="local", workers=2))
-    _same_tables(out, tmp_path)
+    assert_same_study_tables(out, tmp_path)
 
 
 def test_resume_after_an_interruption_gives_identical_tables(reference_run, tmp_path):
@@ -203,7 +185,7 @@ def test_resume_after_an_interruption_gives_identical_tables(reference_run, tmp_
     (tmp_path / "units" / ".dead.npz.123.tmp").write_bytes(b"partial")
     outcome = pipeline.run_study(config, resume=True)
     assert outcome.skipped == 5 and outcome.ran == 11 and outcome.failed == 0
-    _same_tables(out, tmp_path)
+    assert_same_study_tables(out, tmp_path)
 
 
 def test_resume_redoes_corrupt_and_failed_units(reference_run, tmp_path):
@@ -215,7 +197,7 @@ def test_resume_redoes_corrupt_and_failed_units(reference_run, tmp_path):
     unit_path(tmp_path / "units", specs[1].unit_id).unlink()
     outcome = pipeline.run_study(config, resume=True)
     assert (outcome.ran, outcome.skipped) == (2, 14)
-    _same_tables(out, tmp_path)
+    assert_same_study_tables(out, tmp_path)
 
 
 def test_missing_units_are_reported_not_dropped(tmp_path):
@@ -327,4 +309,4 @@ def test_executors_are_chosen_by_name_and_pluggable(reference_run, tmp_path):
     out, _ = reference_run
     pipeline.run_study(tiny_config(tmp_path), executor=ExecutorSettings(name="test-reversed"))
     assert calls == list(range(15, -1, -1))
-    _same_tables(out, tmp_path)
+    assert_same_study_tables(out, tmp_path)

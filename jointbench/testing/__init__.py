@@ -4,6 +4,7 @@
   estimator, built-in or registered from another package.
 - :mod:`.recordings`: the noiseless synthetic recording the checks use, and holes in it.
 - :mod:`.standins`: trivial estimators and a tiny study document for harness tests.
+- :mod:`.study_outputs`: two study output folders hold the same results.
 
 Nothing else in the package imports this one (it sits on top of the layers), and it does
 not import pytest until :func:`parametrize_with_checks` is called.
