@@ -1,134 +1,42 @@
 """The study runner: plan, pure units, seeds, failures, executors and resume.
 
-Small stand-in estimators (registered here) keep these tests fast and independent of
+Small stand-in estimators (``jointbench.testing.standins``) keep these tests fast and independent of
 the real estimators' speed; one real estimator (passthrough) runs through the same path.
 """
 
 from __future__ import annotations
 
 import shutil
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from jointbench.estimators import registry
-from jointbench.estimators.base import Estimate, Estimator
 from jointbench.evaluation import pipeline
 from jointbench.evaluation.studies import runner as study
 from jointbench.evaluation.studies.config import load_study, parse_study
 from jointbench.evaluation.studies.executors import ExecutorSettings
 from jointbench.evaluation.studies.units import load_unit, unit_path
 from jointbench.evaluation.tables import Table
+from jointbench.testing.standins import registered, tiny_study_doc
+from jointbench.testing.study_outputs import assert_same_study_tables
 
-
-@dataclass(kw_only=True)
-class StillEstimator(Estimator):
-    """Test stand-in: the calibration posture at every frame."""
-
-    name = "test-still"
-
-    def reset(self, model, calibration, noise_model, rng) -> None:
-        self.theta_ = np.array(calibration.theta0, float)
-
-    def step(self, frame) -> Estimate:
-        return Estimate(state=self.theta_.copy(), diagnostics={"calls": 1.0})
-
-
-@dataclass(kw_only=True)
-class JitterEstimator(Estimator):
-    """Test stand-in: the calibration posture plus noise from the unit's generator."""
-
-    name = "test-jitter"
-    sd: float = 0.05
-
-    def check_params(self) -> None:
-        if not self.sd >= 0:
-            raise ValueError(f"sd must be non-negative, got {self.sd}")
-
-    def reset(self, model, calibration, noise_model, rng) -> None:
-        self.theta_ = np.array(calibration.theta0, float)
-        self.rng_ = rng
-
-    def step(self, frame) -> Estimate:
-        return Estimate(state=self.theta_ + self.rng_.normal(0.0, self.sd, self.theta_.shape))
-
-
-@dataclass(kw_only=True)
-class BrokenEstimator(Estimator):
-    """Test stand-in: fails every recording."""
-
-    name = "test-broken"
-
-    def reset(self, model, calibration, noise_model, rng) -> None:
-        raise RuntimeError("deliberately broken")
-
-    def step(self, frame) -> Estimate:  # pragma: no cover - never reached
-        raise AssertionError
-
-
-STANDINS = (StillEstimator, JitterEstimator, BrokenEstimator)
+# test_cli.py, test_report.py and test_report_diagnostics.py (owned by other engineers)
+# still import ``standin_estimators`` and ``tiny_doc`` from this module. These two names
+# keep them working; once they use the conftest fixture and jointbench.testing instead,
+# this module needs only ``pytestmark = pytest.mark.usefixtures("standin_estimators")``.
+tiny_doc = tiny_study_doc
 
 
 @pytest.fixture(autouse=True, scope="module")
 def standin_estimators():
-    """Register the stand-ins for this module only, so no other suite sees them.
-
-    Process-pool workers are forked while they are registered, so they see them too.
-    """
-    for cls in STANDINS:
-        registry.register(cls)
-    yield
-    for cls in STANDINS:
-        registry.unregister(cls.name)
-
-
-def tiny_doc(out: Path, **changes) -> dict:
-    """A study document: two short synthetic trials, stand-ins and the passthrough."""
-    doc = {
-        "study": {"name": "tiny", "seeds": [0, 1]},
-        "data": {
-            "source": "synthetic",
-            "seed": 5,
-            "exercises": ["back-knee", "side-hip"],
-            "duration_s": 2.0,
-        },
-        "estimators": [
-            {"name": "test-still"},
-            {"name": "test-jitter", "sweep": {"sd": [0.02, 0.1]}},
-            {"name": "passthrough"},
-        ],
-        "comparisons": {"baselines": ["test-still"]},
-        "executor": {"name": "serial"},
-        "output": {"dir": str(out), "timeseries": 1, "figures": False},
-    }
-    for key, value in changes.items():
-        doc[key] = value
-    return doc
+    """The conftest fixture of the same name, autouse for the modules importing it."""
+    with registered():
+        yield
 
 
 def tiny_config(out: Path, **changes):
     return parse_study(tiny_doc(out, **changes), "tiny.toml")
-
-
-def _csv(path: Path) -> str:
-    return path.read_text()
-
-
-def _deterministic_trials(path: Path) -> Table:
-    """trials.csv without its timing columns (wall-clock times differ between runs)."""
-    t = Table.read_csv(path)
-    return Table({k: t[k] for k in t.columns if k not in ("run_s", "frames_per_s")})
-
-
-def _same_tables(a: Path, b: Path) -> None:
-    for name in ("frames.csv", "summary.csv", "comparisons.csv"):
-        assert _csv(a / name) == _csv(b / name), name
-    ta, tb = _deterministic_trials(a / "trials.csv"), _deterministic_trials(b / "trials.csv")
-    assert ta.columns == tb.columns
-    for k in ta.columns:
-        assert list(ta[k].astype(str)) == list(tb[k].astype(str)), k
 
 
 @pytest.fixture(scope="module")
@@ -258,7 +166,7 @@ def test_local_executor_gives_identical_tables(reference_run, tmp_path):
     out, _ = reference_run
     config = tiny_config(tmp_path)
     pipeline.run_study(config, executor=ExecutorSettings(name="local", workers=2))
-    _same_tables(out, tmp_path)
+    assert_same_study_tables(out, tmp_path)
 
 
 def test_resume_after_an_interruption_gives_identical_tables(reference_run, tmp_path):
@@ -277,7 +185,7 @@ def test_resume_after_an_interruption_gives_identical_tables(reference_run, tmp_
     (tmp_path / "units" / ".dead.npz.123.tmp").write_bytes(b"partial")
     outcome = pipeline.run_study(config, resume=True)
     assert outcome.skipped == 5 and outcome.ran == 11 and outcome.failed == 0
-    _same_tables(out, tmp_path)
+    assert_same_study_tables(out, tmp_path)
 
 
 def test_resume_redoes_corrupt_and_failed_units(reference_run, tmp_path):
@@ -289,7 +197,7 @@ def test_resume_redoes_corrupt_and_failed_units(reference_run, tmp_path):
     unit_path(tmp_path / "units", specs[1].unit_id).unlink()
     outcome = pipeline.run_study(config, resume=True)
     assert (outcome.ran, outcome.skipped) == (2, 14)
-    _same_tables(out, tmp_path)
+    assert_same_study_tables(out, tmp_path)
 
 
 def test_missing_units_are_reported_not_dropped(tmp_path):
@@ -401,4 +309,4 @@ def test_executors_are_chosen_by_name_and_pluggable(reference_run, tmp_path):
     out, _ = reference_run
     pipeline.run_study(tiny_config(tmp_path), executor=ExecutorSettings(name="test-reversed"))
     assert calls == list(range(15, -1, -1))
-    _same_tables(out, tmp_path)
+    assert_same_study_tables(out, tmp_path)
