@@ -16,6 +16,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from jointbench.types.errors import ConfigError, JointbenchError
+
 EXIT_OK, EXIT_FAILED_UNITS, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 DESCRIPTION = """\
@@ -85,13 +87,18 @@ works too: its [data] serves as both.
 example (train.toml):
   [static]
   source = "ui-prmd"
-  root = "../shared/data/ui-prmd"     # the first 8 frames of every repetition
+  root = "/data/UI-PRMD"              # the first 8 frames of every repetition
   [cyclic]
   source = "ui-prmd"
-  root = "../shared/data/ui-prmd"
+  root = "/data/UI-PRMD"
   movements = [2, 5, 6]               # Vicon angle steps of these movements
+  [training]
+  prior = "paper"                     # or a noise-model file, for what is not trained
+  symmetric = true                    # left-right averaging
 
   jointbench train train.toml --out configs/noise/ui-prmd.toml
+  jointbench train configs/training/ui-prmd.toml --set 'static.subjects=[1]' \
+      --set 'cyclic.subjects=[1]' --out noise-s01.toml
 """
 
 
@@ -190,36 +197,24 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _bad_input_errors() -> tuple[type[BaseException], ...]:
-    """Exception types that mean bad input: reported in one line, exit code 2."""
-    from jointbench.estimators.noise import NoiseModelError
-    from jointbench.estimators.registry import ConfigError
-    from jointbench.evaluation.reporting.report import ReportError
-    from jointbench.evaluation.scoring.score import ScoringError
-    from jointbench.types.recordings import RecordingError
-    from jointbench.types.sensors import SensorMappingError
+#: What counts as bad input: reported in one line, exit code 2. Every jointbench error
+#: derives from JointbenchError; the file-system errors are those a user-given path
+#: raises (missing, a folder where a file is expected, no permission, already there).
+BAD_INPUT_ERRORS: tuple[type[BaseException], ...] = (
+    JointbenchError,
+    FileNotFoundError,
+    FileExistsError,
+    IsADirectoryError,
+    NotADirectoryError,
+    PermissionError,
+)
 
-    errors: list[type[BaseException]] = [
-        ConfigError,
-        NoiseModelError,
-        RecordingError,
-        ReportError,
-        ScoringError,
-        SensorMappingError,
-        FileNotFoundError,
-        NotADirectoryError,
-        PermissionError,
-    ]
-    for module, name in (
-        ("jointbench.models.calibration", "CalibrationError"),
-        ("jointbench.evaluation.data.synthetic", "SyntheticError"),
-        ("jointbench.evaluation.training.noise_model", "TrainingError"),
-    ):
-        try:
-            errors.append(getattr(importlib.import_module(module), name))
-        except (ImportError, AttributeError):
-            pass
-    return tuple(errors)
+
+def _bad_input_message(error: BaseException) -> str:
+    """One line for a bad-input error: an OS error names its path."""
+    if isinstance(error, OSError) and error.filename:
+        return f"{error.filename}: {error.strerror or error}"
+    return str(error)
 
 
 def _error(message: str) -> None:
@@ -250,12 +245,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         _error("interrupted")
         return EXIT_INTERRUPTED
-    except _bad_input_errors() as e:
-        _error(
-            str(e)
-            if not isinstance(e, OSError) or not e.filename
-            else f"{e.filename}: {e.strerror}"
-        )
+    except BAD_INPUT_ERRORS as e:
+        _error(_bad_input_message(e))
         return EXIT_BAD_INPUT
     except Exception as e:  # noqa: BLE001 - the last line of defence: no tracebacks
         if args.debug:
@@ -272,7 +263,7 @@ def _study(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from jointbench.evaluation.pipeline import run_study
-    from jointbench.evaluation.studies.config import ConfigError, load_study
+    from jointbench.evaluation.studies.config import load_study
     from jointbench.evaluation.studies.progress import ProgressBar
 
     config = load_study(args.config, args.overrides, out=args.out)
@@ -356,7 +347,6 @@ def _estimator_from_arg(text: str, params: Sequence[str]):
     from jointbench.estimators import registry
     from jointbench.evaluation.studies.config import (
         CONFIGS_DIR,
-        ConfigError,
         find_estimator_config,
         parse_value,
     )
@@ -381,7 +371,6 @@ def _estimator_from_arg(text: str, params: Sequence[str]):
 
 def _recording(args: argparse.Namespace):
     """The run command's RECORDING as a Trial."""
-    from jointbench.estimators.registry import ConfigError
     from jointbench.evaluation.studies.config import (
         SYNTHETIC_EXERCISES,
         CSVData,
@@ -439,8 +428,6 @@ def _run(args: argparse.Namespace) -> int:
     trial = _recording(args)
     n_static = args.n_static if args.n_static is not None else DEFAULT_N_STATIC
     if n_static < 1:
-        from jointbench.estimators.registry import ConfigError
-
         raise ConfigError(f"--n-static must be at least 1, got {n_static}")
     calibration = calibrate_stream(trial.sensor, n_static=n_static)
     observations = to_observations(trial.sensor, calibration)
@@ -504,11 +491,7 @@ def _report(args: argparse.Namespace) -> int:
 def _train(args: argparse.Namespace) -> int:
     from jointbench.evaluation.studies import sources
     from jointbench.evaluation.studies.config import load_training
-    from jointbench.evaluation.training.noise_model import (
-        TrainingError,
-        format_comparison,
-        train_noise_model,
-    )
+    from jointbench.evaluation.training.noise_model import format_comparison, train_noise_model
 
     config = load_training(args.config, args.overrides)
 
@@ -519,18 +502,14 @@ def _train(args: argparse.Namespace) -> int:
 
     static = trials(config.static, require_gold=False)
     cyclic = trials(config.cyclic, require_gold=True)
-    try:
-        model = train_noise_model(
-            static,
-            cyclic,
-            prior=config.prior.model,
-            n_static=config.n_static,
-            symmetric=config.symmetric,
-            min_steps=config.min_steps,
-        )
-    except TrainingError as e:
-        _error(str(e))
-        return EXIT_BAD_INPUT
+    model = train_noise_model(
+        static,
+        cyclic,
+        prior=config.prior.model,
+        n_static=config.n_static,
+        symmetric=config.symmetric,
+        min_steps=config.min_steps,
+    )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     model.save(out)

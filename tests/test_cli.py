@@ -218,3 +218,98 @@ def test_console_script_shows_no_traceback(tmp_path):
     )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and "missing.toml" in proc.stderr
+
+
+# --- one error hierarchy ----------------------------------------------------------------
+
+ERROR_CLASSES = [
+    ("jointbench.estimators.registry", "ConfigError"),
+    ("jointbench.estimators.resampling", "UnknownNameError"),
+    ("jointbench.estimators.noise", "NoiseModelError"),
+    ("jointbench.types.recordings", "RecordingError"),
+    ("jointbench.types.sensors", "SensorMappingError"),
+    ("jointbench.models.calibration", "CalibrationError"),
+    ("jointbench.models.fitting", "FittingError"),
+    ("jointbench.models.limits", "RangeOfMotionError"),
+    ("jointbench.evaluation.data.synthetic", "SyntheticError"),
+    ("jointbench.evaluation.training.noise_model", "TrainingError"),
+    ("jointbench.evaluation.scoring.score", "ScoringError"),
+    ("jointbench.evaluation.reporting.report", "ReportError"),
+    ("jointbench.evaluation.benchmark", "BenchmarkError"),
+]
+
+
+def _error_class(module: str, name: str) -> type[Exception]:
+    import importlib
+
+    return getattr(importlib.import_module(module), name)
+
+
+@pytest.mark.parametrize("module, name", ERROR_CLASSES, ids=[n for _, n in ERROR_CLASSES])
+def test_every_error_class_derives_from_the_one_base(module, name):
+    from jointbench.types.errors import JointbenchError
+
+    cls = _error_class(module, name)
+    # Still importable from where it used to be defined, and still a ValueError.
+    assert issubclass(cls, JointbenchError) and issubclass(cls, ValueError)
+
+
+@pytest.mark.parametrize("module, name", ERROR_CLASSES, ids=[n for _, n in ERROR_CLASSES])
+def test_any_jointbench_error_exits_2_in_one_line(capsys, monkeypatch, module, name):
+    cls = _error_class(module, name)
+
+    def fail(args):
+        raise cls(f"the {name} message")
+
+    monkeypatch.setattr(cli, "_report", fail)
+    code, _, err = run_cli(capsys, "report", "anywhere")
+    assert_clean_error(code, err, f"the {name} message")
+
+
+@pytest.mark.parametrize(
+    "error",
+    [
+        PermissionError(13, "Permission denied", "/locked/file.toml"),
+        FileExistsError(17, "File exists", "/already/there"),
+        IsADirectoryError(21, "Is a directory", "/a/folder"),
+        NotADirectoryError(20, "Not a directory", "/a/file/below"),
+        FileNotFoundError(2, "No such file or directory", "/no/such/file"),
+    ],
+    ids=lambda e: type(e).__name__,
+)
+def test_file_system_errors_exit_2_naming_the_path(capsys, monkeypatch, error):
+    def fail(args):
+        raise error
+
+    monkeypatch.setattr(cli, "_report", fail)
+    code, _, err = run_cli(capsys, "report", "anywhere")
+    assert_clean_error(code, err, f"{error.filename}: {error.strerror}")
+
+
+def test_an_unexpected_error_is_still_internal(capsys, monkeypatch):
+    def fail(args):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(cli, "_report", fail)
+    code, _, err = run_cli(capsys, "report", "anywhere")
+    assert code == 3 and "internal error: RuntimeError: a bug" in err
+
+
+def _train_config(tmp_path: Path) -> Path:
+    config = tmp_path / "train.toml"
+    config.write_text("[static]\nsource = 'synthetic'\nexercises = ['static']\nduration_s = 3.0\n")
+    return config
+
+
+def test_train_out_is_a_folder_exits_2_naming_it(capsys, tmp_path):
+    folder = tmp_path / "out"
+    folder.mkdir()
+    code, _, err = run_cli(capsys, "train", str(_train_config(tmp_path)), "--out", str(folder))
+    assert_clean_error(code, err, str(folder), "Is a directory")
+
+
+def test_train_out_below_a_file_exits_2_naming_it(capsys, tmp_path):
+    (tmp_path / "file").write_text("")
+    out = tmp_path / "file" / "n.toml"
+    code, _, err = run_cli(capsys, "train", str(_train_config(tmp_path)), "--out", str(out))
+    assert_clean_error(code, err, str(tmp_path / "file"))

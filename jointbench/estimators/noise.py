@@ -26,10 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from jointbench.models.skeleton import DOF_NAMES, JOINTS, N_DOF, N_OBS, POINTS
-
-
-class NoiseModelError(ValueError):
-    """A noise model or its file is not valid; the message says where and why."""
+from jointbench.types.errors import NoiseModelError
 
 
 @dataclass(frozen=True)

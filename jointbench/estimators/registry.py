@@ -25,11 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from jointbench.estimators.base import Estimator
-
-
-class ConfigError(ValueError):
-    """A config file or value is invalid; the message names the file, key and what is allowed."""
-
+from jointbench.types.errors import ConfigError
 
 _BUILTIN: dict[str, str] = {
     "pf": "jointbench.estimators.pf:ParticleFilter",

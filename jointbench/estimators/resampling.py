@@ -20,12 +20,10 @@ from collections.abc import Callable
 
 import numpy as np
 
+from jointbench.types.errors import UnknownNameError
+
 Scheme = Callable[[np.ndarray, np.random.Generator], np.ndarray]
 Trigger = Callable[[np.ndarray, float], bool]
-
-
-class UnknownNameError(ValueError):
-    """A sub-algorithm name is not registered; the message lists the valid ones."""
 
 
 def lookup(registry: dict, kind: str, name: str):

@@ -45,6 +45,8 @@ import tomllib
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
+from jointbench.types.errors import BenchmarkError
+
 #: Environment variables that size the BLAS/OpenMP thread pools.
 THREAD_VARIABLES = (
     "OPENBLAS_NUM_THREADS",
@@ -69,10 +71,6 @@ examples:
   jointbench bench --estimator none --kernels    compiled kernels vs numpy, PF-like loop
   jointbench bench --estimator none --study      paper-synthetic end to end
 """
-
-
-class BenchmarkError(ValueError):
-    """Bad benchmark options; the message names the option and what is allowed."""
 
 
 # --- command line ---------------------------------------------------------------------

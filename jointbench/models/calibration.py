@@ -65,6 +65,7 @@ from jointbench.models.skeleton import (
     Skeleton,
 )
 from jointbench.types.contract import Observations
+from jointbench.types.errors import CalibrationError
 from jointbench.types.recordings import SensorStream
 
 #: Static frames used by default (see the module docstring for why 8).
@@ -83,10 +84,6 @@ DEFAULT_PRIOR_SD = 1.0
 _ALIGNMENT_INLIER_ANGLE = np.deg2rad(45.0)
 
 _POINT_INDEX = {name: i for i, name in enumerate(MODEL_POINTS)}
-
-
-class CalibrationError(ValueError):
-    """The static frames cannot calibrate; the message says what is missing."""
 
 
 @dataclass(frozen=True)

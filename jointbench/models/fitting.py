@@ -50,13 +50,10 @@ from jointbench.models.skeleton import (
     SEGMENTS,
     Skeleton,
 )
+from jointbench.types.errors import FittingError
 
 #: Damping beyond which a step is numerically zero: the solver stops there.
 _MAX_DAMPING = 1e16
-
-
-class FittingError(ValueError):
-    """A fitting input is malformed; the message names the argument."""
 
 
 class PoseKinematics(Protocol):

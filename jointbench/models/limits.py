@@ -92,6 +92,7 @@ import numpy as np
 
 from jointbench.models import rotations
 from jointbench.models.skeleton import JOINT_SLICES, JOINTS, N_DOF
+from jointbench.types.errors import RangeOfMotionError
 
 #: Widening of every bound of the sources, degrees.
 DEFAULT_MARGIN_DEG = 10.0
@@ -109,10 +110,6 @@ ANATOMICAL_DOF_NAMES: tuple[str, ...] = tuple(
 # Clamping in the anatomical space lands this far inside a bound so that the round trip
 # angles -> matrix -> rotation vector -> angles stays inside.
 _CLAMP_INSET = 1e-9
-
-
-class RangeOfMotionError(ValueError):
-    """A range of motion, or a request to one, is invalid (the message names what)."""
 
 
 @dataclass(frozen=True)

@@ -13,12 +13,9 @@ from typing import Protocol
 
 import numpy as np
 
+from jointbench.types.errors import RecordingError
 from jointbench.types.layout import N_DOF
 from jointbench.types.sensors import SensorLayout
-
-
-class RecordingError(ValueError):
-    """A recording is malformed; the message names the file and what is wrong."""
 
 
 @dataclass(frozen=True)

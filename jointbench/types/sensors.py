@@ -9,9 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-
-class SensorMappingError(ValueError):
-    """A sensor layout does not map onto the model; the message names the layout."""
+from jointbench.types.errors import SensorMappingError as SensorMappingError
 
 
 @dataclass(frozen=True)

@@ -95,6 +95,7 @@ from jointbench.models.skeleton import (
     SEGMENT_NAMES,
     Skeleton,
 )
+from jointbench.types.errors import SyntheticError
 from jointbench.types.recordings import GoldStandard, GroundTruth, SensorStream, Trial, TrialMeta
 from jointbench.types.sensors import NITE
 
@@ -108,10 +109,6 @@ STATIC = "static"
 NOMINAL_SENSOR_R_BODY = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
 NOMINAL_SENSOR_R_BODY.setflags(write=False)
 _MIRROR = np.diag([1.0, 1.0, -1.0])
-
-
-class SyntheticError(ValueError):
-    """A synthetic-trial parameter is out of range; the message names it."""
 
 
 @dataclass(frozen=True)

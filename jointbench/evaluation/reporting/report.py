@@ -41,6 +41,7 @@ from jointbench.evaluation.scoring import metrics
 from jointbench.evaluation.scoring.stats import pair_errors
 from jointbench.evaluation.studies import results
 from jointbench.evaluation.tables import Table
+from jointbench.types.errors import ReportError
 
 if TYPE_CHECKING:
     from jointbench.evaluation.studies.config import StudyConfig
@@ -78,10 +79,6 @@ DIAGNOSTICS_FILE = "diagnostics.csv"
 REPETITIONS_FILE = "repetitions.csv"
 DIAGNOSTICS_TEXT = ("trial", "estimator", "params", "key")
 REPETITIONS_TEXT = tuple(k for k in results.REPETITION_KEYS if k != "seed")
-
-
-class ReportError(ValueError):
-    """A folder does not hold a study's saved tables; the message says what is missing."""
 
 
 # --- writing a finished study --------------------------------------------------------------

@@ -20,11 +20,8 @@ import numpy as np
 from jointbench.estimators.base import Observations, Trajectory
 from jointbench.evaluation.scoring import alignment, metrics
 from jointbench.evaluation.scoring.alignment import AlignmentSettings, LagEstimate
+from jointbench.types.errors import ScoringError
 from jointbench.types.recordings import GoldStandard
-
-
-class ScoringError(ValueError):
-    """A trial cannot be scored as configured; the message says why."""
 
 
 @dataclass(frozen=True)

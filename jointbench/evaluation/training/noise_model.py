@@ -37,17 +37,13 @@ Symmetry (both)
     flips the signs of some rotation-vector components, which does not change a
     variance); if only one twin is informed, its variance serves both.
 
-CLI: ``python -m jointbench.evaluation.training.noise_model --help`` (also ``jointbench train`` when
-the CLI wires it in).
+CLI: ``jointbench train CONFIG --out FILE`` (a training config, ``configs/training/``).
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -61,16 +57,13 @@ from jointbench.models.skeleton import (
     N_OBS,
     POINTS,
 )
+from jointbench.types.errors import TrainingError
 from jointbench.types.recordings import SensorStream, Trial
 
 #: Fewest finite steps for a DOF's SD to be estimated rather than taken from the prior.
 MIN_STEPS = 10
 #: Anatomical component -> hip rotation-vector component it stands for (null posture).
 _HIP_COMPONENT_TO_AXIS = {0: 2, 1: 0, 2: 1}  # flexion -> z, adduction -> x, rotation -> y
-
-
-class TrainingError(ValueError):
-    """The recordings cannot train a noise model; the message says why."""
 
 
 @dataclass(frozen=True)
@@ -487,88 +480,6 @@ def format_comparison(trained: NoiseModel, reference: NoiseModel | None = None) 
     return "\n".join(lines)
 
 
-# --- command line ------------------------------------------------------------------------
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``train``: estimate a noise model and write it (the file the PF and UKF read)."""
-    parser = argparse.ArgumentParser(
-        prog="jointbench train",
-        description="Estimate the noise model (Σy from static frames, Σθ from the gold "
-        "standard of cyclic movements), De Rosario et al. 2014 'Model training'.",
-    )
-    parser.add_argument("--uiprmd", type=Path, help="UI-PRMD folder (Segmented Movements)")
-    parser.add_argument("--subjects", nargs="+", help="UI-PRMD subjects (default: all)")
-    parser.add_argument(
-        "--static-movements",
-        nargs="+",
-        default=None,
-        help="UI-PRMD movements whose first --n-static frames train Σy (default: all)",
-    )
-    parser.add_argument(
-        "--cyclic-movements",
-        nargs="+",
-        default=["m02", "m05", "m06"],
-        help="UI-PRMD movements whose Vicon angles train Σθ (default: m02 m05 m06)",
-    )
-    parser.add_argument(
-        "--static-csv", nargs="+", default=[], type=Path, help="static NITE stream CSV files"
-    )
-    parser.add_argument(
-        "--cyclic-csv",
-        nargs=2,
-        action="append",
-        default=[],
-        metavar=("STREAM", "GOLD"),
-        type=Path,
-        help="a NITE stream CSV and its gold-standard CSV (repeatable)",
-    )
-    parser.add_argument("--n-static", type=int, default=None, help="frames per static trial")
-    parser.add_argument("--prior", type=Path, help="noise-model file for what is not trained")
-    parser.add_argument("--no-symmetric", action="store_true", help="skip left-right averaging")
-    parser.add_argument("--out", type=Path, required=True, help="noise-model file to write")
-    args = parser.parse_args(argv)
-
-    from jointbench.evaluation.data.readers import (
-        read_gold_csv,
-        read_nite_csv,
-        read_uiprmd,
-    )
-    from jointbench.types.recordings import RecordingError, TrialMeta
-
-    try:
-        static, cyclic = [], []
-        n_static = args.n_static
-        if args.uiprmd is not None:
-            static = read_uiprmd(
-                args.uiprmd, args.static_movements, args.subjects, require_gold=False
-            )
-            cyclic = read_uiprmd(args.uiprmd, args.cyclic_movements, args.subjects)
-            if n_static is None:
-                from jointbench.models.calibration import DEFAULT_N_STATIC
-
-                n_static = DEFAULT_N_STATIC
-        for path in args.static_csv:
-            stream = read_nite_csv(path)
-            static.append(Trial(str(path), stream, None, TrialMeta("", "static", source=str(path))))
-        for stream_path, gold_path in args.cyclic_csv:
-            meta = TrialMeta("", "cyclic", source=str(stream_path))
-            cyclic.append(
-                Trial(str(stream_path), read_nite_csv(stream_path), read_gold_csv(gold_path), meta)
-            )
-        prior = NoiseModel.load(args.prior) if args.prior else None
-        model = train_noise_model(
-            static, cyclic, prior=prior, n_static=n_static, symmetric=not args.no_symmetric
-        )
-    except (RecordingError, TrainingError, ValueError) as err:
-        print(f"jointbench train: {err}", file=sys.stderr)
-        return 2
-    model.save(args.out)
-    print(format_comparison(model))
-    print(f"\n{model.source}\nwritten to {args.out}")
-    return 0
-
-
 __all__ = [
     "ObsCovEstimate",
     "StepEstimate",
@@ -577,12 +488,8 @@ __all__ = [
     "estimate_step_sd",
     "format_comparison",
     "gold_steps",
-    "main",
     "observation_mirror",
     "static_observations",
     "table1",
     "train_noise_model",
 ]
-
-if __name__ == "__main__":
-    raise SystemExit(main())
