@@ -62,3 +62,13 @@ def test_file_errors_name_the_file_and_key(tmp_path) -> None:
         NoiseModel.load(f)
     with pytest.raises(NoiseModelError, match="no such"):
         NoiseModel.load(tmp_path / "absent.toml")
+
+
+def test_file_round_trip_keeps_any_source_text(tmp_path) -> None:
+    # The writer used to quote the source as JSON, whose surrogate-pair escapes of
+    # characters outside the BMP are not valid TOML.
+    source = 'trained: Σy from "static" frames\nsecond line \U0001f600 back\\slash'
+    nm = NoiseModel(np.deg2rad(np.ones(19)), np.eye(36) * 1e-4, source=source)
+    path = tmp_path / "noise.toml"
+    nm.save(path)
+    assert NoiseModel.load(path).source == source

@@ -245,3 +245,58 @@ def test_training_config(tmp_path):
     path.write_text("[training]\nn_static = 8\n")
     with pytest.raises(ConfigError, match=r"needs a \[static\] or a \[cyclic\] table"):
         studyconfig.load_training(path)
+
+
+MULTILINE_STUDY = '''\
+[study]
+name = "multi-line"
+description = """First line,
+second line with "quotes", a backslash \\\\ and a tab\\t."""
+[data]
+source = "synthetic"
+exercises = ["step"]
+duration_s = 2.0
+[[estimators]]
+name = "passthrough"
+[[estimators]]
+name = "geometric"
+[executor]
+name = "serial"
+[output]
+frames = false
+figures = false
+timeseries = 0
+'''
+
+
+def test_multiline_description_round_trips_through_config_resolved_toml(tmp_path):
+    """A study writes config.resolved.toml; that file parses and is the same study."""
+    from jointbench import cli
+
+    path = tmp_path / "multi-line.toml"
+    path.write_text(MULTILINE_STUDY)
+    config = load_study(path)
+    assert "\n" in config.description and '"quotes"' in config.description
+    out = tmp_path / "out"
+    assert cli.main(["study", str(path), "--out", str(out), "--quiet"]) == 0
+    written = out / "config.resolved.toml"
+    with written.open("rb") as f:
+        doc = tomllib.load(f)
+    assert doc["study"]["description"] == config.description
+    again = load_study(written)
+    assert again.description == config.description
+    # The same study, written into the same folder (--out was given the first time).
+    assert again.resolved == {
+        **config.resolved,
+        "output": {**config.resolved["output"], "dir": str(out)},
+    }
+
+
+def test_to_toml_writes_any_string(tmp_path):
+    doc = base_doc()
+    doc["study"]["description"] = 'tab\there, "quoted", back\\slash, new\nline, \U0001f600'
+    doc["estimators"].append({"name": "ukf", "label": 'odd "label"\nwith a newline'})
+    config = parse(doc)
+    again = parse_study(tomllib.loads(studyconfig.to_toml(config.resolved)), "resolved.toml")
+    assert again.description == config.description
+    assert [e.label for e in again.estimators] == [e.label for e in config.estimators]

@@ -18,12 +18,12 @@ Axes are the body frame (x forward, y up, z right).
 
 from __future__ import annotations
 
-import json
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import tomli_w
 
 from jointbench.models.skeleton import DOF_NAMES, JOINTS, N_DOF, N_OBS, POINTS
 from jointbench.types.errors import NoiseModelError
@@ -158,25 +158,21 @@ class NoiseModel:
             raise NoiseModelError(f"{where}: {e}") from None
 
     def to_toml(self) -> str:
+        """The noise-model file's text (module docstring), written by ``tomli-w``."""
         sd = self.obs_sd
         corr = self.obs_cov / np.outer(sd, sd)
-
-        def row(values: np.ndarray) -> str:
-            return "[" + ", ".join(repr(float(v)) for v in values) + "]"
-
-        lines = [
+        table = {
+            "source": self.source,
+            "step_sd_deg": np.rad2deg(self.step_sd).tolist(),
+            "obs_sd_mm": (sd * 1000.0).tolist(),
+            "obs_corr": corr.tolist(),
+        }
+        header = [
             "# jointbench noise model (format: jointbench/estimators/noise.py)",
             f"# step_sd_deg order: {', '.join(DOF_NAMES)}",
             "# obs_sd_mm order: x, y, z of " + ", ".join(POINTS) + " (body axes)",
-            "[noise]",
-            f"source = {json.dumps(self.source)}",
-            f"step_sd_deg = {row(np.rad2deg(self.step_sd))}",
-            f"obs_sd_mm = {row(sd * 1000.0)}",
-            "obs_corr = [",
-            *[f"  {row(r)}," for r in corr],
-            "]",
         ]
-        return "\n".join(lines) + "\n"
+        return "\n".join(header) + "\n" + tomli_w.dumps({"noise": table})
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(self.to_toml())

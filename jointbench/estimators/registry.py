@@ -24,6 +24,8 @@ import typing
 from pathlib import Path
 from typing import Any
 
+import tomli_w
+
 from jointbench.estimators.base import Estimator
 from jointbench.types.errors import ConfigError
 
@@ -172,19 +174,18 @@ def from_config(path: str | Path) -> Estimator:
 
 def to_config(estimator: Estimator, label: str | None = None) -> str:
     """TOML text that :func:`from_config` turns back into an equal estimator."""
-    lines = ["[estimator]", f'name = "{estimator.name}"']
-    if label:
-        lines.append(f'label = "{label}"')
-    lines.append("[params]")
-    for key, value in estimator.get_params().items():
-        if value is None:  # TOML has no null: leaving the key out keeps the default
-            continue
-        lines.append(f"{key} = {toml_value(value)}")
-    return "\n".join(lines) + "\n"
+    head = {"name": estimator.name, **({"label": label} if label else {})}
+    # TOML has no null: leaving a None out keeps the default.
+    params = {k: v for k, v in estimator.get_params().items() if v is not None}
+    return tomli_w.dumps({"estimator": head, "params": params})
 
 
 def toml_value(value: Any) -> str:
-    """A TOML literal for a scalar, string or flat sequence."""
+    """A TOML literal for a scalar, string or flat sequence, as shown in labels.
+
+    Studies name swept estimators with it (``pf[particles=512]``); files are written
+    by ``tomli-w``.
+    """
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, int | float):

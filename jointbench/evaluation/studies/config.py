@@ -94,6 +94,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import tomli_w
+
 from jointbench.estimators import registry
 from jointbench.estimators.noise import NoiseModel, NoiseModelError
 from jointbench.estimators.registry import ConfigError
@@ -919,50 +921,20 @@ def _parse_output(sec: _Section, name: str) -> OutputSettings:
 
 
 def to_toml(doc: dict[str, Any]) -> str:
-    """TOML text for a resolved config (tables, arrays of tables, inline parameter tables)."""
-    lines: list[str] = []
+    """TOML text for a resolved config, written by ``tomli-w`` (any string survives).
 
-    def value(v: Any) -> str:
-        if isinstance(v, dict):
-            return "{ " + ", ".join(f"{_key(k)} = {value(x)}" for k, x in v.items()) + " }"
-        if isinstance(v, list | tuple):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        return registry.toml_value(v)
+    Parameters
+    ----------
+    doc : dict
+        A resolved config (:attr:`StudyConfig.resolved`): tables, arrays, strings,
+        numbers and booleans only.
 
-    def table(prefix: str, d: dict[str, Any], array: bool = False) -> None:
-        scalars = {k: v for k, v in d.items() if not _is_table_array(v) and not isinstance(v, dict)}
-        inline = {k: v for k, v in d.items() if isinstance(v, dict) and array}
-        lines.append(f"[[{prefix}]]" if array else f"[{prefix}]")
-        for k, v in {**scalars, **inline}.items():
-            lines.append(f"{_key(k)} = {value(v)}")
-        for k, v in d.items():
-            if isinstance(v, dict) and not array:
-                lines.append("")
-                table(f"{prefix}.{_key(k)}", v)
-            elif _is_table_array(v):
-                for item in v:
-                    lines.append("")
-                    table(f"{prefix}.{_key(k)}", item, array=True)
-
-    for k, v in doc.items():
-        if _is_table_array(v):
-            for item in v:
-                table(_key(k), item, array=True)
-                lines.append("")
-        elif isinstance(v, dict):
-            table(_key(k), v)
-            lines.append("")
-        else:
-            lines.insert(0, f"{_key(k)} = {value(v)}")
-    return "\n".join(lines).rstrip() + "\n"
-
-
-def _is_table_array(v: Any) -> bool:
-    return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
-
-
-def _key(k: str) -> str:
-    return k if k.replace("_", "").replace("-", "").isalnum() else registry.toml_value(k)
+    Returns
+    -------
+    str
+        Text that ``tomllib.loads`` reads back to ``doc``.
+    """
+    return tomli_w.dumps(doc, multiline_strings=True)
 
 
 # --- training configs ------------------------------------------------------------------
