@@ -165,6 +165,16 @@ BAD_VALUES = [
         "data.subjects must be an array of integers",
     ),
     (lambda d: d.update(data={"source": "csv"}), "data.trials must list at least one"),
+    # No default data root: the key to set is named.
+    (
+        lambda d: d.update(data={"source": "ui-prmd"}),
+        "data.root is required (the folder of a UI-PRMD copy, e.g. --set data.root=PATH)",
+    ),
+    (_set("data", duration_s=float("nan")), "data.duration_s must be a finite number, got nan"),
+    (_set("data", duration_s=float("inf")), "data.duration_s must be a finite number, got inf"),
+    (_set("alignment", max_lag_s=float("nan")), "alignment.max_lag_s must be a finite number"),
+    (_set("alignment", min_overlap=1.5), "alignment.min_overlap must be at most 1, got 1.5"),
+    (_set("data", repetitions=True), "data.repetitions must be an integer, got a boolean"),
 ]
 
 
@@ -300,3 +310,36 @@ def test_to_toml_writes_any_string(tmp_path):
     again = parse_study(tomllib.loads(studyconfig.to_toml(config.resolved)), "resolved.toml")
     assert again.description == config.description
     assert [e.label for e in again.estimators] == [e.label for e in config.estimators]
+
+
+def test_training_sections_are_named_in_messages(tmp_path):
+    path = tmp_path / "train.toml"
+    path.write_text("[static]\nexercises = ['step']\n")
+    with pytest.raises(ConfigError, match=r"train.toml: static.source is required; allowed: synth"):
+        studyconfig.load_training(path)
+    path.write_text("[cyclic]\nsource = 'ui-prmd'\n")
+    with pytest.raises(ConfigError, match=r"cyclic.root is required .*--set cyclic.root=PATH"):
+        studyconfig.load_training(path)
+    path.write_text("[static]\nsource = 'synthetic'\nduration_s = 0.5\n")
+    with pytest.raises(ConfigError, match=r"static.duration_s must exceed"):
+        studyconfig.load_training(path)
+
+
+def test_no_code_default_points_into_a_development_checkout():
+    """Paths like ../shared/data exist next to a checkout only: configs may name them,
+    code may not."""
+    package = Path(studyconfig.__file__).resolve().parents[2]
+    offenders = [
+        str(p.relative_to(package))
+        for p in package.rglob("*.py")
+        if "shared/data" in p.read_text() or "shared\\data" in p.read_text()
+    ]
+    assert offenders == []
+
+
+def test_constants_are_the_owners_not_copies():
+    from jointbench.evaluation.data import synthetic
+    from jointbench.models import calibration
+
+    assert studyconfig.SYNTHETIC_EXERCISES == (*synthetic.EXERCISES, synthetic.STATIC)
+    assert studyconfig.CalibrationSettings().n_static == calibration.DEFAULT_N_STATIC

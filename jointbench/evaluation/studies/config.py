@@ -1,5 +1,9 @@
 """Study configs: TOML files parsed and validated once, at the edge, into typed settings.
 
+Each table is declared in :mod:`.schema` (pydantic) and validated with
+:func:`jointbench.types.schema.validate`; this module adds the checks that involve
+several keys, other files or the file system, and builds the frozen settings below.
+
 A study config (``configs/studies/*.toml``) says what to compare on what. Every key is
 optional unless marked; an unknown key or a bad value fails with a message naming the
 file, the key and what is allowed. Any key can be overridden with ``--set KEY=VALUE``
@@ -24,7 +28,7 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     repetitions = 1                   # trials per exercise
     gold_lag_s = 0.0                  # the gold standard's clock runs ahead by this
     # ui-prmd: a copy of UI-PRMD in the dataset's folder layout
-    root = "../shared/data/ui-prmd"
+    root = "/data/UI-PRMD"            # required (relative paths: to the current directory)
     movements = [2, 5, 6]             # numbers; default all found
     subjects = [1, 2]
     repetitions = [1, 2]
@@ -87,6 +91,7 @@ relative to the configs folder (``jointbench/configs``; then the current directo
 
 from __future__ import annotations
 
+import inspect
 import itertools
 import tomllib
 from collections.abc import Sequence
@@ -97,23 +102,25 @@ from typing import Any
 import tomli_w
 
 from jointbench.estimators import registry
-from jointbench.estimators.noise import NoiseModel, NoiseModelError
-from jointbench.estimators.registry import ConfigError
+from jointbench.estimators.noise import NoiseModel
+from jointbench.evaluation.data import synthetic
 from jointbench.evaluation.scoring import alignment as alignment_mod
 from jointbench.evaluation.scoring import metrics
 from jointbench.evaluation.scoring.alignment import AlignmentSettings
-from jointbench.evaluation.studies import executors
+from jointbench.evaluation.studies import schema
 from jointbench.evaluation.studies.executors import ExecutorSettings
+from jointbench.evaluation.studies.schema import (  # noqa: F401 - re-exported, callers read them here
+    DATA_SOURCES,
+    SYNTHETIC_EXERCISES,
+    THETA0_MODES,
+)
+from jointbench.models.calibration import DEFAULT_N_STATIC
+from jointbench.types.errors import ConfigError, NoiseModelError
+from jointbench.types.schema import M, validate
 
 #: The configs folder shipped with the package (the repository's ``configs`` symlink).
 CONFIGS_DIR = Path(__file__).resolve().parents[2] / "configs"
 STUDIES_DIR = CONFIGS_DIR / "studies"
-DATA_SOURCES = ("synthetic", "ui-prmd", "csv")
-#: The synthetic generator's exercises (jointbench.evaluation.data.synthetic.EXERCISES) and
-#: "static", the T-posture held throughout (for training Σy).
-SYNTHETIC_EXERCISES = ("back-knee", "sit-front-knee", "side-hip", "step", "tandem", "static")
-THETA0_MODES = ("fit", "null")
-DEFAULT_N_STATIC = 8  # jointbench.models.calibration.DEFAULT_N_STATIC
 
 
 # --- the typed settings ----------------------------------------------------------------
@@ -353,102 +360,24 @@ def _list_index(node: list, part: str, where: str, item: str) -> int:
 # --- validation ----------------------------------------------------------------------
 
 
-class _Section:
-    """Typed access to one table of the config, remembering which keys were read."""
+class _Reader:
+    """Validates the tables of one file and words the errors of the checks after it."""
 
-    def __init__(self, doc: Any, name: str, file: str, set_keys: set[str]) -> None:
-        self.name, self.file, self.set_keys = name, file, set_keys
-        if doc is None:
-            doc = {}
-        if not isinstance(doc, dict):
-            raise self.error(f"'{name}' must be a table, got {_describe(doc)}")
-        self.doc = doc
-        self.known: list[str] = []
+    def __init__(self, file: str, set_keys: set[str]) -> None:
+        self.file, self.set_keys = file, set_keys
 
-    def key(self, k: str) -> str:
-        return f"{self.name}.{k}" if self.name else k
+    def table(self, model: type[M], doc: Any, prefix: str) -> M:
+        """``doc`` (the table at ``prefix``) validated against its declared ``model``."""
+        return validate(model, doc, file=self.file, prefix=prefix, set_keys=self.set_keys)
 
     def error(self, message: str, key: str | None = None) -> ConfigError:
         origin = " (set on the command line)" if key and key in self.set_keys else ""
         return ConfigError(f"{self.file}: {message}{origin}")
 
-    def get(self, k: str, kind: str, default: Any = None, allowed: Sequence | None = None):
-        """The value of key ``k`` checked against ``kind`` (and ``allowed``), or ``default``."""
-        self.known.append(k)
-        if k not in self.doc:
-            return default
-        value = self.doc[k]
-        full = self.key(k)
-        ok, expected = _check_kind(value, kind)
-        if not ok:
-            raise self.error(f"{full} must be {expected}, got {_describe(value)}", full)
-        if allowed is not None:
-            values = value if isinstance(value, list) else [value]
-            bad = [v for v in values if v not in allowed]
-            if bad:
-                raise self.error(
-                    f"{full}: {bad[0]!r} is not allowed; allowed: {', '.join(map(str, allowed))}",
-                    full,
-                )
-        return value
-
-    def positive(self, k: str, kind: str, default: Any, strict: bool = True):
-        value = self.get(k, kind, default)
-        if value is not None and (value <= 0 if strict else value < 0):
-            full = self.key(k)
-            raise self.error(
-                f"{full} must be {'positive' if strict else 'non-negative'}, got {value!r}", full
-            )
-        return value
-
-    def done(self) -> None:
-        unknown = [k for k in self.doc if k not in self.known]
-        if unknown:
-            full = self.key(unknown[0])
-            where = f"in [{self.name}]" if self.name else "at the top level"
-            raise self.error(
-                f"unknown key '{full}'; allowed {where}: {', '.join(self.known)}", full
-            )
-
-
-def _check_kind(value: Any, kind: str) -> tuple[bool, str]:
-    def is_int(v):
-        return isinstance(v, int) and not isinstance(v, bool)
-
-    def is_number(v):
-        return isinstance(v, int | float) and not isinstance(v, bool)
-
-    checks = {
-        "str": (lambda v: isinstance(v, str), "a string"),
-        "int": (is_int, "an integer"),
-        "float": (is_number, "a number"),
-        "bool": (lambda v: isinstance(v, bool), "true or false"),
-        "table": (lambda v: isinstance(v, dict), "a table"),
-        "list[int]": (
-            lambda v: isinstance(v, list) and all(is_int(x) for x in v),
-            "an array of integers",
-        ),
-        "list[str]": (
-            lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v),
-            "an array of strings",
-        ),
-        "list": (lambda v: isinstance(v, list), "an array"),
-    }
-    check, expected = checks[kind]
-    return check(value), expected
-
-
-def _describe(value: Any) -> str:
-    kind = {
-        bool: "a boolean",
-        int: "an integer",
-        float: "a number",
-        str: "a string",
-        list: "an array",
-        dict: "a table",
-    }.get(type(value), type(value).__name__)
-    text = repr(value)
-    return f"{kind} ({text if len(text) <= 60 else text[:57] + '...'})"
+    def not_allowed(self, key: str, value: Any, allowed: Sequence[Any]) -> ConfigError:
+        return self.error(
+            f"{key}: {value!r} is not allowed; allowed: {', '.join(map(str, allowed))}", key
+        )
 
 
 def _short_value(value: Any) -> str:
@@ -457,58 +386,44 @@ def _short_value(value: Any) -> str:
 
 def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None) -> StudyConfig:
     """Validate a parsed study document (see the module docstring for the format)."""
-    set_keys = set_keys or set()
-    top = _Section(doc, "", file, set_keys)
-    sections = {
-        k: top.get(k, "table", {})
-        for k in (
-            "study",
-            "data",
-            "calibration",
-            "noise",
-            "comparisons",
-            "alignment",
-            "scoring",
-            "executor",
-            "output",
-        )
-    }
-    top.get("estimators", "list")
-    top.done()
+    reader = _Reader(file, set_keys or set())
+    top = reader.table(schema.StudyFile, doc, "")
 
-    study = _Section(sections["study"], "study", file, set_keys)
-    name = study.get("name", "str", Path(file).stem)
-    description = study.get("description", "str", "")
-    seeds = study.get("seeds", "list[int]", [0])
-    study.done()
+    study = reader.table(schema.StudySection, top.study, "study")
+    name = study.name if study.name is not None else Path(file).stem
+    seeds = study.seeds
     if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
-        raise study.error("study.seeds must be distinct non-negative integers, at least one")
+        raise reader.error(
+            "study.seeds must be distinct non-negative integers, at least one", "study.seeds"
+        )
 
-    data = _parse_data(_Section(sections["data"], "data", file, set_keys))
-    calibration = _parse_calibration(
-        _Section(sections["calibration"], "calibration", file, set_keys)
-    )
-    noise_sec = _Section(sections["noise"], "noise", file, set_keys)
-    noise = _load_noise(noise_sec, noise_sec.get("model", "str", "paper"), "noise.model")
-    noise_sec.done()
-    estimators = _parse_estimators(doc.get("estimators"), file, set_keys)
-    comparisons, comp_resolved = _parse_comparisons(
-        _Section(sections["comparisons"], "comparisons", file, set_keys), estimators
-    )
-    align = _parse_alignment(_Section(sections["alignment"], "alignment", file, set_keys))
-    scoring = _Section(sections["scoring"], "scoring", file, set_keys)
-    joints = scoring.get(
-        "joints", "list[str]", list(metrics.DEFAULT_JOINTS), allowed=tuple(metrics.SCORABLE_JOINTS)
-    )
-    unverified = scoring.get("unverified", "bool", False)
-    scoring.done()
+    data = _parse_data(reader, top.data, "data")
+    cal = reader.table(schema.CalibrationSection, top.calibration, "calibration")
+    calibration = CalibrationSettings(n_static=cal.n_static, theta0=cal.theta0)
+    noise_sec = reader.table(schema.NoiseSection, top.noise, "noise")
+    noise = _load_noise(reader, noise_sec.model, "noise.model")
+    estimators = _parse_estimators(reader, top.estimators)
+    comparisons, comp_resolved = _parse_comparisons(reader, top.comparisons, estimators)
+    align = _parse_alignment(reader, top.alignment)
+    scoring = reader.table(schema.ScoringSection, top.scoring, "scoring")
+    joints = scoring.joints
     if not joints or len(set(joints)) != len(joints):
-        raise scoring.error("scoring.joints must list distinct joints, at least one")
-    executor = _parse_executor(_Section(sections["executor"], "executor", file, set_keys))
-    output = _parse_output(_Section(sections["output"], "output", file, set_keys), name)
+        raise reader.error(
+            "scoring.joints must list distinct joints, at least one", "scoring.joints"
+        )
+    ex = reader.table(schema.ExecutorSection, top.executor, "executor")
+    executor = ExecutorSettings(name=ex.name, workers=ex.workers, scheduler=ex.scheduler)
+    out = reader.table(schema.OutputSection, top.output, "output")
+    output = OutputSettings(
+        dir=Path(out.dir if out.dir is not None else f"results/{name}").expanduser(),
+        frames=out.frames,
+        figures=out.figures,
+        timeseries=out.timeseries,
+        mot=out.mot,
+    )
 
     resolved = {
-        "study": {"name": name, "description": description, "seeds": list(seeds)},
+        "study": {"name": name, "description": study.description, "seeds": list(seeds)},
         "data": _resolved_data(data),
         "calibration": {"n_static": calibration.n_static, "theta0": calibration.theta0},
         "noise": {"model": noise.source},
@@ -526,7 +441,7 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
                 "min_overlap",
             )
         },
-        "scoring": {"joints": list(joints), "unverified": unverified},
+        "scoring": {"joints": list(joints), "unverified": scoring.unverified},
         "executor": {
             "name": executor.name,
             "workers": executor.workers,
@@ -542,7 +457,7 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
     }
     return StudyConfig(
         name=name,
-        description=description,
+        description=study.description,
         path=file,
         seeds=tuple(seeds),
         data=data,
@@ -552,96 +467,84 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
         comparisons=tuple(comparisons),
         alignment=align,
         joints=tuple(joints),
-        unverified=unverified,
+        unverified=scoring.unverified,
         executor=executor,
         output=output,
         resolved=resolved,
     )
 
 
-def _parse_data(sec: _Section) -> DataSettings:
-    if "source" not in sec.doc:
-        raise sec.error(f"data.source is required; allowed: {', '.join(DATA_SOURCES)}")
-    source = sec.get("source", "str", allowed=DATA_SOURCES)
-    if source == "synthetic":
-        seed = sec.get("seed", "int", 0)
-        exercises = sec.get(
-            "exercises", "list[str]", list(SYNTHETIC_EXERCISES), allowed=SYNTHETIC_EXERCISES
-        )
-        duration = sec.positive("duration_s", "float", None)
+def _parse_data(reader: _Reader, doc: Any, prefix: str) -> DataSettings:
+    """A data selection (a study's ``[data]``, a training file's ``[static]``...)."""
+    head = reader.table(schema.DataHead, doc, prefix)
+    section = reader.table(schema.DATA_SECTIONS[head.source], doc, prefix)
+    if isinstance(section, schema.SyntheticSection):
         hold = _synthetic_hold()
-        if duration is not None and duration <= hold:
-            raise sec.error(
-                f"data.duration_s must exceed the generator's {hold:g} s of T-posture, "
-                f"got {duration!r}",
-                "data.duration_s",
+        if section.duration_s is not None and section.duration_s <= hold:
+            key = f"{prefix}.duration_s"
+            raise reader.error(
+                f"{key} must exceed the generator's {hold:g} s of T-posture, "
+                f"got {section.duration_s!r}",
+                key,
             )
-        repetitions = sec.positive("repetitions", "int", 1)
-        gold_lag = sec.get("gold_lag_s", "float", 0.0)
-        sec.done()
-        if not exercises:
-            raise sec.error("data.exercises must name at least one exercise")
+        if not section.exercises:
+            raise reader.error(
+                f"{prefix}.exercises must name at least one exercise", f"{prefix}.exercises"
+            )
         return SyntheticData(
-            seed=seed,
-            exercises=tuple(dict.fromkeys(exercises)),
-            duration_s=None if duration is None else float(duration),
-            repetitions=repetitions,
-            gold_lag_s=float(gold_lag),
+            seed=section.seed,
+            exercises=tuple(dict.fromkeys(section.exercises)),
+            duration_s=section.duration_s,
+            repetitions=section.repetitions,
+            gold_lag_s=section.gold_lag_s,
         )
-    if source == "ui-prmd":
-        root = Path(sec.get("root", "str", "../shared/data/ui-prmd")).expanduser()
-        ids = {}
-        for k in ("movements", "subjects", "repetitions"):
-            values = sec.get(k, "list[int]", None)
-            if values is not None and (not values or min(values) < 1):
-                raise sec.error(
-                    f"data.{k} must be numbers from 1 (e.g. [2, 5]), got {values}", f"data.{k}"
-                )
-            ids[k] = None if values is None else tuple(sorted(set(values)))
-        sec.done()
+    if isinstance(section, schema.UIPRMDSection):
+        root = Path(section.root).expanduser()
         if not root.is_dir():
-            raise sec.error(
-                f"data.root: no such folder {str(root)!r} (relative to {Path.cwd()}); "
-                "point it at a UI-PRMD copy with --set data.root=PATH",
-                "data.root",
+            key = f"{prefix}.root"
+            raise reader.error(
+                f"{key}: no such folder {str(root)!r} (relative to {Path.cwd()}); "
+                f"point it at a UI-PRMD copy with --set {key}=PATH",
+                key,
             )
+        ids = {
+            k: None if v is None else tuple(sorted(set(v)))
+            for k, v in (
+                ("movements", section.movements),
+                ("subjects", section.subjects),
+                ("repetitions", section.repetitions),
+            )
+        }
         return UIPRMDData(root=root.resolve(), **ids)
-    trials_doc = sec.get("trials", "list", None)
-    sec.done()
-    if not trials_doc:
-        raise sec.error("data.trials must list at least one [[data.trials]] table for source csv")
-    trials = []
-    for i, item in enumerate(trials_doc):
-        t = _Section(item, f"data.trials.{i}", sec.file, sec.set_keys)
-        if "sensor" not in t.doc:
-            raise t.error(f"data.trials.{i}.sensor is required (a NITE-style CSV file)")
-        sensor = Path(t.get("sensor", "str"))
-        gold = t.get("gold", "str", None)
-        trial = CSVTrial(
-            id=t.get("id", "str", sensor.name.split(".")[0]),
-            sensor=sensor,
-            gold=None if gold is None else Path(gold),
-            subject=t.get("subject", "str", ""),
-            exercise=t.get("exercise", "str", ""),
-            side=t.get("side", "str", "right", allowed=("right", "left", "both")),
+    if not section.trials:
+        raise reader.error(
+            f"{prefix}.trials must list at least one [[{prefix}.trials]] table for source csv",
+            f"{prefix}.trials",
         )
-        t.done()
+    trials = []
+    for i, t in enumerate(section.trials):
+        sensor = Path(t.sensor)
+        trial = CSVTrial(
+            id=t.id if t.id is not None else sensor.name.split(".")[0],
+            sensor=sensor,
+            gold=None if t.gold is None else Path(t.gold),
+            subject=t.subject,
+            exercise=t.exercise,
+            side=t.side,
+        )
         for label, p in (("sensor", trial.sensor), ("gold", trial.gold)):
             if p is not None and not p.is_file():
-                raise t.error(f"data.trials.{i}.{label}: no such file {str(p)!r}")
+                key = f"{prefix}.trials.{i}.{label}"
+                raise reader.error(f"{key}: no such file {str(p)!r}", key)
         trials.append(trial)
     ids = [t.id for t in trials]
     if len(set(ids)) != len(ids):
-        raise sec.error(f"data.trials: trial ids must be distinct, got {ids}")
+        raise reader.error(f"{prefix}.trials: trial ids must be distinct, got {ids}")
     return CSVData(trials=tuple(trials))
 
 
 def _synthetic_hold() -> float:
     """Seconds of T-posture the synthetic generator holds at the start (its default)."""
-    import inspect
-
-    from jointbench.evaluation.data import synthetic
-
     return float(inspect.signature(synthetic.make_trial).parameters["hold"].default)
 
 
@@ -669,24 +572,6 @@ def _resolved_data(data: DataSettings) -> dict[str, Any]:
     return {"source": "csv", "trials": trials}
 
 
-def _parse_calibration(sec: _Section) -> CalibrationSettings:
-    n_static = sec.positive("n_static", "int", DEFAULT_N_STATIC)
-    theta0 = sec.get("theta0", "str", "fit", allowed=THETA0_MODES)
-    sec.done()
-    return CalibrationSettings(n_static=n_static, theta0=theta0)
-
-
-def _load_noise(sec: _Section, source: str, key: str) -> NoiseSpec:
-    if source == "paper":
-        return NoiseSpec("paper", NoiseModel.paper())
-    path = _find_file(source)
-    try:
-        model = NoiseModel.load(path)
-    except NoiseModelError as e:
-        raise sec.error(f"{key}: {e}", key) from None
-    return NoiseSpec(str(path), model)
-
-
 def _find_file(name: str) -> Path:
     """A file relative to the current directory, else to the configs folder."""
     path = Path(name).expanduser()
@@ -706,53 +591,53 @@ def find_estimator_config(name: str) -> Path:
     return CONFIGS_DIR / path
 
 
-def _parse_estimators(items: Any, file: str, set_keys: set[str]) -> list[EstimatorEntry]:
+def _load_noise(reader: _Reader, source: str, key: str) -> NoiseSpec:
+    if source == "paper":
+        return NoiseSpec("paper", NoiseModel.paper())
+    path = _find_file(source)
+    try:
+        model = NoiseModel.load(path)
+    except NoiseModelError as e:
+        raise reader.error(f"{key}: {e}", key) from None
+    return NoiseSpec(str(path), model)
+
+
+def _parse_estimators(reader: _Reader, items: list[Any] | None) -> list[EstimatorEntry]:
     if not items:
-        raise ConfigError(
-            f"{file}: 'estimators' is required: an array of estimator tables or names, "
-            f'e.g. estimators = ["passthrough", "estimators/pf.toml"]; registered: '
-            f"{', '.join(registry.names())}"
+        raise reader.error(
+            "'estimators' is required: an array of estimator tables or names, "
+            'e.g. estimators = ["passthrough", "estimators/pf.toml"]; registered: '
+            f"{', '.join(registry.names())}",
+            "estimators",
         )
     entries: list[EstimatorEntry] = []
     for i, item in enumerate(items):
         where = f"estimators.{i}"
         if isinstance(item, str):
             item = _shorthand(item)
-        sec = _Section(item, where, file, set_keys)
-        config = sec.get("config", "str", None)
-        name = sec.get("name", "str", None)
-        label = sec.get("label", "str", None)
-        params = dict(sec.get("params", "table", {}))
-        sweep = sec.get("sweep", "table", {})
-        noise_src = sec.get("noise", "str", None)
-        sec.done()
-        if (config is None) == (name is None):
-            raise sec.error(
+        sec = reader.table(schema.EstimatorSection, item, where)
+        name, label, params = sec.name, sec.label, dict(sec.params)
+        if (sec.config is None) == (name is None):
+            raise reader.error(
                 f"{where} needs exactly one of 'config' (a file) or 'name' (registered)"
             )
         source = "inline"
-        if config is not None:
-            path = find_estimator_config(config)
-            file_name, file_label, file_params = _load_estimator_config(path, sec, where)
+        if sec.config is not None:
+            path = find_estimator_config(sec.config)
+            file_name, file_label, file_params = _load_estimator_config(reader, path, where)
             name, source = file_name, str(path)
             label = label or file_label
             params = {**file_params, **params}
         else:
-            _check_registered(name, sec, where)
+            _check_registered(reader, name, where)
         family = label or name
-        for k, values in sweep.items():
-            if not isinstance(values, list) or not values:
-                raise sec.error(
-                    f"{where}.sweep.{k} must be a non-empty array, got {_describe(values)}",
-                    f"{where}.sweep.{k}",
-                )
-        noise = None if noise_src is None else _load_noise(sec, noise_src, f"{where}.noise")
-        keys = list(sweep)
-        for combo in itertools.product(*(sweep[k] for k in keys)) if keys else [()]:
+        noise = None if sec.noise is None else _load_noise(reader, sec.noise, f"{where}.noise")
+        keys = list(sec.sweep)
+        for combo in itertools.product(*(sec.sweep[k] for k in keys)) if keys else [()]:
             swept = dict(zip(keys, combo, strict=True))
             full = {**params, **swept}
             try:
-                registry.build(name, full, f"{file}: {where}")
+                registry.build(name, full, f"{reader.file}: {where}")
             except ConfigError as e:
                 hint = ""
                 if any(isinstance(v, list) for v in params.values()):
@@ -773,7 +658,7 @@ def _parse_estimators(items: Any, file: str, set_keys: set[str]) -> list[Estimat
     labels = [e.label for e in entries]
     dup = next((lab for lab in labels if labels.count(lab) > 1), None)
     if dup:
-        raise ConfigError(f"{file}: two estimators are labelled {dup!r}; give one a 'label'")
+        raise reader.error(f"two estimators are labelled {dup!r}; give one a 'label'")
     return entries
 
 
@@ -786,21 +671,21 @@ def _shorthand(item: str) -> dict[str, Any]:
     return {"name": item}
 
 
-def _check_registered(name: str, sec: _Section, where: str) -> None:
+def _check_registered(reader: _Reader, name: str, where: str) -> None:
     try:
         registry.get(name)
     except ConfigError as e:
-        raise sec.error(f"{where}.name: {e}", f"{where}.name") from None
+        raise reader.error(f"{where}.name: {e}", f"{where}.name") from None
     except ImportError as e:
-        raise sec.error(f"{where}.name: estimator {name!r} cannot be imported ({e})") from None
+        raise reader.error(f"{where}.name: estimator {name!r} cannot be imported ({e})") from None
 
 
-def _load_estimator_config(path: Path, sec: _Section, where: str) -> tuple[str, str, dict]:
+def _load_estimator_config(reader: _Reader, path: Path, where: str) -> tuple[str, str, dict]:
     if not path.is_file():
         shipped = ", ".join(
             sorted(f"estimators/{p.name}" for p in (CONFIGS_DIR / "estimators").glob("*.toml"))
         )
-        raise sec.error(
+        raise reader.error(
             f"{where}.config: no such estimator config {str(path)!r} (paths are relative to "
             f"{CONFIGS_DIR}; shipped: {shipped or 'none'})",
             f"{where}.config",
@@ -808,7 +693,7 @@ def _load_estimator_config(path: Path, sec: _Section, where: str) -> tuple[str, 
     try:
         return registry.load_config(path)
     except ImportError as e:
-        raise sec.error(f"{where}.config: {path}: estimator cannot be imported ({e})") from None
+        raise reader.error(f"{where}.config: {path}: estimator cannot be imported ({e})") from None
 
 
 def _families(entries: Sequence[EstimatorEntry]) -> list[list[EstimatorEntry]]:
@@ -840,15 +725,19 @@ def _resolved_entry(group: Sequence[EstimatorEntry]) -> dict[str, Any]:
 
 
 def _parse_comparisons(
-    sec: _Section, estimators: Sequence[EstimatorEntry]
+    reader: _Reader, doc: Any, estimators: Sequence[EstimatorEntry]
 ) -> tuple[list[tuple[str, str]], dict[str, Any]]:
+    sec = reader.table(schema.ComparisonsSection, doc, "comparisons")
     labels = [e.label for e in estimators]
     families = {e.family for e in estimators}
+    # The allowed names depend on the estimators, so they are checked here, not declared.
     allowed = list(dict.fromkeys([*labels, *sorted(families)]))
     default = ["passthrough"] if "passthrough" in allowed else []
-    baselines = sec.get("baselines", "list[str]", default, allowed=allowed)
-    others = sec.get("estimators", "list[str]", [], allowed=allowed)
-    sec.done()
+    baselines = sec.baselines if sec.baselines is not None else default
+    for key, names in (("baselines", baselines), ("estimators", sec.estimators)):
+        bad = [n for n in names if n not in allowed]
+        if bad:
+            raise reader.not_allowed(f"comparisons.{key}", bad[0], allowed)
 
     def expand(names: Sequence[str]) -> list[str]:
         out = []
@@ -857,64 +746,35 @@ def _parse_comparisons(
         return list(dict.fromkeys(out))
 
     base = expand(baselines)
-    compared = expand(others) if others else labels
+    compared = expand(sec.estimators) if sec.estimators else labels
     pairs = [(b, e) for b in base for e in compared if e != b]
-    return pairs, {"baselines": list(baselines), "estimators": list(others)}
+    return pairs, {"baselines": list(baselines), "estimators": list(sec.estimators)}
 
 
-def _parse_alignment(sec: _Section) -> AlignmentSettings:
-    lag = sec.get("lag", "str", "none", allowed=alignment_mod.LAG_METHODS)
-    angle = sec.get("angle", "str", "r_knee.flexion")
-    reference = sec.get("reference", "str", "positions", allowed=alignment_mod.LAG_REFERENCES)
-    max_lag = sec.positive("max_lag_s", "float", 2.0)
-    offset = sec.get("offset", "str", "none", allowed=alignment_mod.OFFSET_POLICIES)
-    offset_frames = sec.positive("offset_frames", "int", 15)
-    min_overlap = sec.positive("min_overlap", "float", 0.5)
-    sec.done()
-    sided = alignment_mod.resolve_angle(angle, "right")
+def _parse_alignment(reader: _Reader, doc: Any) -> AlignmentSettings:
+    sec = reader.table(schema.AlignmentSection, doc, "alignment")
+    sided = alignment_mod.resolve_angle(sec.angle, "right")
     try:
         joint, _ = alignment_mod.parse_angle(sided)
         metrics.joint_kind(joint)
     except ValueError as e:
-        raise sec.error(f"alignment.angle: {e}", "alignment.angle") from None
-    if reference == "positions" and sided not in alignment_mod.POSITION_ANGLES:
+        raise reader.error(f"alignment.angle: {e}", "alignment.angle") from None
+    if sec.reference == "positions" and sided not in alignment_mod.POSITION_ANGLES:
         allowed = [*alignment_mod.POSITION_ANGLES, "or any of them without the side prefix"]
-        raise sec.error(
-            f"alignment.angle {angle!r} cannot be computed from positions; allowed with "
+        raise reader.error(
+            f"alignment.angle {sec.angle!r} cannot be computed from positions; allowed with "
             f"reference = 'positions': {', '.join(allowed)}",
             "alignment.angle",
         )
-    if min_overlap > 1:
-        raise sec.error(f"alignment.min_overlap must be at most 1, got {min_overlap}")
     return AlignmentSettings(
-        lag=lag,
-        angle=angle,
-        reference=reference,
-        max_lag_s=float(max_lag),
-        offset=offset,
-        offset_frames=offset_frames,
-        min_overlap=float(min_overlap),
+        lag=sec.lag,
+        angle=sec.angle,
+        reference=sec.reference,
+        max_lag_s=sec.max_lag_s,
+        offset=sec.offset,
+        offset_frames=sec.offset_frames,
+        min_overlap=sec.min_overlap,
     )
-
-
-def _parse_executor(sec: _Section) -> ExecutorSettings:
-    name = sec.get("name", "str", "local", allowed=executors.names())
-    workers = sec.positive("workers", "int", 2)
-    scheduler = sec.get("scheduler", "str", "")
-    sec.done()
-    return ExecutorSettings(name=name, workers=workers, scheduler=scheduler)
-
-
-def _parse_output(sec: _Section, name: str) -> OutputSettings:
-    out = OutputSettings(
-        dir=Path(sec.get("dir", "str", f"results/{name}")).expanduser(),
-        frames=sec.get("frames", "bool", True),
-        figures=sec.get("figures", "bool", True),
-        timeseries=sec.positive("timeseries", "int", 12, strict=False),
-        mot=sec.get("mot", "bool", False),
-    )
-    sec.done()
-    return out
 
 
 # --- writing back --------------------------------------------------------------------
@@ -974,6 +834,11 @@ def load_training(path: str | Path, overrides: Sequence[str] = ()) -> TrainingCo
     a study's ``[data]`` (``source``, ``root``, ``movements``, ``subjects``...), and an
     optional ``[training]`` table (``n_static``, ``prior``, ``symmetric``, ``min_steps``).
     A study config also works: its ``[data]`` serves as both.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file, the key and what is allowed.
     """
     file = find_study_config(path)
     doc = read_toml(file)
@@ -983,20 +848,15 @@ def load_training(path: str | Path, overrides: Sequence[str] = ()) -> TrainingCo
         study = parse_study(doc, where, set_keys)
         n_static = study.calibration.n_static
         return TrainingConfig(where, study.data, study.data, n_static, study.noise, True, 10)
-    top = _Section(doc, "", where, set_keys)
-    static_doc = top.get("static", "table", None)
-    cyclic_doc = top.get("cyclic", "table", None)
-    training_doc = top.get("training", "table", {})
-    top.done()
-    if static_doc is None and cyclic_doc is None:
+    reader = _Reader(where, set_keys)
+    top = reader.table(schema.TrainingFile, doc, "")
+    if top.static is None and top.cyclic is None:
         raise ConfigError(f"{where}: a training config needs a [static] or a [cyclic] table")
-    static = _parse_data(_Section(static_doc, "static", where, set_keys)) if static_doc else None
-    cyclic = _parse_data(_Section(cyclic_doc, "cyclic", where, set_keys)) if cyclic_doc else None
-    sec = _Section(training_doc, "training", where, set_keys)
-    default_n = DEFAULT_N_STATIC if isinstance(static, UIPRMDData) else None
-    n_static = sec.positive("n_static", "int", default_n)
-    prior = _load_noise(sec, sec.get("prior", "str", "paper"), "training.prior")
-    symmetric = sec.get("symmetric", "bool", True)
-    min_steps = sec.positive("min_steps", "int", 10)
-    sec.done()
-    return TrainingConfig(where, static, cyclic, n_static, prior, symmetric, min_steps)
+    static = _parse_data(reader, top.static, "static") if top.static else None
+    cyclic = _parse_data(reader, top.cyclic, "cyclic") if top.cyclic else None
+    sec = reader.table(schema.TrainingSection, top.training, "training")
+    n_static = sec.n_static
+    if n_static is None and isinstance(static, UIPRMDData):
+        n_static = DEFAULT_N_STATIC
+    prior = _load_noise(reader, sec.prior, "training.prior")
+    return TrainingConfig(where, static, cyclic, n_static, prior, sec.symmetric, sec.min_steps)
