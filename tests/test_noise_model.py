@@ -72,3 +72,45 @@ def test_file_round_trip_keeps_any_source_text(tmp_path) -> None:
     path = tmp_path / "noise.toml"
     nm.save(path)
     assert NoiseModel.load(path).source == source
+
+
+def _doc() -> dict:
+    nm = NoiseModel.paper()
+    return {
+        "noise": {
+            "step_sd_deg": np.rad2deg(nm.step_sd).tolist(),
+            "obs_sd_mm": (nm.obs_sd * 1000).tolist(),
+        }
+    }
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        # Booleans are not numbers (they used to be read as 1.0 and 0.0).
+        (
+            lambda d: d["noise"].__setitem__("step_sd_deg", [True] * 19),
+            "noise.toml: step_sd_deg must be an array of numbers, got an array",
+        ),
+        (
+            lambda d: d["noise"].__setitem__("source", 3),
+            "noise.toml: source must be a string, got an integer (3)",
+        ),
+        # A table beside [noise] used to be ignored.
+        (
+            lambda d: d.__setitem__("nosie", {}),
+            "noise.toml: unknown key 'nosie'; allowed at the top level: noise",
+        ),
+        (
+            lambda d: d["noise"].__setitem__("obs_sd_mm", [float("nan")] * 36),
+            "noise.toml: obs_sd_mm must be 36 positive numbers",
+        ),
+    ],
+)
+def test_file_schema_rejects_what_it_does_not_declare(edit, message) -> None:
+    doc = _doc()
+    NoiseModel.from_mapping(doc, "noise.toml")  # the unedited document is valid
+    edit(doc)
+    with pytest.raises(NoiseModelError) as e:
+        NoiseModel.from_mapping(doc, "noise.toml")
+    assert str(e.value).startswith(message), str(e.value)

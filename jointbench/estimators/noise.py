@@ -4,7 +4,7 @@
 DOF (radians): the diagonal of the paper's Sigma_theta. ``obs_cov`` (36, 36) is the
 full covariance of the observed coordinates (square metres): the paper's Sigma_y.
 
-File format (TOML, read with stdlib ``tomllib``)::
+File format (TOML, read with stdlib ``tomllib``, declared by :class:`NoiseTable`)::
 
     # jointbench noise model
     [noise]
@@ -21,12 +21,41 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated, Any
 
 import numpy as np
 import tomli_w
+from pydantic import Field
 
 from jointbench.models.skeleton import DOF_NAMES, JOINTS, N_DOF, N_OBS, POINTS
 from jointbench.types.errors import NoiseModelError
+from jointbench.types.schema import Schema, rule, validate
+
+
+class NoiseTable(Schema):
+    """The ``[noise]`` table of a noise-model file (format: the module docstring).
+
+    The shape of ``step_sd_deg`` and of ``obs_corr``, and what makes a covariance valid,
+    are checked by :class:`NoiseModel` itself.
+    """
+
+    step_sd_deg: list[float]
+    obs_sd_mm: Annotated[
+        list[Annotated[float, Field(gt=0, allow_inf_nan=False)]],
+        Field(
+            min_length=N_OBS,
+            max_length=N_OBS,
+            json_schema_extra=rule(f"must be {N_OBS} positive numbers"),
+        ),
+    ]
+    obs_corr: list[list[float]] | None = None  # identity when absent
+    source: str = ""
+
+
+class NoiseModelFile(Schema):
+    """A noise-model file: its ``[noise]`` table (checked by :class:`NoiseTable`)."""
+
+    noise: dict[str, Any]
 
 
 @dataclass(frozen=True)
@@ -124,36 +153,45 @@ class NoiseModel:
 
     @classmethod
     def from_mapping(cls, doc: dict, where: str = "noise model") -> NoiseModel:
-        table = doc.get("noise", doc) if isinstance(doc, dict) else doc
+        """A noise model from a parsed noise-model file (:class:`NoiseModelFile`).
+
+        Raises
+        ------
+        NoiseModelError
+            One line naming ``where``, the key and what is allowed.
+        """
+        if isinstance(doc, dict) and "noise" in doc:
+            # The [noise] table, and nothing else beside it.
+            validate(NoiseModelFile, doc, file=where, error=NoiseModelError)
+            table = doc["noise"]
+        else:
+            table = doc  # the keys of [noise] at the top level are accepted too
         if not isinstance(table, dict):
             raise NoiseModelError(
                 f"{where}: a noise model is a [noise] table, got {type(table).__name__}"
             )
-        allowed = {"step_sd_deg", "obs_sd_mm", "obs_corr", "source"}
-        unknown = set(table) - allowed
-        if unknown:
-            raise NoiseModelError(
-                f"{where}: unknown key(s) {sorted(unknown)}; allowed: {sorted(allowed)}"
-            )
         for key in ("step_sd_deg", "obs_sd_mm"):
             if key not in table:
                 raise NoiseModelError(f"{where}: missing key '{key}'")
-        try:
-            step = np.deg2rad(np.array(table["step_sd_deg"], dtype=float))
-            sd = np.array(table["obs_sd_mm"], dtype=float) / 1000.0
-            corr = np.array(table.get("obs_corr", np.eye(N_OBS)), dtype=float)
-        except (TypeError, ValueError):
-            raise NoiseModelError(f"{where}: noise values must be numbers") from None
-        if sd.shape != (N_OBS,) or np.any(~np.isfinite(sd)) or np.any(sd <= 0):
-            raise NoiseModelError(f"{where}: obs_sd_mm must be {N_OBS} positive numbers")
-        if corr.shape != (N_OBS, N_OBS):
+        noise = validate(
+            NoiseTable,
+            table,
+            file=where,
+            table="noise",
+            error=NoiseModelError,
+            unknown_first=True,
+        )
+        step = np.deg2rad(np.array(noise.step_sd_deg, dtype=float))
+        sd = np.array(noise.obs_sd_mm, dtype=float) / 1000.0
+        corr = np.eye(N_OBS) if noise.obs_corr is None else np.array(noise.obs_corr, dtype=float)
+        if corr.ndim != 2 or corr.shape != (N_OBS, N_OBS):
             raise NoiseModelError(f"{where}: obs_corr must be {N_OBS}x{N_OBS}")
         if not np.allclose(np.diag(corr), 1.0, atol=1e-9):
             # A correlation matrix has a unit diagonal; anything else would silently
             # rescale obs_sd_mm.
             raise NoiseModelError(f"{where}: obs_corr must have ones on its diagonal")
         try:
-            return cls(step, corr * np.outer(sd, sd), str(table.get("source", "")))
+            return cls(step, corr * np.outer(sd, sd), noise.source)
         except NoiseModelError as e:
             raise NoiseModelError(f"{where}: {e}") from None
 

@@ -5,7 +5,7 @@ dataclass, one line in ``_BUILTIN`` (or a call to :func:`register`) and one file
 ``configs/estimators/``. The conformance suite, the studies and the benchmark then pick
 it up by themselves.
 
-Estimator config file format::
+Estimator config file format (declared by :class:`EstimatorFile`)::
 
     [estimator]
     name = "pf"                 # a registered name
@@ -22,12 +22,14 @@ import tomllib
 import types
 import typing
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import tomli_w
+from pydantic import Field
 
 from jointbench.estimators.base import Estimator
 from jointbench.types.errors import ConfigError
+from jointbench.types.schema import Schema, rule, validate
 
 _BUILTIN: dict[str, str] = {
     "pf": "jointbench.estimators.pf:ParticleFilter",
@@ -125,33 +127,39 @@ def build(name: str, params: dict[str, Any] | None = None, where: str = "") -> E
     return estimator
 
 
+class EstimatorHead(Schema):
+    """The ``[estimator]`` table of an estimator config file."""
+
+    name: Annotated[str, Field(json_schema_extra=rule(hint="a registered estimator name"))]
+    label: str | None = None  # default: the name
+
+
+class EstimatorFile(Schema):
+    """An estimator config file (format: the module docstring).
+
+    ``params`` are checked against the estimator's own hyperparameters by :func:`build`.
+    """
+
+    estimator: Annotated[
+        EstimatorHead, Field(json_schema_extra=rule(hint="a table with a registered 'name'"))
+    ]
+    params: dict[str, Any] = {}
+
+
 def parse_config(doc: dict, where: str) -> tuple[str, str, dict[str, Any]]:
-    """(name, label, params) of an estimator config mapping, validated."""
-    allowed_top = {"estimator", "params"}
-    unknown = set(doc) - allowed_top
-    if unknown:
-        raise ConfigError(
-            f"{where}: unknown table(s) {sorted(unknown)}; allowed: {sorted(allowed_top)}"
-        )
-    head = doc.get("estimator")
-    if not isinstance(head, dict) or "name" not in head:
-        raise ConfigError(f"{where}: missing [estimator] table with a 'name' key")
-    unknown = set(head) - {"name", "label"}
-    if unknown:
-        raise ConfigError(
-            f"{where}: unknown key(s) {sorted(unknown)} in [estimator]; allowed: label, name"
-        )
-    name = head["name"]
-    if not isinstance(name, str):
-        raise ConfigError(f"{where}: estimator.name must be a string")
-    label = head.get("label", name)
-    if not isinstance(label, str):
-        raise ConfigError(f"{where}: estimator.label must be a string, got {label!r}")
-    params = doc.get("params", {})
-    if not isinstance(params, dict):
-        raise ConfigError(f"{where}: [params] must be a table")
+    """(name, label, params) of an estimator config mapping, validated.
+
+    Raises
+    ------
+    ConfigError
+        One line naming ``where``, the key and what is allowed.
+    """
+    parsed = validate(EstimatorFile, doc, file=where)
+    name = parsed.estimator.name
+    label = parsed.estimator.label if parsed.estimator.label is not None else name
+    params = dict(parsed.params)
     build(name, params, where)  # validate now, at the edge
-    return name, label, dict(params)
+    return name, label, params
 
 
 def load_config(path: str | Path) -> tuple[str, str, dict[str, Any]]:

@@ -103,6 +103,7 @@ def validate(
     table: str | None = None,
     set_keys: Collection[str] = (),
     error: type[JointbenchError] = ConfigError,
+    unknown_first: bool = False,
 ) -> M:
     """``doc`` checked against ``model``; on failure one ``error`` naming file and key.
 
@@ -122,6 +123,8 @@ def validate(
         Dotted keys given with ``--set``: a message about one says so.
     error : type
         The exception raised.
+    unknown_first : bool
+        Report an unknown key before a bad value (the noise-model file's order).
 
     Raises
     ------
@@ -136,7 +139,7 @@ def validate(
     except ValidationError as e:
         # Wrong values first, then unknown keys, then missing ones: a missing key is often
         # the consequence of a misspelt one (or of a changed ``source``).
-        rank = {"extra_forbidden": 1, "missing": 2}
+        rank = {"extra_forbidden": -1 if unknown_first else 1, "missing": 2}
         errors = sorted(e.errors(), key=lambda d: rank.get(d["type"], 0))
         message, key = message_of(errors[0], model, doc, prefix, table)
         origin = " (set on the command line)" if key in set_keys else ""
@@ -347,7 +350,7 @@ def expected(annotation: Any, info: FieldInfo | None = None) -> str:
             of = f" of arrays of {words.get(_strip_optional(sub[0]), 'values')}" if sub else ""
         else:
             of = f" of {words[item]}" if item in words else ""
-        return f"a non-empty array{of}" if min_length else f"an array{of}"
+        return f"a non-empty array{of}" if min_length == 1 else f"an array{of}"
     return getattr(inner, "__name__", str(inner))
 
 
