@@ -343,3 +343,35 @@ def test_constants_are_the_owners_not_copies():
 
     assert studyconfig.SYNTHETIC_EXERCISES == (*synthetic.EXERCISES, synthetic.STATIC)
     assert studyconfig.CalibrationSettings().n_static == calibration.DEFAULT_N_STATIC
+
+
+def _declared_tables():
+    from jointbench.estimators import noise, registry
+    from jointbench.evaluation.studies import schema
+
+    models = [
+        m
+        for m in vars(schema).values()
+        if isinstance(m, type) and issubclass(m, schema.Schema) and m is not schema.Schema
+    ]
+    models += [noise.NoiseTable, registry.EstimatorHead, registry.EstimatorFile]
+    return [(m, f) for m in models for f in m.model_fields]
+
+
+@pytest.mark.parametrize(
+    "model, field", _declared_tables(), ids=lambda x: x if isinstance(x, str) else x.__name__
+)
+def test_every_declared_key_with_a_wrong_type_fails_in_one_line_naming_it(model, field):
+    from jointbench.types.schema import validate
+
+    annotation = str(model.model_fields[field].annotation)
+    # A value of the wrong TOML kind: a number where strings (or tables) go, else a string.
+    wrong = 3 if ("str" in annotation or "Literal" in annotation) else "x"
+    with pytest.raises(ConfigError) as e:
+        validate(model, {field: wrong}, file="f.toml", prefix="t")
+    message = str(e.value)
+    assert "\n" not in message
+    assert message.startswith(f"f.toml: t.{field} must be ") or message.startswith(
+        f"f.toml: 't.{field}' must be a table"
+    ), message
+    assert repr(wrong) in message

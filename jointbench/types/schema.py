@@ -23,6 +23,7 @@ from __future__ import annotations
 import types
 import typing
 from collections.abc import Callable, Collection, Sequence
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from pydantic import BaseModel, ConfigDict, ValidationError
@@ -206,12 +207,15 @@ def message_of(
     return f"{full}: {err['msg']}", full
 
 
+@dataclass(frozen=True)
 class _Target:
     """Where an error points: the key it is reported at and what is declared there."""
 
-    def __init__(self, key, loc, info, annotation, is_model, element) -> None:
-        self.key, self.loc, self.info, self.annotation = key, loc, info, annotation
-        self.is_model, self.element = is_model, element
+    key: str  # dotted, with the prefix
+    loc: tuple  # the path of the reported value in the validated document
+    info: FieldInfo | None  # the model field declared there, if it is one
+    annotation: Any  # the type declared there
+    is_model: bool  # a table declared as a model
 
 
 def _target(model: type[Schema], loc: tuple, prefix: str) -> _Target:
@@ -227,23 +231,23 @@ def _target(model: type[Schema], loc: tuple, prefix: str) -> _Target:
         if isinstance(current, type) and issubclass(current, Schema):
             field = current.model_fields.get(str(part))
             if field is None:
-                return _Target(key, loc[:depth], info, annotation, False, False)
+                return _Target(key, loc[:depth], info, annotation, False)
             key, info, annotation = _join(key, part), field, field.annotation
             current = _strip_optional(annotation)
         elif origin is list and args:
             item = _strip_optional(args[0])
             if not (isinstance(item, type) and issubclass(item, Schema)):
                 # A plain array: report at the array; one of its elements failed.
-                return _Target(key, loc[:depth], info, annotation, False, True)
+                return _Target(key, loc[:depth], info, annotation, False)
             key, info, annotation, current = _join(key, part), None, item, item
         elif origin is dict and len(args) == 2:
             key, annotation = _join(key, part), args[1]
             info = _annotated_info(annotation)
             current = _strip_optional(annotation)
         else:
-            return _Target(key, loc[:depth], info, annotation, False, False)
+            return _Target(key, loc[:depth], info, annotation, False)
     is_model = isinstance(current, type) and issubclass(current, Schema)
-    return _Target(key, loc, info, annotation, is_model, False)
+    return _Target(key, loc, info, annotation, is_model)
 
 
 def _walk_models(model: type[Schema], loc: tuple, prefix: str) -> tuple[type[Schema] | None, str]:
