@@ -165,6 +165,16 @@ BAD_VALUES = [
         "data.subjects must be an array of integers",
     ),
     (lambda d: d.update(data={"source": "csv"}), "data.trials must list at least one"),
+    # No default data root: the key to set is named.
+    (
+        lambda d: d.update(data={"source": "ui-prmd"}),
+        "data.root is required (the folder of a UI-PRMD copy, e.g. --set data.root=PATH)",
+    ),
+    (_set("data", duration_s=float("nan")), "data.duration_s must be a finite number, got nan"),
+    (_set("data", duration_s=float("inf")), "data.duration_s must be a finite number, got inf"),
+    (_set("alignment", max_lag_s=float("nan")), "alignment.max_lag_s must be a finite number"),
+    (_set("alignment", min_overlap=1.5), "alignment.min_overlap must be at most 1, got 1.5"),
+    (_set("data", repetitions=True), "data.repetitions must be an integer, got a boolean"),
 ]
 
 
@@ -245,3 +255,123 @@ def test_training_config(tmp_path):
     path.write_text("[training]\nn_static = 8\n")
     with pytest.raises(ConfigError, match=r"needs a \[static\] or a \[cyclic\] table"):
         studyconfig.load_training(path)
+
+
+MULTILINE_STUDY = '''\
+[study]
+name = "multi-line"
+description = """First line,
+second line with "quotes", a backslash \\\\ and a tab\\t."""
+[data]
+source = "synthetic"
+exercises = ["step"]
+duration_s = 2.0
+[[estimators]]
+name = "passthrough"
+[[estimators]]
+name = "geometric"
+[executor]
+name = "serial"
+[output]
+frames = false
+figures = false
+timeseries = 0
+'''
+
+
+def test_multiline_description_round_trips_through_config_resolved_toml(tmp_path):
+    """A study writes config.resolved.toml; that file parses and is the same study."""
+    from jointbench import cli
+
+    path = tmp_path / "multi-line.toml"
+    path.write_text(MULTILINE_STUDY)
+    config = load_study(path)
+    assert "\n" in config.description and '"quotes"' in config.description
+    out = tmp_path / "out"
+    assert cli.main(["study", str(path), "--out", str(out), "--quiet"]) == 0
+    written = out / "config.resolved.toml"
+    with written.open("rb") as f:
+        doc = tomllib.load(f)
+    assert doc["study"]["description"] == config.description
+    again = load_study(written)
+    assert again.description == config.description
+    # The same study, written into the same folder (--out was given the first time).
+    assert again.resolved == {
+        **config.resolved,
+        "output": {**config.resolved["output"], "dir": str(out)},
+    }
+
+
+def test_to_toml_writes_any_string(tmp_path):
+    doc = base_doc()
+    doc["study"]["description"] = 'tab\there, "quoted", back\\slash, new\nline, \U0001f600'
+    doc["estimators"].append({"name": "ukf", "label": 'odd "label"\nwith a newline'})
+    config = parse(doc)
+    again = parse_study(tomllib.loads(studyconfig.to_toml(config.resolved)), "resolved.toml")
+    assert again.description == config.description
+    assert [e.label for e in again.estimators] == [e.label for e in config.estimators]
+
+
+def test_training_sections_are_named_in_messages(tmp_path):
+    path = tmp_path / "train.toml"
+    path.write_text("[static]\nexercises = ['step']\n")
+    with pytest.raises(ConfigError, match=r"train.toml: static.source is required; allowed: synth"):
+        studyconfig.load_training(path)
+    path.write_text("[cyclic]\nsource = 'ui-prmd'\n")
+    with pytest.raises(ConfigError, match=r"cyclic.root is required .*--set cyclic.root=PATH"):
+        studyconfig.load_training(path)
+    path.write_text("[static]\nsource = 'synthetic'\nduration_s = 0.5\n")
+    with pytest.raises(ConfigError, match=r"static.duration_s must exceed"):
+        studyconfig.load_training(path)
+
+
+def test_no_code_default_points_into_a_development_checkout():
+    """Paths like ../shared/data exist next to a checkout only: configs may name them,
+    code may not."""
+    package = Path(studyconfig.__file__).resolve().parents[2]
+    offenders = [
+        str(p.relative_to(package))
+        for p in package.rglob("*.py")
+        if "shared/data" in p.read_text() or "shared\\data" in p.read_text()
+    ]
+    assert offenders == []
+
+
+def test_constants_are_the_owners_not_copies():
+    from jointbench.evaluation.data import synthetic
+    from jointbench.models import calibration
+
+    assert studyconfig.SYNTHETIC_EXERCISES == (*synthetic.EXERCISES, synthetic.STATIC)
+    assert studyconfig.CalibrationSettings().n_static == calibration.DEFAULT_N_STATIC
+
+
+def _declared_tables():
+    from jointbench.estimators import noise, registry
+    from jointbench.evaluation.studies import schema
+
+    models = [
+        m
+        for m in vars(schema).values()
+        if isinstance(m, type) and issubclass(m, schema.Schema) and m is not schema.Schema
+    ]
+    models += [noise.NoiseTable, registry.EstimatorHead, registry.EstimatorFile]
+    return [(m, f) for m in models for f in m.model_fields]
+
+
+@pytest.mark.parametrize(
+    "model, field", _declared_tables(), ids=lambda x: x if isinstance(x, str) else x.__name__
+)
+def test_every_declared_key_with_a_wrong_type_fails_in_one_line_naming_it(model, field):
+    from jointbench.types.schema import validate
+
+    annotation = str(model.model_fields[field].annotation)
+    # A value of the wrong TOML kind: a number where strings (or tables) go, else a string.
+    wrong = 3 if ("str" in annotation or "Literal" in annotation) else "x"
+    with pytest.raises(ConfigError) as e:
+        validate(model, {field: wrong}, file="f.toml", prefix="t")
+    message = str(e.value)
+    assert "\n" not in message
+    assert message.startswith(f"f.toml: t.{field} must be ") or message.startswith(
+        f"f.toml: 't.{field}' must be a table"
+    ), message
+    assert repr(wrong) in message

@@ -5,7 +5,7 @@ dataclass, one line in ``_BUILTIN`` (or a call to :func:`register`) and one file
 ``configs/estimators/``. The conformance suite, the studies and the benchmark then pick
 it up by themselves.
 
-Estimator config file format::
+Estimator config file format (declared by :class:`EstimatorFile`)::
 
     [estimator]
     name = "pf"                 # a registered name
@@ -22,14 +22,14 @@ import tomllib
 import types
 import typing
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
+
+import tomli_w
+from pydantic import Field
 
 from jointbench.estimators.base import Estimator
-
-
-class ConfigError(ValueError):
-    """A config file or value is invalid; the message names the file, key and what is allowed."""
-
+from jointbench.types.errors import ConfigError
+from jointbench.types.schema import Schema, rule, validate
 
 _BUILTIN: dict[str, str] = {
     "pf": "jointbench.estimators.pf:ParticleFilter",
@@ -127,33 +127,39 @@ def build(name: str, params: dict[str, Any] | None = None, where: str = "") -> E
     return estimator
 
 
+class EstimatorHead(Schema):
+    """The ``[estimator]`` table of an estimator config file."""
+
+    name: Annotated[str, Field(json_schema_extra=rule(hint="a registered estimator name"))]
+    label: str | None = None  # default: the name
+
+
+class EstimatorFile(Schema):
+    """An estimator config file (format: the module docstring).
+
+    ``params`` are checked against the estimator's own hyperparameters by :func:`build`.
+    """
+
+    estimator: Annotated[
+        EstimatorHead, Field(json_schema_extra=rule(hint="a table with a registered 'name'"))
+    ]
+    params: dict[str, Any] = {}
+
+
 def parse_config(doc: dict, where: str) -> tuple[str, str, dict[str, Any]]:
-    """(name, label, params) of an estimator config mapping, validated."""
-    allowed_top = {"estimator", "params"}
-    unknown = set(doc) - allowed_top
-    if unknown:
-        raise ConfigError(
-            f"{where}: unknown table(s) {sorted(unknown)}; allowed: {sorted(allowed_top)}"
-        )
-    head = doc.get("estimator")
-    if not isinstance(head, dict) or "name" not in head:
-        raise ConfigError(f"{where}: missing [estimator] table with a 'name' key")
-    unknown = set(head) - {"name", "label"}
-    if unknown:
-        raise ConfigError(
-            f"{where}: unknown key(s) {sorted(unknown)} in [estimator]; allowed: label, name"
-        )
-    name = head["name"]
-    if not isinstance(name, str):
-        raise ConfigError(f"{where}: estimator.name must be a string")
-    label = head.get("label", name)
-    if not isinstance(label, str):
-        raise ConfigError(f"{where}: estimator.label must be a string, got {label!r}")
-    params = doc.get("params", {})
-    if not isinstance(params, dict):
-        raise ConfigError(f"{where}: [params] must be a table")
+    """(name, label, params) of an estimator config mapping, validated.
+
+    Raises
+    ------
+    ConfigError
+        One line naming ``where``, the key and what is allowed.
+    """
+    parsed = validate(EstimatorFile, doc, file=where)
+    name = parsed.estimator.name
+    label = parsed.estimator.label if parsed.estimator.label is not None else name
+    params = dict(parsed.params)
     build(name, params, where)  # validate now, at the edge
-    return name, label, dict(params)
+    return name, label, params
 
 
 def load_config(path: str | Path) -> tuple[str, str, dict[str, Any]]:
@@ -176,19 +182,18 @@ def from_config(path: str | Path) -> Estimator:
 
 def to_config(estimator: Estimator, label: str | None = None) -> str:
     """TOML text that :func:`from_config` turns back into an equal estimator."""
-    lines = ["[estimator]", f'name = "{estimator.name}"']
-    if label:
-        lines.append(f'label = "{label}"')
-    lines.append("[params]")
-    for key, value in estimator.get_params().items():
-        if value is None:  # TOML has no null: leaving the key out keeps the default
-            continue
-        lines.append(f"{key} = {toml_value(value)}")
-    return "\n".join(lines) + "\n"
+    head = {"name": estimator.name, **({"label": label} if label else {})}
+    # TOML has no null: leaving a None out keeps the default.
+    params = {k: v for k, v in estimator.get_params().items() if v is not None}
+    return tomli_w.dumps({"estimator": head, "params": params})
 
 
 def toml_value(value: Any) -> str:
-    """A TOML literal for a scalar, string or flat sequence."""
+    """A TOML literal for a scalar, string or flat sequence, as shown in labels.
+
+    Studies name swept estimators with it (``pf[particles=512]``); files are written
+    by ``tomli-w``.
+    """
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, int | float):

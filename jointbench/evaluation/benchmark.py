@@ -56,6 +56,8 @@ import tomllib
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
+from jointbench.types.errors import BenchmarkError
+
 #: Environment variables that size the BLAS/OpenMP thread pools.
 THREAD_VARIABLES = (
     "OPENBLAS_NUM_THREADS",
@@ -83,10 +85,6 @@ examples:
       --noise-model configs/noise/uiprmd-s01.toml  a shipped configuration
   jointbench bench --estimator pf --particles 512 --reference   pf vs the fused reference
 """
-
-
-class BenchmarkError(ValueError):
-    """Bad benchmark options; the message names the option and what is allowed."""
 
 
 # --- command line ---------------------------------------------------------------------
