@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from jointbench.estimators.noise import NoiseModel
 from jointbench.evaluation.scoring.alignment import AlignmentSettings
 from jointbench.evaluation.scoring.metrics import JointScore
 from jointbench.evaluation.studies.config import (
@@ -94,7 +95,7 @@ def make_unit_id(
             "params": {k: _jsonable(v) for k, v in estimator.params.items()},
         },
         "seed": seed,
-        "noise": hashlib.sha256(noise.model.to_toml().encode()).hexdigest(),
+        "noise": _noise_digest(noise.model),
         "calibration": dataclasses.asdict(calibration),
         "alignment": dataclasses.asdict(alignment),
         "joints": list(joints),
@@ -102,6 +103,15 @@ def make_unit_id(
     }
     digest = hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:10]
     return f"{_slug(trial.id)}__{_slug(estimator.label)}__s{seed}__{digest}"
+
+
+def _noise_digest(model: NoiseModel) -> str:
+    """The noise model's numbers and source, hashed (not its TOML text, whose layout may change)."""
+    h = hashlib.sha256()
+    for array in (model.step_sd, model.obs_cov):
+        h.update(np.ascontiguousarray(array, dtype="<f8").tobytes())
+    h.update(model.source.encode())
+    return h.hexdigest()
 
 
 def _jsonable(value: Any) -> Any:
