@@ -114,5 +114,31 @@ def test_gold_conventions_are_mapped_in_one_place():
     with pytest.raises(ValueError, match="unknown gold-standard convention"):
         metrics.map_gold_angles("r_hip", angles, "kinescan")
     assert metrics.GOLD_CONVENTIONS["plug-in-gait"].verified["knee"] == (True, False, False)
-    with pytest.raises(ValueError, match="cannot score joint 'r_elbow'"):
-        metrics.joint_kind("r_elbow")
+    with pytest.raises(ValueError, match="cannot score joint 'trunk'"):
+        metrics.joint_kind("trunk")
+
+
+@pytest.mark.parametrize("joint", ["r_elbow", "l_elbow"])
+def test_elbow_flexion_column_is_the_hinge_angle_of_the_state(joint):
+    states = np.zeros((2, N_DOF))
+    states[:, JOINT_SLICES[joint]] = [[0.7], [-0.2]]
+    angles = metrics.joint_angles(joint, metrics.estimated_rotations(states, joint))
+    np.testing.assert_allclose(angles, [[0.7, 0, 0], [-0.2, 0, 0]], atol=1e-12)
+    back = metrics.rotations_from_angles(joint, np.array([[0.7, 0.1, -0.2]]))
+    np.testing.assert_allclose(metrics.joint_angles(joint, back), [[0.7, 0.1, -0.2]], atol=1e-12)
+
+
+def test_elbow_error_of_a_flexion_offset_and_of_a_carrying_angle():
+    gold = ry(np.array([40 * DEG, 40 * DEG]))  # right elbow flexed 40 deg
+    estimate = np.stack([gold[0] @ ry(5 * DEG), gold[1] @ rx(4 * DEG)])
+    err = metrics.error_components("r_elbow", estimate, gold)
+    np.testing.assert_allclose(err[0], [5 * DEG, 0, 0, 5 * DEG], atol=1e-12)
+    # A rotation about the forward axis is off the hinge: not flexion, module 4 deg.
+    assert err[1, 0] == pytest.approx(0, abs=1e-12) and err[1, 3] == pytest.approx(4 * DEG)
+    assert abs(err[1, 1]) == pytest.approx(4 * DEG)
+
+
+def test_every_model_joint_but_the_trunk_is_scorable():
+    from jointbench.models.skeleton import JOINT_NAMES
+
+    assert set(metrics.SCORABLE_JOINTS) == set(JOINT_NAMES) - {"trunk"}

@@ -15,6 +15,12 @@ rebuilt from the three gold angles, and undefined (NaN) when a component is miss
 
 Angle signs (CONVENTIONS.md): flexion, adduction ("abduction" column) and internal
 rotation positive on both sides; knee flexion positive with the foot going backward.
+
+Elbows flex about the body's y axis (+y right, -y left), not z: their angles are the
+same Z-X'-Y'' sequence read in elbow axes (z' the flexion axis, y' the forearm's long
+axis pointing proximally, x' = y' x z'), so that the ``flexion`` column is the hinge
+angle (positive: hand forward from the T-posture), ``abduction`` the rotation about the
+floating axis (the carrying angle) and ``rotation`` the axial rotation of the forearm.
 Every array is radians; the study converts to degrees for its tables.
 """
 
@@ -34,6 +40,8 @@ SCORABLE_JOINTS: dict[str, tuple[str, str]] = {
     "l_knee": ("left", "knee"),
     "r_shoulder": ("right", "shoulder"),
     "l_shoulder": ("left", "shoulder"),
+    "r_elbow": ("right", "elbow"),
+    "l_elbow": ("left", "elbow"),
 }
 #: The paper's analysis: hips and knees.
 DEFAULT_JOINTS: tuple[str, ...] = ("r_hip", "l_hip", "r_knee", "l_knee")
@@ -46,7 +54,31 @@ _ANATOMICAL_SIGNS = {
     "hip": np.array([1.0, 1.0, 1.0]),
     "knee": np.array([-1.0, 1.0, 1.0]),
     "shoulder": np.array([1.0, 1.0, 1.0]),
+    "elbow": np.array([1.0, 1.0, 1.0]),
 }
+# Change of axes ``elbow_axes = P body_axes`` that puts an elbow's flexion axis on z'
+# (see the module docstring): a pure flexion about +y (right) or -y (left) becomes a
+# rotation about +z'. Proper rotations, so P R P^T is again a rotation.
+_ELBOW_AXES = {
+    "right": np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]]),
+    "left": np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, -1.0, 0.0]]),
+}
+
+
+def _anatomical(kind: str, side: str, matrices: np.ndarray) -> np.ndarray:
+    """Anatomical angles of joint rotations (N, 3, 3) -> (N, 3), jointbench signs."""
+    if kind == "elbow":
+        p = _ELBOW_AXES[side]
+        return rotations.anatomical_angles(p @ matrices @ p.T, "right") * _ANATOMICAL_SIGNS[kind]
+    return rotations.anatomical_angles(matrices, side) * _ANATOMICAL_SIGNS[kind]
+
+
+def _from_anatomical(kind: str, side: str, angles: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`_anatomical`, (N, 3) -> (N, 3, 3)."""
+    if kind == "elbow":
+        p = _ELBOW_AXES[side]
+        return p.T @ rotations.from_anatomical(angles * _ANATOMICAL_SIGNS[kind], "right") @ p
+    return rotations.from_anatomical(angles * _ANATOMICAL_SIGNS[kind], side)
 
 
 @dataclass(frozen=True)
@@ -77,8 +109,8 @@ class AngleConvention:
 GOLD_CONVENTIONS: dict[str, AngleConvention] = {
     "jointbench": AngleConvention(
         name="jointbench",
-        signs={k: (1.0, 1.0, 1.0) for k in ("hip", "knee", "shoulder")},
-        verified={k: (True, True, True) for k in ("hip", "knee", "shoulder")},
+        signs={k: (1.0, 1.0, 1.0) for k in ("hip", "knee", "shoulder", "elbow")},
+        verified={k: (True, True, True) for k in ("hip", "knee", "shoulder", "elbow")},
         note="CONVENTIONS.md: ISB Z-X'-Y'', flexion/adduction/internal rotation positive.",
     ),
     # Vicon Plug-in-Gait's clinical angles: hip and knee flexion, adduction (knee: varus)
@@ -137,7 +169,7 @@ def joint_angles(joint: str, matrices: np.ndarray) -> np.ndarray:
     out = np.full((len(matrices), 3), np.nan)
     ok = _finite_rows(matrices)
     if ok.any():
-        out[ok] = rotations.anatomical_angles(matrices[ok], side) * _ANATOMICAL_SIGNS[kind]
+        out[ok] = _anatomical(kind, side, matrices[ok])
     return out
 
 
@@ -148,7 +180,7 @@ def rotations_from_angles(joint: str, angles: np.ndarray) -> np.ndarray:
     out = np.full((len(angles), 3, 3), np.nan)
     ok = np.isfinite(angles).all(axis=1)
     if ok.any():
-        out[ok] = rotations.from_anatomical(angles[ok] * _ANATOMICAL_SIGNS[kind], side)
+        out[ok] = _from_anatomical(kind, side, angles[ok])
     return out
 
 
@@ -186,7 +218,7 @@ def error_components(joint: str, estimate: np.ndarray, gold: np.ndarray) -> np.n
     ok = _finite_rows(estimate) & _finite_rows(gold)
     if ok.any():
         err = rotations.error_attitude(estimate[ok], gold[ok])
-        out[ok, :3] = rotations.anatomical_angles(err, side) * _ANATOMICAL_SIGNS[kind]
+        out[ok, :3] = _anatomical(kind, side, err)
         out[ok, 3] = rotations.rotation_angle(err)
     return out
 

@@ -33,6 +33,18 @@ Gold standard (Vicon, 100 Hz, Plug-in-Gait)
     dropout and becomes NaN. Times are ``frame / 100`` s on Vicon's own clock: the two
     systems are not synchronised (see ``jointbench.evaluation`` alignment).
 
+Marker-derived gold standard (``gold="markers"``)
+    The same Vicon files, but ``GoldStandard.rotations`` holds the joint rotations of the
+    model itself (``r_hip``, ``l_hip`` trunk-relative, ``r_knee``, ``l_knee``,
+    ``r_shoulder``, ``l_shoulder``, ``r_elbow``, ``l_elbow``), built from the markers by
+    :mod:`jointbench.evaluation.data.markers` (Davis hip centres, chord-function knee and
+    ankle, segment frames that are the identity in the T-posture; short gaps filled,
+    longer ones NaN). The Plug-in-Gait angles stay in ``angles`` for checks (scoring uses
+    a joint's rotations when it has them). The Vicon position file is then required.
+    Checked against Plug-in-Gait on m02/m05/m06 of s01-s02 (``tests/test_readers_uiprmd``):
+    the pelvis-relative hip flexion and the knee flexion from the markers correlate with
+    Plug-in-Gait's at a median r of 1.000 per side-file.
+
 What the Plug-in-Gait components mean (checked against the markers)
     The data README verifies only the first component (flexion). The second and third
     were checked here against the raw markers on all 10 repetitions of m01-m06 of s01
@@ -99,6 +111,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jointbench.evaluation.data import markers as marker_model
 from jointbench.models import rotations
 from jointbench.types.recordings import GoldStandard, RecordingError, SensorStream, Trial, TrialMeta
 from jointbench.types.sensors import KINECT_V2, KINECT_V2_PARENTS
@@ -114,6 +127,8 @@ VICON_MARKERS: tuple[str, ...] = tuple(
     "RUPA RELB RFRM RWRA RWRB RFIN LASI RASI LPSI RPSI LTHI LKNE LTIB LANK LHEE LTOE "
     "RTHI RKNE RTIB RANK RHEE RTOE".split()
 )
+#: Gold-standard kinds the reader offers (``read_uiprmd(..., gold=...)``).
+GOLD_KINDS = ("plug-in-gait", "markers")
 #: 0-based Plug-in-Gait angle triplets read as the gold standard (data README).
 PIG_TRIPLETS: dict[str, int] = {"l_hip": 15, "r_hip": 16, "l_knee": 19, "r_knee": 20}
 
@@ -147,6 +162,7 @@ def read_uiprmd(
     repetitions: Iterable[int | str] | None = None,
     *,
     require_gold: bool = True,
+    gold: str = "plug-in-gait",
 ) -> list[Trial]:
     """Read every UI-PRMD trial under ``root`` that matches the filters.
 
@@ -159,6 +175,8 @@ def read_uiprmd(
         None means all found. A requested value that matches no file is an error.
     require_gold : bool
         If False, trials without Vicon angle files are read with ``gold=None``.
+    gold : {"plug-in-gait", "markers"}
+        The gold standard's kind (see the module docstring).
 
     Returns
     -------
@@ -192,7 +210,9 @@ def read_uiprmd(
             raise RecordingError(f"{kinect_positions}: no files for {what} {missing}")
     if not keys:
         raise RecordingError(f"{kinect_positions}: no UI-PRMD trial matches the filters")
-    return [read_uiprmd_trial(folder, m, s, e, require_gold=require_gold) for m, s, e in keys]
+    return [
+        read_uiprmd_trial(folder, m, s, e, require_gold=require_gold, gold=gold) for m, s, e in keys
+    ]
 
 
 def read_uiprmd_trial(
@@ -202,6 +222,7 @@ def read_uiprmd_trial(
     repetition: int | str,
     *,
     require_gold: bool = True,
+    gold: str = "plug-in-gait",
 ) -> Trial:
     """Read one UI-PRMD repetition: Kinect stream, Vicon gold standard, metadata.
 
@@ -213,6 +234,9 @@ def read_uiprmd_trial(
         ``2`` or ``"m02"``; ``1`` or ``"s01"``; ``3`` or ``"e03"``.
     require_gold : bool
         If False, a missing Vicon angle file gives ``gold=None`` instead of an error.
+    gold : {"plug-in-gait", "markers"}
+        ``"markers"``: also the model's joint rotations from the markers (hips, knees,
+        shoulders, elbows), which scoring then uses; the Vicon position file is required.
 
     Returns
     -------
@@ -221,6 +245,8 @@ def read_uiprmd_trial(
         ``gold``: angles of ``l_hip``, ``r_hip``, ``l_knee``, ``r_knee`` (Tg, 3) rad and
         the 39 markers (Tg, 3) m when the Vicon position file exists, 100 Hz.
     """
+    if gold not in GOLD_KINDS:
+        raise RecordingError(f"unknown UI-PRMD gold standard {gold!r}; known: {GOLD_KINDS}")
     folder = _resolve_root(root)
     m = _parse_id(movement, "m", "movement")
     s = _parse_id(subject, "s", "subject")
@@ -250,19 +276,20 @@ def read_uiprmd_trial(
         layout=KINECT_V2,
     )
 
-    gold = None
+    gold_standard = None
     vicon_angles = _find(folder, "Vicon", "Angles", stem, required=require_gold)
     if vicon_angles is not None:
-        gold = _read_vicon(vicon_angles, _find(folder, "Vicon", "Positions", stem, False))
+        vicon_positions = _find(folder, "Vicon", "Positions", stem, gold == "markers")
+        gold_standard = _read_vicon(vicon_angles, vicon_positions, with_rotations=gold == "markers")
 
     meta = TrialMeta(
         subject=f"s{s:02d}",
         exercise=MOVEMENT_NAMES.get(m, f"m{m:02d}"),
         repetition=e,
-        side=_exercise_side(m, sensor, gold),
+        side=_exercise_side(m, sensor, gold_standard),
         source=str(pos_path),
     )
-    return Trial(id=f"uiprmd-{stem}", sensor=sensor, gold=gold, meta=meta)
+    return Trial(id=f"uiprmd-{stem}", sensor=sensor, gold=gold_standard, meta=meta)
 
 
 def kinect_forward_kinematics(
@@ -370,7 +397,9 @@ def _is_number(cell: str) -> bool:
         return False
 
 
-def _read_vicon(angles_path: Path, positions_path: Path | None) -> GoldStandard:
+def _read_vicon(
+    angles_path: Path, positions_path: Path | None, with_rotations: bool = False
+) -> GoldStandard:
     table = _read_table(angles_path, 3 * N_VICON_TRIPLETS)
     n = len(table)
     triplets = table.reshape(n, N_VICON_TRIPLETS, 3)
@@ -390,8 +419,13 @@ def _read_vicon(angles_path: Path, positions_path: Path | None) -> GoldStandard:
         pos = pos.reshape(n, len(VICON_MARKERS), 3) / 1000.0
         pos[np.all(pos == 0.0, axis=-1)] = np.nan  # (0, 0, 0) is a dropout
         markers = {name: pos[:, i] for i, name in enumerate(VICON_MARKERS)}
+    joint_rotations = {}
+    if with_rotations:
+        kin = marker_model.marker_kinematics(markers)
+        joint_rotations = {j: kin.rotations[j] for j in marker_model.GOLD_JOINTS}
     return GoldStandard(
         time=np.arange(n) / VICON_RATE,
+        rotations=joint_rotations,
         angles=angles,
         convention="plug-in-gait",
         markers=markers,
