@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from jointbench.evaluation.scoring import alignment
+from jointbench.evaluation.scoring import alignment, metrics
 from jointbench.models import kinematics, rotations
 from jointbench.models.skeleton import JOINT_SLICES, N_DOF, Skeleton
 
@@ -88,9 +88,9 @@ def test_angle_offset_policies():
     t = np.arange(40)
     gold = np.column_stack([0.01 * t, np.zeros(40), np.full(40, np.nan)])
     estimate = gold + np.array([0.2, 0.0, 0.0])
-    estimate[20:, 0] += 0.4  # later frames drift: first-frames ignores them, trial-mean does not
+    estimate[20:, 0] += 0.4  # later frames drift: first-frames ignores them, the scored mean does not
     first = alignment.angle_offset(estimate, gold, "first-frames", n_frames=10)
-    mean = alignment.angle_offset(estimate, gold, "trial-mean")
+    mean = alignment.angle_offset(estimate, gold, "scored-mean-shape-only")
     none = alignment.angle_offset(estimate, gold, "none")
     np.testing.assert_allclose(first[:2], [0.2, 0.0], atol=1e-12)
     np.testing.assert_allclose(mean[:2], [0.4, 0.0], atol=1e-12)
@@ -113,3 +113,52 @@ def test_rotation_offset_recovers_a_constant_rotation():
     corrected = alignment.apply_rotation_offset(gold, c)
     np.testing.assert_allclose(corrected[1:], estimate[1:], atol=1e-12)
     np.testing.assert_allclose(alignment.rotation_offset(estimate, gold, "none"), np.eye(3))
+
+
+@pytest.mark.parametrize("policy", alignment.CROSS_TRIAL_POLICIES)
+def test_cross_trial_policies_apply_nothing_within_a_unit(policy):
+    rng = np.random.default_rng(4)
+    gold = rotations.exp(rng.normal(0, 0.5, (10, 3)))
+    estimate = gold @ rotations.exp(np.array([0.1, 0.0, 0.0]))
+    np.testing.assert_array_equal(alignment.rotation_offset(estimate, gold, policy), np.eye(3))
+    a = metrics.joint_angles("r_hip", gold)
+    np.testing.assert_array_equal(alignment.angle_offset(a + 0.1, a, policy), 0.0)
+
+
+@pytest.mark.parametrize("joint", ["r_hip", "l_knee", "r_shoulder", "l_elbow"])
+def test_calibration_offset_recovers_and_removes_a_constant_rotation(joint):
+    """A sensor with a constant offset C: a calibration trial measures C, and removing it
+    from another trial leaves only that trial's own (here zero) error."""
+    rng = np.random.default_rng(7)
+    c = rotations.exp(np.array([0.12, -0.08, 0.2]))
+
+    def trial(n):
+        gold = rotations.exp(rng.normal(0, 0.4, (n, 3)))
+        return gold, gold @ c
+
+    gold_cal, est_cal = trial(25)
+    offset = alignment.calibration_offset(
+        joint, metrics.score_rotations(joint, est_cal, gold_cal), "rotations"
+    )
+    np.testing.assert_allclose(offset.rotation, c, atol=1e-9)
+    assert offset.n_frames == 25
+    gold, est = trial(30)
+    raw = metrics.score_rotations(joint, est, gold)
+    assert np.nanmin(raw.error[:, 3]) > 0.2  # the offset is there before calibration
+    fixed = alignment.apply_calibration(joint, raw, offset)
+    np.testing.assert_allclose(fixed.error, 0.0, atol=1e-8)
+    np.testing.assert_allclose(fixed.estimate, raw.estimate)
+
+
+def test_calibration_offset_of_angles_per_component():
+    t = np.linspace(0, 1, 50)
+    gold = np.column_stack([np.sin(3 * t), 0.1 * t, np.full(50, np.nan)])
+    offset_true = np.array([0.15, -0.05, np.nan])
+    est_r = metrics.rotations_from_angles("r_hip", np.nan_to_num(gold + offset_true))
+    cal = metrics.score_angles("r_hip", est_r, gold)
+    offset = alignment.calibration_offset("r_hip", cal, "angles")
+    np.testing.assert_allclose(offset.angles[:2], offset_true[:2], atol=1e-12)
+    assert np.isnan(offset.angles[2])
+    fixed = alignment.apply_calibration("r_hip", cal, offset)
+    np.testing.assert_allclose(fixed.error[:, :2], 0.0, atol=1e-12)
+    assert np.isnan(fixed.error[:, 2:]).all()

@@ -10,12 +10,32 @@ separately, at 30 and 100 Hz). Before any metric, the gold standard is
 2. the **lag** is estimated per trial as the maximum of the Pearson correlation between a
    reference angle of the sensor side and the same angle of the gold standard, over lags in
    a bounded window ``[-max_lag_s, max_lag_s]``, refined between grid points by a parabola;
-3. an **offset** is removed for gold standards whose zero differs from the model's:
-   ``none``, ``first-frames`` (the mean error over the first scored frames, where the
-   subject stands still in the calibration posture) or ``trial-mean`` (the mean error over
-   the whole trial). For full rotations the offset is a constant rotation ``C``,
-   ``R_gold <- R_gold C`` with ``C`` the chordal mean of the error rotations in the window;
-   for angles it is the circular mean of the angle differences.
+3. an **offset** is removed for gold standards whose zero differs from the model's. For
+   full rotations the offset is a constant rotation ``C``, ``R_gold <- R_gold C`` with
+   ``C`` the chordal mean of the error rotations ``R_gold^T R_estimate`` over the
+   calibration data; for angles it is the circular mean of the angle differences, per
+   component. Policies:
+
+   * ``none``: no offset;
+   * ``first-frames``: the first ``offset_frames`` scored frames of the trial itself (where
+     a subject stands still in the calibration posture). These frames are also scored;
+   * ``scored-mean-shape-only``: the whole scored trial. It removes every constant error
+     by construction, so what remains compares only the *shape* of the curves; it peeks at
+     the scored data and is no calibration. ``trial-mean`` is its deprecated former name,
+     still accepted by the study config with a warning;
+   * ``calibration-repetition``: per subject x exercise (and estimator and seed), the
+     repetition numbered ``calibration_repetition`` (default the first) sets the offset
+     of every other repetition and is itself excluded from every table;
+   * ``static-trial``: per subject, the trial(s) of exercise ``static_exercise`` (a static
+     recording: the T-posture held) set the offset of every other trial of that subject
+     and are excluded from every table. UI-PRMD has no static trial; CSV and synthetic
+     sources can name one.
+
+   The last two need other trials' results: a unit scores with no offset, and the study
+   applies the calibration's offset to the stored per-frame scores when it builds its
+   tables (:func:`calibration_offset`, :func:`apply_calibration`,
+   :mod:`jointbench.evaluation.studies.calibration`). Nothing of a scored trial enters its
+   own offset.
 
 Every function is pure; the study runner reports the lag and offset of each trial.
 """
@@ -26,12 +46,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jointbench.evaluation.scoring import metrics
 from jointbench.models import rotations
 from jointbench.models.skeleton import POINTS
 
 LAG_METHODS = ("none", "xcorr")
 LAG_REFERENCES = ("positions", "estimate")
-OFFSET_POLICIES = ("none", "first-frames", "trial-mean")
+OFFSET_POLICIES = (
+    "none",
+    "first-frames",
+    "scored-mean-shape-only",
+    "calibration-repetition",
+    "static-trial",
+)
+#: Policies whose offset comes from other trials (applied when tables are built).
+CROSS_TRIAL_POLICIES = ("calibration-repetition", "static-trial")
+#: Former names still accepted (with a deprecation warning) by the study config.
+DEPRECATED_OFFSET_POLICIES = {"trial-mean": "scored-mean-shape-only"}
 #: Angles the positions reference can compute (``<joint>.<component>``).
 POSITION_ANGLES = (
     "r_knee.flexion",
@@ -61,12 +92,16 @@ class AlignmentSettings:
         estimator's own estimate.
     max_lag_s : float
         Half-width of the lag search window, seconds.
-    offset : {"none", "first-frames", "trial-mean"}
-        Offset policy.
+    offset : str
+        Offset policy, one of :data:`OFFSET_POLICIES` (module docstring).
     offset_frames : int
         Number of scored frames averaged by ``first-frames``.
     min_overlap : float
         Smallest fraction of sensor frames a candidate lag must overlap the gold standard.
+    calibration_repetition : int
+        ``calibration-repetition``: the repetition number that calibrates (1 = first).
+    static_exercise : str
+        ``static-trial``: the exercise name of each subject's static recording.
     """
 
     lag: str = "none"
@@ -76,6 +111,8 @@ class AlignmentSettings:
     offset: str = "none"
     offset_frames: int = 15
     min_overlap: float = 0.5
+    calibration_repetition: int = 1
+    static_exercise: str = "static"
 
 
 @dataclass(frozen=True)
@@ -304,9 +341,10 @@ def positions_angle(points: np.ndarray, angle: str) -> np.ndarray:
 def _window(ok: np.ndarray, policy: str, n_frames: int) -> np.ndarray:
     if policy not in OFFSET_POLICIES:
         raise ValueError(f"offset policy must be one of {OFFSET_POLICIES}, got {policy!r}")
-    if policy == "none":
+    if policy == "none" or policy in CROSS_TRIAL_POLICIES:
+        # Cross-trial policies: no offset within the unit (applied at table time).
         return np.zeros_like(ok)
-    if policy == "trial-mean":
+    if policy == "scored-mean-shape-only":
         return ok
     window = np.zeros_like(ok)
     window[np.flatnonzero(ok)[:n_frames]] = True
@@ -328,7 +366,7 @@ def angle_offset(
     for k in range(estimate.shape[1]):
         ok = np.isfinite(estimate[:, k]) & np.isfinite(gold[:, k])
         window = _window(ok, policy, n_frames)
-        if policy == "none":
+        if policy == "none" or policy in CROSS_TRIAL_POLICIES:
             continue
         if not window.any():
             out[k] = np.nan
@@ -350,7 +388,7 @@ def rotation_offset(
     gold = np.asarray(gold, float)
     ok = np.isfinite(estimate).all(axis=(1, 2)) & np.isfinite(gold).all(axis=(1, 2))
     window = _window(ok, policy, n_frames)
-    if policy == "none":
+    if policy == "none" or policy in CROSS_TRIAL_POLICIES:
         return np.eye(3)
     if not window.any():
         return np.full((3, 3), np.nan)
@@ -368,3 +406,87 @@ def apply_rotation_offset(gold: np.ndarray, offset: np.ndarray) -> np.ndarray:
     if not np.isfinite(offset).all():
         return np.asarray(gold, float)
     return np.asarray(gold, float) @ offset
+
+
+# --- offsets from a calibration trial ----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CalibrationOffset:
+    """A joint's offset measured on a calibration trial.
+
+    Attributes
+    ----------
+    kind : {"rotations", "angles"}
+        The gold standard's kind, as scored.
+    rotation : array, shape (3, 3)
+        ``C`` with ``R_gold C`` the corrected gold (``rotations``; identity for angles).
+    angles : array, shape (3,)
+        Per component, radians: the anatomical angles of ``C`` (``rotations``) or the
+        offset added to the gold angles (``angles``); NaN where the calibration had no data.
+    n_frames : int
+        Calibration frames used.
+    """
+
+    kind: str
+    rotation: np.ndarray
+    angles: np.ndarray
+    n_frames: int
+
+
+def calibration_offset(joint: str, score: metrics.JointScore, kind: str) -> CalibrationOffset:
+    """The offset of one joint from its scored calibration trial (scored with no offset).
+
+    Parameters
+    ----------
+    joint : str
+        A key of :data:`metrics.SCORABLE_JOINTS`.
+    score : JointScore
+        The calibration trial's per-frame score, radians.
+    kind : {"rotations", "angles"}
+        ``rotations``: ``C`` is the chordal mean of the error rotations (rebuilt from the
+        error components, which are the anatomical angles of ``E``); ``angles``: the
+        circular mean of each error component.
+
+    Returns
+    -------
+    CalibrationOffset
+    """
+    error = np.asarray(score.error, float)
+    if kind == "rotations":
+        e = metrics.rotations_from_angles(joint, error[:, :3])
+        ok = np.isfinite(e).all(axis=(1, 2))
+        if not ok.any():
+            return CalibrationOffset(kind, np.full((3, 3), np.nan), np.full(3, np.nan), 0)
+        c = rotations.exp(rotations.mean_rotvec(rotations.log(e[ok])))
+        return CalibrationOffset(kind, c, metrics.joint_angles(joint, c[None])[0], int(ok.sum()))
+    if kind != "angles":
+        raise ValueError(f"gold kind must be 'rotations' or 'angles', got {kind!r}")
+    off = np.full(3, np.nan)
+    n = 0
+    for k in range(3):
+        d = error[np.isfinite(error[:, k]), k]
+        n = max(n, len(d))
+        if len(d):
+            off[k] = np.arctan2(np.mean(np.sin(d)), np.mean(np.cos(d)))
+    return CalibrationOffset(kind, np.eye(3), off, n)
+
+
+def apply_calibration(
+    joint: str, score: metrics.JointScore, offset: CalibrationOffset
+) -> metrics.JointScore:
+    """A scored trial's per-frame score with a calibration offset removed.
+
+    The estimate is unchanged; the gold standard becomes ``R_gold C`` (rotations) or
+    ``gold + offset`` (angles), and the errors are recomputed from both exactly as
+    :func:`metrics.score_rotations` / :func:`metrics.score_angles` do. A component whose
+    offset is NaN (no calibration data) becomes NaN: no offset is no calibration.
+    """
+    estimate = metrics.rotations_from_angles(joint, score.estimate)
+    if offset.kind == "rotations":
+        gold = metrics.rotations_from_angles(joint, score.gold)
+        if not np.isfinite(offset.rotation).all():
+            gold = np.full_like(gold, np.nan)
+        return metrics.score_rotations(joint, estimate, gold @ offset.rotation)
+    gold = rotations.wrap_angle(np.asarray(score.gold, float) + offset.angles)
+    return metrics.score_angles(joint, estimate, gold)
