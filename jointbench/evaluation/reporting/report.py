@@ -144,7 +144,15 @@ def _alignment_note(config: StudyConfig) -> str:
     offset = {
         "none": "no offset removed",
         "first-frames": f"offset: mean error over the first {a.offset_frames} scored frames",
-        "trial-mean": "offset: mean error over the whole trial",
+        "scored-mean-shape-only": "offset: mean error over the whole scored trial (shapes only)",
+        "calibration-repetition": (
+            f"offset: set per subject × exercise by repetition {a.calibration_repetition},"
+            " which is excluded from every table"
+        ),
+        "static-trial": (
+            f"offset: set per subject by its static trial (exercise {a.static_exercise!r}),"
+            " excluded from every table"
+        ),
     }[a.offset]
     return f"{lag}; {offset}"
 
@@ -371,7 +379,7 @@ def _overview(summary: Table, side: str) -> list[str]:
     rows = summary.take((summary["exercise"] == "all") & (summary["side"] == side))
     if len(rows) == 0:
         return []
-    cols = [(j, c) for j in ("hip", "knee", "shoulder") for c in metrics.ERROR_COMPONENTS]
+    cols = [(j, c) for j in ("hip", "knee", "shoulder", "elbow") for c in metrics.ERROR_COMPONENTS]
     cols = [jc for jc in cols if not _identically_zero(rows, *jc)]
     idx = _index(rows, ["estimator", "joint", "component"])
     out = []

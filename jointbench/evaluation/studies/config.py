@@ -28,6 +28,8 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     movements = [2, 5, 6]             # numbers; default all found
     subjects = [1, 2]
     repetitions = [1, 2]
+    gold = "plug-in-gait"             # plug-in-gait | markers (issue 13: the model's joint
+                                      # rotations from the Vicon markers)
     # csv: NITE-style CSV recordings (jointbench.evaluation.data.readers.nite_csv)
     [[data.trials]]
     sensor = "recordings/a.csv"       # required
@@ -63,8 +65,12 @@ relative to the configs folder (``jointbench/configs``; then the current directo
                                       # side doing the exercise)
     reference = "positions"           # positions | estimate
     max_lag_s = 2.0
-    offset = "none"                   # none | first-frames | trial-mean
+    offset = "none"                   # none | first-frames | scored-mean-shape-only |
+                                      # calibration-repetition | static-trial
+                                      # (trial-mean: deprecated name of scored-mean-shape-only)
     offset_frames = 15
+    calibration_repetition = 1        # calibration-repetition: the repetition that calibrates
+    static_exercise = "static"        # static-trial: exercise name of the static recordings
     min_overlap = 0.5
 
     [scoring]
@@ -89,6 +95,7 @@ from __future__ import annotations
 
 import itertools
 import tomllib
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -132,6 +139,7 @@ class UIPRMDData:
     movements: tuple[int, ...] | None = None
     subjects: tuple[int, ...] | None = None
     repetitions: tuple[int, ...] | None = None
+    gold: str = "plug-in-gait"  # issue 13: readers.uiprmd.GOLD_KINDS
 
 
 @dataclass(frozen=True)
@@ -522,6 +530,8 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
                 "offset",
                 "offset_frames",
                 "min_overlap",
+                "calibration_repetition",  # issue 13
+                "static_exercise",  # issue 13
             )
         },
         "scoring": {"joints": list(joints), "unverified": unverified},
@@ -596,6 +606,11 @@ def _parse_data(sec: _Section) -> DataSettings:
                     f"data.{k} must be numbers from 1 (e.g. [2, 5]), got {values}", f"data.{k}"
                 )
             ids[k] = None if values is None else tuple(sorted(set(values)))
+        # --- issue 13: the gold standard's kind ---
+        from jointbench.evaluation.data.readers.uiprmd import GOLD_KINDS
+
+        gold_kind = sec.get("gold", "str", "plug-in-gait", allowed=GOLD_KINDS)
+        # --- end issue 13 ---
         sec.done()
         if not root.is_dir():
             raise sec.error(
@@ -603,7 +618,7 @@ def _parse_data(sec: _Section) -> DataSettings:
                 "point it at a UI-PRMD copy with --set data.root=PATH",
                 "data.root",
             )
-        return UIPRMDData(root=root.resolve(), **ids)
+        return UIPRMDData(root=root.resolve(), **ids, gold=gold_kind)
     trials_doc = sec.get("trials", "list", None)
     sec.done()
     if not trials_doc:
@@ -656,6 +671,7 @@ def _resolved_data(data: DataSettings) -> dict[str, Any]:
         for k in ("movements", "subjects", "repetitions"):
             if getattr(data, k) is not None:
                 out[k] = list(getattr(data, k))
+        out["gold"] = data.gold  # issue 13
         return out
     trials = []
     for t in data.trials:
@@ -865,7 +881,25 @@ def _parse_alignment(sec: _Section) -> AlignmentSettings:
     angle = sec.get("angle", "str", "r_knee.flexion")
     reference = sec.get("reference", "str", "positions", allowed=alignment_mod.LAG_REFERENCES)
     max_lag = sec.positive("max_lag_s", "float", 2.0)
-    offset = sec.get("offset", "str", "none", allowed=alignment_mod.OFFSET_POLICIES)
+    # --- issue 13: offset policies (a deprecated name is accepted with a warning) ---
+    offset = sec.get(
+        "offset",
+        "str",
+        "none",
+        allowed=(*alignment_mod.OFFSET_POLICIES, *alignment_mod.DEPRECATED_OFFSET_POLICIES),
+    )
+    if offset in alignment_mod.DEPRECATED_OFFSET_POLICIES:
+        new = alignment_mod.DEPRECATED_OFFSET_POLICIES[offset]
+        warnings.warn(
+            f"{sec.file}: alignment.offset = {offset!r} is deprecated; it is now {new!r} "
+            "(it uses the scored data: it compares shapes only)",
+            FutureWarning,
+            stacklevel=2,
+        )
+        offset = new
+    calibration_repetition = sec.positive("calibration_repetition", "int", 1)
+    static_exercise = sec.get("static_exercise", "str", "static")
+    # --- end issue 13 ---
     offset_frames = sec.positive("offset_frames", "int", 15)
     min_overlap = sec.positive("min_overlap", "float", 0.5)
     sec.done()
@@ -892,6 +926,8 @@ def _parse_alignment(sec: _Section) -> AlignmentSettings:
         offset=offset,
         offset_frames=offset_frames,
         min_overlap=float(min_overlap),
+        calibration_repetition=calibration_repetition,  # issue 13
+        static_exercise=static_exercise,  # issue 13
     )
 
 

@@ -97,6 +97,7 @@ def trials_table(results: Sequence[UnitResult]) -> Table:
             "params",
             "seed",
             "status",
+            "role",  # issue 13: "calibration" (sets offsets, in no table) or "scored"
             "error",
             "gold_kind",
             "lag_s",
@@ -126,6 +127,7 @@ def trials_table(results: Sequence[UnitResult]) -> Table:
             "params": m["params"],
             "seed": int(m["seed"]),
             "status": r.status,
+            "role": m.get("role", "scored"),
             "error": m.get("error", ""),
             "gold_kind": m.get("gold_kind", ""),
             "lag_s": float(m.get("lag_s", np.nan)),
@@ -158,6 +160,7 @@ _TEXT = (
     "family",
     "params",
     "status",
+    "role",
     "error",
     "gold_kind",
 )

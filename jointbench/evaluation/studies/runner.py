@@ -32,6 +32,7 @@ from jointbench.estimators import base, registry
 from jointbench.evaluation.scoring.score import score_trajectory
 from jointbench.evaluation.scoring.stats import comparison_table, summary_table
 from jointbench.evaluation.studies import sources
+from jointbench.evaluation.studies.calibration import apply_offset_policy
 from jointbench.evaluation.studies.config import DataSettings, StudyConfig
 from jointbench.evaluation.studies.executors import (
     Executor,
@@ -301,6 +302,8 @@ def build_tables(specs: list[UnitSpec], out_dir: Path, config: StudyConfig) -> S
             meta = _identity_meta(spec)
             meta["error"] = "not run (the study was interrupted; run again with --resume)"
             results.append(UnitResult(unit_id=spec.unit_id, status="missing", meta=meta))
+    # Cross-trial offset policies (issue 13): calibration units set the others' offsets.
+    results = apply_offset_policy(results, config.alignment)
     frames = frames_table(results)
     return StudyTables(
         frames=frames,

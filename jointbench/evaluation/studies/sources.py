@@ -113,7 +113,10 @@ def identity(data: DataSettings, key: TrialKey) -> dict:
             "trial": list(key.locator),
         }
     if isinstance(data, UIPRMDData):
-        return {"source": "ui-prmd", "trial": list(key.locator)}
+        out = {"source": "ui-prmd", "trial": list(key.locator)}
+        if data.gold != "plug-in-gait":  # issue 13; the default keeps existing unit hashes
+            out["gold"] = data.gold
+        return out
     t = data.trials[key.locator[0]]
     return {"source": "csv", "sensor": str(t.sensor), "gold": str(t.gold), "id": t.id}
 
@@ -141,7 +144,7 @@ def load_trial(data: DataSettings, key: TrialKey, require_gold: bool = True) -> 
         from jointbench.evaluation.data.readers.uiprmd import read_uiprmd_trial
 
         m, s, e = key.locator
-        return read_uiprmd_trial(data.root, m, s, e, require_gold=require_gold)
+        return read_uiprmd_trial(data.root, m, s, e, require_gold=require_gold, gold=data.gold)
     from jointbench.evaluation.data.readers.nite_csv import read_gold_csv, read_nite_csv
 
     t = data.trials[key.locator[0]]
