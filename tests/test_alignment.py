@@ -88,7 +88,7 @@ def test_angle_offset_policies():
     t = np.arange(40)
     gold = np.column_stack([0.01 * t, np.zeros(40), np.full(40, np.nan)])
     estimate = gold + np.array([0.2, 0.0, 0.0])
-    estimate[20:, 0] += 0.4  # later frames drift: first-frames ignores them, the scored mean does not
+    estimate[20:, 0] += 0.4  # later frames drift: first-frames ignores them, the mean does not
     first = alignment.angle_offset(estimate, gold, "first-frames", n_frames=10)
     mean = alignment.angle_offset(estimate, gold, "scored-mean-shape-only")
     none = alignment.angle_offset(estimate, gold, "none")
