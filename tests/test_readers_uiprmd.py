@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from jointbench.evaluation.data.readers import read_uiprmd, read_uiprmd_trial
+from jointbench.evaluation.data.markers import GOLD_JOINTS, marker_kinematics
 from jointbench.evaluation.data.readers.uiprmd import VICON_MARKERS
+from jointbench.evaluation.scoring import metrics
 from jointbench.types.recordings import RecordingError
 from jointbench.types.sensors import KINECT_V2
 
@@ -257,3 +259,61 @@ def test_bad_identifiers_are_rejected(tree: Path) -> None:
     for bad in ("x2", 0, True, 2.5):
         with pytest.raises(RecordingError, match="movement"):
             read_uiprmd_trial(tree, bad, 1, 1)
+
+
+# --- the marker-derived gold standard (issue 13) ------------------------------------------
+
+
+def test_tiny_fixture_markers_gold_has_every_model_joint() -> None:
+    gold = read_uiprmd_trial(TINY, 2, 1, 1, gold="markers").gold
+    assert set(gold.rotations) == set(GOLD_JOINTS)
+    for joint, r in gold.rotations.items():
+        assert r.shape == (12, 3, 3) and np.isfinite(r).all(), joint
+        np.testing.assert_allclose(
+            r @ np.swapaxes(r, 1, 2), np.broadcast_to(np.eye(3), r.shape), atol=1e-9
+        )
+    assert set(gold.angles) == {"l_hip", "r_hip", "l_knee", "r_knee"}  # kept for checks
+    default = read_uiprmd_trial(TINY, 2, 1, 1).gold
+    assert default.rotations == {} and default.convention == "plug-in-gait"
+
+
+def test_markers_gold_needs_the_vicon_positions(tree: Path) -> None:
+    (tree / "Segmented Movements/Vicon/Positions/m02_s01_e01_positions.txt.gz").unlink()
+    read_uiprmd_trial(tree, 2, 1, 1)  # Plug-in-Gait angles alone are enough
+    with pytest.raises(RecordingError, match=r"Vicon/Positions/m02_s01_e01_positions\.txt"):
+        read_uiprmd_trial(tree, 2, 1, 1, gold="markers")
+    with pytest.raises(RecordingError, match="unknown UI-PRMD gold standard 'vicon'"):
+        read_uiprmd_trial(tree, 2, 1, 1, gold="vicon")
+
+
+@pytest.fixture(scope="module")
+def pig_agreement():
+    """Per side-file of m02/m05/m06 s01-s02: Pearson r and median offset (deg) of the
+    markers' pelvis-relative hip flexion and knee flexion against Plug-in-Gait's."""
+    out = {"hip": [], "knee": []}
+    for trial in read_uiprmd(SAMPLE, movements=[2, 5, 6], subjects=[1, 2]):
+        g = trial.gold
+        kin = marker_kinematics(g.markers)
+        for side in "rl":
+            pairs = {
+                "hip": (kin.rotations[f"{side}_hip_pelvis"], f"{side}_hip"),
+                "knee": (kin.rotations[f"{side}_knee"], f"{side}_knee"),
+            }
+            for what, (rot, joint) in pairs.items():
+                mine = metrics.joint_angles(joint, rot)[:, 0]
+                pig = g.angles[joint][:, 0]
+                ok = np.isfinite(mine) & np.isfinite(pig)
+                r = np.corrcoef(mine[ok], pig[ok])[0, 1]
+                out[what].append((r, np.rad2deg(np.median(mine[ok] - pig[ok]))))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+@needs_sample
+@pytest.mark.parametrize("what", ["hip", "knee"])
+def test_marker_flexion_agrees_with_plug_in_gait(pig_agreement, what) -> None:
+    """Issue 13's check: median r >= 0.95 per repetition (measured: 1.000 for both; the
+    median offsets -0.2 deg for the hip, -0.1 deg for the knee, see docs/marker-gold.md)."""
+    r, offset = pig_agreement[what].T
+    assert len(r) == 120  # 60 repetitions x 2 sides
+    assert np.median(r) >= 0.95
+    assert np.all(np.isfinite(offset))
