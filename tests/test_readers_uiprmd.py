@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jointbench.evaluation.data.readers import read_uiprmd, read_uiprmd_trial
 from jointbench.evaluation.data.markers import GOLD_JOINTS, marker_kinematics
+from jointbench.evaluation.data.readers import read_uiprmd, read_uiprmd_trial
 from jointbench.evaluation.data.readers.uiprmd import VICON_MARKERS
 from jointbench.evaluation.scoring import metrics
 from jointbench.types.recordings import RecordingError
@@ -317,3 +317,28 @@ def test_marker_flexion_agrees_with_plug_in_gait(pig_agreement, what) -> None:
     assert len(r) == 120  # 60 repetitions x 2 sides
     assert np.median(r) >= 0.95
     assert np.all(np.isfinite(offset))
+
+
+def test_study_key_data_gold_switches_the_reader(tmp_path: Path) -> None:
+    from jointbench.estimators.registry import ConfigError
+    from jointbench.evaluation.studies import sources
+    from jointbench.evaluation.studies.config import parse_study
+
+    def config(**data):
+        doc = {
+            "study": {"name": "g"},
+            "data": {"source": "ui-prmd", "root": str(TINY), **data},
+            "estimators": ["passthrough"],
+            "output": {"dir": str(tmp_path)},
+        }
+        return parse_study(doc, "g.toml")
+
+    assert config().data.gold == "plug-in-gait"
+    markers = config(gold="markers").data
+    key = sources.trial_keys(markers)[0]
+    assert set(sources.load_trial(markers, key).gold.rotations) == set(GOLD_JOINTS)
+    # The gold kind is part of the trial's identity (unit hashes), the default adds nothing.
+    assert sources.identity(markers, key)["gold"] == "markers"
+    assert "gold" not in sources.identity(config().data, key)
+    with pytest.raises(ConfigError, match="data.gold: 'vicon' is not allowed"):
+        config(gold="vicon")
