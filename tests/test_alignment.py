@@ -162,3 +162,20 @@ def test_calibration_offset_of_angles_per_component():
     fixed = alignment.apply_calibration("r_hip", cal, offset)
     np.testing.assert_allclose(fixed.error[:, :2], 0.0, atol=1e-12)
     assert np.isnan(fixed.error[:, 2:]).all()
+
+
+def test_calibration_offset_from_the_first_frames_only():
+    rng = np.random.default_rng(9)
+    gold = rotations.exp(rng.normal(0, 0.3, (40, 3)))
+    c_start, c_late = (
+        rotations.exp(np.array([0.1, 0.0, 0.0])),
+        rotations.exp(np.array([0.0, 0.4, 0.0])),
+    )
+    estimate = np.concatenate([gold[:10] @ c_start, gold[10:] @ c_late])
+    estimate[0] = np.nan  # frames without data do not count
+    score = metrics.score_rotations("r_hip", estimate, gold)
+    first = alignment.calibration_offset("r_hip", score, "rotations", n_frames=9)
+    np.testing.assert_allclose(first.rotation, c_start, atol=1e-9)
+    assert first.n_frames == 9
+    whole = alignment.calibration_offset("r_hip", score, "rotations")
+    assert whole.n_frames == 39 and not np.allclose(whole.rotation, c_start, atol=1e-3)

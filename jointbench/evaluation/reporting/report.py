@@ -141,13 +141,16 @@ def _alignment_note(config: StudyConfig) -> str:
         else f"lag by cross-correlation of {a.angle} ({a.reference} reference) within "
         f"±{a.max_lag_s:g} s"
     )
+    cal_frames = (
+        f"its first {a.calibration_frames} frames" if a.calibration_frames else "all frames"
+    )
     offset = {
         "none": "no offset removed",
         "first-frames": f"offset: mean error over the first {a.offset_frames} scored frames",
         "scored-mean-shape-only": "offset: mean error over the whole scored trial (shapes only)",
         "calibration-repetition": (
-            f"offset: set per subject × exercise by repetition {a.calibration_repetition},"
-            " which is excluded from every table"
+            f"offset: set per subject × exercise by repetition {a.calibration_repetition}"
+            f" ({cal_frames}), which is excluded from every table"
         ),
         "static-trial": (
             f"offset: set per subject by its static trial (exercise {a.static_exercise!r}),"

@@ -102,6 +102,9 @@ class AlignmentSettings:
         ``calibration-repetition``: the repetition number that calibrates (1 = first).
     static_exercise : str
         ``static-trial``: the exercise name of each subject's static recording.
+    calibration_frames : int
+        Cross-trial policies: how many of the calibration trial's first frames (with data)
+        set the offset; 0 (default) means all of them.
     """
 
     lag: str = "none"
@@ -113,6 +116,7 @@ class AlignmentSettings:
     min_overlap: float = 0.5
     calibration_repetition: int = 1
     static_exercise: str = "static"
+    calibration_frames: int = 0
 
 
 @dataclass(frozen=True)
@@ -434,7 +438,9 @@ class CalibrationOffset:
     n_frames: int
 
 
-def calibration_offset(joint: str, score: metrics.JointScore, kind: str) -> CalibrationOffset:
+def calibration_offset(
+    joint: str, score: metrics.JointScore, kind: str, n_frames: int = 0
+) -> CalibrationOffset:
     """The offset of one joint from its scored calibration trial (scored with no offset).
 
     Parameters
@@ -447,6 +453,8 @@ def calibration_offset(joint: str, score: metrics.JointScore, kind: str) -> Cali
         ``rotations``: ``C`` is the chordal mean of the error rotations (rebuilt from the
         error components, which are the anatomical angles of ``E``); ``angles``: the
         circular mean of each error component.
+    n_frames : int
+        Use only the first ``n_frames`` frames with data (0: all).
 
     Returns
     -------
@@ -456,6 +464,8 @@ def calibration_offset(joint: str, score: metrics.JointScore, kind: str) -> Cali
     if kind == "rotations":
         e = metrics.rotations_from_angles(joint, error[:, :3])
         ok = np.isfinite(e).all(axis=(1, 2))
+        if n_frames:
+            ok[np.flatnonzero(ok)[n_frames:]] = False
         if not ok.any():
             return CalibrationOffset(kind, np.full((3, 3), np.nan), np.full(3, np.nan), 0)
         c = rotations.exp(rotations.mean_rotvec(rotations.log(e[ok])))
@@ -466,6 +476,8 @@ def calibration_offset(joint: str, score: metrics.JointScore, kind: str) -> Cali
     n = 0
     for k in range(3):
         d = error[np.isfinite(error[:, k]), k]
+        if n_frames:
+            d = d[:n_frames]
         n = max(n, len(d))
         if len(d):
             off[k] = np.arctan2(np.mean(np.sin(d)), np.mean(np.cos(d)))

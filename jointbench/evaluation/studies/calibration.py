@@ -10,10 +10,11 @@ with no offset. When the study builds its tables (:func:`apply_offset_policy`, c
 * ``static-trial``: by estimator, params, seed and subject; the unit(s) of exercise
   ``static_exercise`` calibrate the group (several: the first in plan order).
 
-Each joint's offset is measured on the calibration unit's per-frame scores
-(:func:`alignment.calibration_offset`) and removed from every other unit of its group
-(:func:`alignment.apply_calibration`). Calibration units get ``role = "calibration"`` and
-no per-frame scores, so they appear in ``trials.csv`` only, never in a table of errors.
+Each joint's offset is measured on the calibration unit's per-frame scores (all of its
+frames, or its first ``calibration_frames``; :func:`alignment.calibration_offset`) and
+removed from every other unit of its group (:func:`alignment.apply_calibration`).
+Calibration units get ``role = "calibration"`` and no per-frame scores, so they appear in
+``trials.csv`` only, never in a table of errors.
 A scored unit whose group has no successful calibration unit fails with a message (an
 uncalibrated number would be reported as calibrated otherwise).
 
@@ -122,7 +123,9 @@ def _calibrated(
     for joint, score in result.scores.items():
         if joint not in cal.scores:
             continue  # the calibration has no such joint: it cannot be calibrated
-        offset = alignment.calibration_offset(joint, cal.scores[joint], kind)
+        offset = alignment.calibration_offset(
+            joint, cal.scores[joint], kind, settings.calibration_frames
+        )
         scores[joint] = alignment.apply_calibration(joint, score, offset)
         offsets[joint] = [float(v) for v in np.asarray(offset.angles, float)]
     scored.scores = scores

@@ -71,6 +71,7 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     offset_frames = 15
     calibration_repetition = 1        # calibration-repetition: the repetition that calibrates
     static_exercise = "static"        # static-trial: exercise name of the static recordings
+    calibration_frames = 0            # both: first frames of the calibration trial used (0: all)
     min_overlap = 0.5
 
     [scoring]
@@ -532,6 +533,7 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
                 "min_overlap",
                 "calibration_repetition",  # issue 13
                 "static_exercise",  # issue 13
+                "calibration_frames",  # issue 13
             )
         },
         "scoring": {"joints": list(joints), "unverified": unverified},
@@ -899,6 +901,11 @@ def _parse_alignment(sec: _Section) -> AlignmentSettings:
         offset = new
     calibration_repetition = sec.positive("calibration_repetition", "int", 1)
     static_exercise = sec.get("static_exercise", "str", "static")
+    calibration_frames = sec.get("calibration_frames", "int", 0)
+    if calibration_frames < 0:
+        raise sec.error(
+            f"alignment.calibration_frames must be >= 0 (0: all), got {calibration_frames}"
+        )
     # --- end issue 13 ---
     offset_frames = sec.positive("offset_frames", "int", 15)
     min_overlap = sec.positive("min_overlap", "float", 0.5)
@@ -928,6 +935,7 @@ def _parse_alignment(sec: _Section) -> AlignmentSettings:
         min_overlap=float(min_overlap),
         calibration_repetition=calibration_repetition,  # issue 13
         static_exercise=static_exercise,  # issue 13
+        calibration_frames=calibration_frames,  # issue 13
     )
 
 
