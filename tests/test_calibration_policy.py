@@ -162,3 +162,43 @@ def test_trial_mean_is_a_deprecated_alias(tmp_path) -> None:
     with pytest.warns(FutureWarning, match="scored-mean-shape-only"):
         config = parse_study(doc, "x.toml")
     assert config.alignment.offset == "scored-mean-shape-only"
+
+
+def test_every_model_joint_is_scored_from_a_gold_csv(tmp_path) -> None:
+    """A NITE-style gold CSV with elbows and shoulders: scoring.joints accepts them and
+    the study scores all eight joints with full rotations."""
+    from jointbench.evaluation.data import synthetic
+    from jointbench.evaluation.data.readers.nite_csv import write_gold_csv, write_nite_csv
+
+    trial = synthetic.make_trial("side-hip", 4, duration=2.0)
+    write_nite_csv(tmp_path / "a.csv", trial.sensor)
+    write_gold_csv(tmp_path / "a_gold.csv", trial.gold)
+    joints = [
+        "r_hip",
+        "l_hip",
+        "r_knee",
+        "l_knee",
+        "r_shoulder",
+        "l_shoulder",
+        "r_elbow",
+        "l_elbow",
+    ]
+    doc = {
+        "study": {"name": "csv8"},
+        "data": {
+            "source": "csv",
+            "trials": [{"sensor": str(tmp_path / "a.csv"), "gold": str(tmp_path / "a_gold.csv")}],
+        },
+        "estimators": ["passthrough"],
+        "scoring": {"joints": joints},
+        "executor": {"name": "serial"},
+        "output": {"dir": str(tmp_path / "out"), "timeseries": 0, "figures": False},
+    }
+    out = pipeline.run_study(parse_study(doc, "csv8.toml"))
+    f = out.tables.frames
+    assert set(zip(f["side"], f["joint"], strict=True)) == {
+        (s, j) for s in ("right", "left") for j in ("hip", "knee", "shoulder", "elbow")
+    }
+    assert list(out.tables.trials["gold_kind"]) == ["rotations"]
+    module = f["error"][(f["joint"] == "elbow") & (f["component"] == "module")].astype(float)
+    assert np.isfinite(module).mean() > 0.9
