@@ -32,6 +32,8 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     movements = [2, 5, 6]             # numbers; default all found
     subjects = [1, 2]
     repetitions = [1, 2]
+    gold = "plug-in-gait"             # plug-in-gait | markers (issue 13: the model's joint
+                                      # rotations from the Vicon markers)
     # csv: NITE-style CSV recordings (jointbench.evaluation.data.readers.nite_csv)
     [[data.trials]]
     sensor = "recordings/a.csv"       # required
@@ -67,8 +69,13 @@ relative to the configs folder (``jointbench/configs``; then the current directo
                                       # side doing the exercise)
     reference = "positions"           # positions | estimate
     max_lag_s = 2.0
-    offset = "none"                   # none | first-frames | trial-mean
+    offset = "none"                   # none | first-frames | scored-mean-shape-only |
+                                      # calibration-repetition | static-trial
+                                      # (trial-mean: deprecated name of scored-mean-shape-only)
     offset_frames = 15
+    calibration_repetition = 1        # calibration-repetition: the repetition that calibrates
+    static_exercise = "static"        # static-trial: exercise name of the static recordings
+    calibration_frames = 0            # both: first frames of the calibration trial used (0: all)
     min_overlap = 0.5
 
     [scoring]
@@ -94,6 +101,7 @@ from __future__ import annotations
 import inspect
 import itertools
 import tomllib
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -141,6 +149,7 @@ class UIPRMDData:
     movements: tuple[int, ...] | None = None
     subjects: tuple[int, ...] | None = None
     repetitions: tuple[int, ...] | None = None
+    gold: str = "plug-in-gait"  # one of readers.uiprmd.GOLD_KINDS
 
 
 @dataclass(frozen=True)
@@ -439,6 +448,9 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
                 "offset",
                 "offset_frames",
                 "min_overlap",
+                "calibration_repetition",
+                "static_exercise",
+                "calibration_frames",
             )
         },
         "scoring": {"joints": list(joints), "unverified": scoring.unverified},
@@ -515,7 +527,7 @@ def _parse_data(reader: _Reader, doc: Any, prefix: str) -> DataSettings:
                 ("repetitions", section.repetitions),
             )
         }
-        return UIPRMDData(root=root.resolve(), **ids)
+        return UIPRMDData(root=root.resolve(), **ids, gold=section.gold)
     if not section.trials:
         raise reader.error(
             f"{prefix}.trials must list at least one [[{prefix}.trials]] table for source csv",
@@ -561,6 +573,7 @@ def _resolved_data(data: DataSettings) -> dict[str, Any]:
         for k in ("movements", "subjects", "repetitions"):
             if getattr(data, k) is not None:
                 out[k] = list(getattr(data, k))
+        out["gold"] = data.gold
         return out
     trials = []
     for t in data.trials:
@@ -753,6 +766,16 @@ def _parse_comparisons(
 
 def _parse_alignment(reader: _Reader, doc: Any) -> AlignmentSettings:
     sec = reader.table(schema.AlignmentSection, doc, "alignment")
+    offset = sec.offset
+    if offset in alignment_mod.DEPRECATED_OFFSET_POLICIES:
+        new = alignment_mod.DEPRECATED_OFFSET_POLICIES[offset]
+        warnings.warn(
+            f"{reader.file}: alignment.offset = {offset!r} is deprecated; it is now {new!r} "
+            "(it uses the scored data: it compares shapes only)",
+            FutureWarning,
+            stacklevel=2,
+        )
+        offset = new
     sided = alignment_mod.resolve_angle(sec.angle, "right")
     try:
         joint, _ = alignment_mod.parse_angle(sided)
@@ -771,9 +794,12 @@ def _parse_alignment(reader: _Reader, doc: Any) -> AlignmentSettings:
         angle=sec.angle,
         reference=sec.reference,
         max_lag_s=sec.max_lag_s,
-        offset=sec.offset,
+        offset=offset,
         offset_frames=sec.offset_frames,
         min_overlap=sec.min_overlap,
+        calibration_repetition=sec.calibration_repetition,
+        static_exercise=sec.static_exercise,
+        calibration_frames=sec.calibration_frames,
     )
 
 

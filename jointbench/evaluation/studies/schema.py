@@ -13,6 +13,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, Field
 
+from jointbench.evaluation.data.readers import uiprmd
 from jointbench.evaluation.data.synthetic import EXERCISES, STATIC
 from jointbench.evaluation.scoring import alignment, metrics
 from jointbench.evaluation.studies import executors
@@ -88,6 +89,7 @@ class UIPRMDSection(Schema):
     movements: Numbers | None = None
     subjects: Numbers | None = None
     repetitions: Numbers | None = None
+    gold: Literal[uiprmd.GOLD_KINDS] = "plug-in-gait"
 
 
 class CSVTrialSection(Schema):
@@ -153,9 +155,12 @@ class AlignmentSection(Schema):
     angle: str = "r_knee.flexion"
     reference: Literal[alignment.LAG_REFERENCES] = "positions"
     max_lag_s: PositiveFloat = 2.0
-    offset: Literal[alignment.OFFSET_POLICIES] = "none"
+    offset: Literal[(*alignment.OFFSET_POLICIES, *alignment.DEPRECATED_OFFSET_POLICIES)] = "none"
     offset_frames: Positive = 15
     min_overlap: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = 0.5
+    calibration_repetition: Positive = 1
+    static_exercise: str = "static"
+    calibration_frames: Annotated[int, Field(ge=0, strict=True)] = 0  # 0: all frames
 
 
 class ScoringSection(Schema):
