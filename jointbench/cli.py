@@ -159,6 +159,42 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--noise", metavar="FILE", help="noise-model file (default: the paper's Table 1)"
     )
+    # --- owndata (issue 14): alignment, as a study's [alignment] ---
+    p.add_argument(
+        "--lag",
+        metavar="MODE",
+        default=None,
+        help="none, xcorr or a fixed lag in seconds (gold time minus sensor time); default: "
+        "xcorr for a gold standard of angles only, none for full rotations",
+    )
+    p.add_argument(
+        "--max-lag",
+        type=float,
+        default=None,
+        metavar="S",
+        help="half-width of the xcorr lag search window, seconds (default 1.5)",
+    )
+    p.add_argument(
+        "--lag-angle",
+        default=None,
+        metavar="ANGLE",
+        help="reference angle of the lag, e.g. r_elbow.flexion (default hip.flexion: the "
+        "exercising side's)",
+    )
+    p.add_argument(
+        "--lag-reference",
+        default=None,
+        choices=("positions", "estimate"),
+        help="sensor side of the lag correlation (default positions)",
+    )
+    p.add_argument(
+        "--min-correlation",
+        type=float,
+        default=None,
+        metavar="R",
+        help="warn when the lag's correlation is below this (default 0.8)",
+    )
+    # --- end owndata ---
     p.add_argument("--data-seed", type=int, default=0, help="seed of a synthetic recording")
     p.add_argument("--duration", type=float, default=None, help="seconds of a synthetic recording")
 
@@ -426,10 +462,11 @@ def _run(args: argparse.Namespace) -> int:
 
     from jointbench.estimators import base, registry
     from jointbench.estimators.noise import NoiseModel
+    from jointbench.evaluation.data.sanity import check_estimator_inputs
     from jointbench.evaluation.reporting import export
     from jointbench.evaluation.reporting.figures import slug
     from jointbench.evaluation.scoring import metrics
-    from jointbench.evaluation.scoring.alignment import AlignmentSettings
+    from jointbench.evaluation.scoring.alignment import lag_warnings
     from jointbench.evaluation.scoring.score import score_trajectory
     from jointbench.models.calibration import DEFAULT_N_STATIC, calibrate_stream, to_observations
 
@@ -444,6 +481,12 @@ def _run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--n-static must be at least 1, got {n_static}")
     calibration = calibrate_stream(trial.sensor, n_static=n_static)
     observations = to_observations(trial.sensor, calibration)
+    check_estimator_inputs(
+        label,
+        type(estimator).needs_orientations,
+        observations.segment_rotations is not None,
+        trial.id,
+    )
     rng = np.random.default_rng(np.random.SeedSequence(args.seed))
     started = time.perf_counter()
     trajectory = base.run(estimator, observations, calibration, noise, rng)
@@ -469,17 +512,20 @@ def _run(args: argparse.Namespace) -> int:
     if trial.gold is not None:
         # Recorded gold standards with angles only (UI-PRMD) are not synchronised: align
         # them as the ui-prmd study does; full rotations (synthetic) share the clock.
-        settings = (
-            AlignmentSettings(lag="xcorr", angle="hip.flexion", max_lag_s=1.5)
-            if not trial.gold.rotations
-            else AlignmentSettings()
-        )
+        settings = _run_alignment(args, trial.gold)
         scored = score_trajectory(
             trajectory, observations, trial.gold, settings, metrics.DEFAULT_JOINTS, trial.meta.side
         )
+        corr = scored.lag.correlation
         print(
-            f"mean absolute error against the gold standard (deg; lag {scored.lag.lag_s:+.3f} s):"
+            f"lag {scored.lag.lag_s:+.3f} s ({settings.lag}"
+            + (f", on {settings.angle}" if settings.lag != "none" else "")
+            + (f", correlation {corr:.3f}" if np.isfinite(corr) else "")
+            + ")"
         )
+        for warning in lag_warnings(scored.lag, settings):
+            print(f"jointbench: warning: {warning}", file=sys.stderr)
+        print("mean absolute error against the gold standard (deg):")
         for joint, score in scored.scores.items():
             cells = [
                 f"{c} {np.nanmean(np.abs(np.rad2deg(score.error[:, k]))):.1f}"
@@ -488,6 +534,63 @@ def _run(args: argparse.Namespace) -> int:
             ]
             print(f"  {joint}: " + ", ".join(cells))
     return EXIT_OK
+
+
+def _run_alignment(args: argparse.Namespace, gold):
+    """The run command's alignment settings from its flags (owndata, issue 14).
+
+    Without flags: xcorr on the exercising side's hip flexion within +-1.5 s for a gold
+    standard of angles only (recorded, not synchronised), none for full rotations
+    (synthetic, same clock). Checked as a study's [alignment] table is.
+    """
+    import math
+    from dataclasses import replace
+
+    from jointbench.estimators.registry import ConfigError
+    from jointbench.evaluation.scoring import alignment
+
+    if gold.rotations:
+        settings = alignment.AlignmentSettings()
+    else:
+        settings = alignment.AlignmentSettings(lag="xcorr", angle="hip.flexion", max_lag_s=1.5)
+    changes: dict = {}
+    if args.lag is not None:
+        if args.lag in ("none", "xcorr"):
+            changes["lag"] = args.lag
+        else:
+            try:
+                lag_s = float(args.lag)
+            except ValueError:
+                lag_s = math.nan
+            if not math.isfinite(lag_s):
+                raise ConfigError(f"--lag {args.lag!r}: expected none, xcorr or seconds")
+            changes.update(lag="fixed", lag_s=lag_s)
+    elif any(v is not None for v in (args.max_lag, args.lag_angle, args.lag_reference)):
+        changes["lag"] = "xcorr"  # asking for a window or an angle means: search
+    if args.max_lag is not None:
+        if not args.max_lag > 0:
+            raise ConfigError(f"--max-lag must be a positive number of seconds, got {args.max_lag}")
+        changes["max_lag_s"] = float(args.max_lag)
+    if args.lag_angle is not None:
+        changes["angle"] = args.lag_angle
+    if args.lag_reference is not None:
+        changes["reference"] = args.lag_reference
+    if args.min_correlation is not None:
+        if not -1 <= args.min_correlation <= 1:
+            raise ConfigError(f"--min-correlation must be in [-1, 1], got {args.min_correlation}")
+        changes["min_correlation"] = float(args.min_correlation)
+    settings = replace(settings, **changes)
+    sided = alignment.resolve_angle(settings.angle, "right")
+    try:
+        alignment.parse_angle(sided)
+    except ValueError as e:
+        raise ConfigError(f"--lag-angle: {e}") from None
+    if settings.reference == "positions" and sided not in alignment.POSITION_ANGLES:
+        raise ConfigError(
+            f"--lag-angle {settings.angle!r} cannot be computed from positions; allowed: "
+            f"{', '.join(alignment.POSITION_ANGLES)} (or without the side prefix)"
+        )
+    return settings
 
 
 # --- report, train, bench ----------------------------------------------------------------

@@ -80,8 +80,8 @@ def test_positions_angles_match_the_state():
 
 
 def test_positions_angle_rejects_unknown_angle():
-    with pytest.raises(ValueError, match="r_elbow.flexion"):
-        alignment.positions_angle(np.zeros((1, 12, 3)), "r_elbow.flexion")
+    with pytest.raises(ValueError, match="r_elbow.abduction"):
+        alignment.positions_angle(np.zeros((1, 12, 3)), "r_elbow.abduction")
 
 
 def test_angle_offset_policies():

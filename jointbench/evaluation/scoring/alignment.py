@@ -22,14 +22,22 @@ Every function is pure; the study runner reports the lag and offset of each tria
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
 from jointbench.models import rotations
 from jointbench.models.skeleton import POINTS
 
-LAG_METHODS = ("none", "xcorr")
+# --- lag options (owndata: issue 14) -------------------------------------------------
+#: ``none``: same clock; ``xcorr``: estimated by correlation; ``fixed``: ``lag_s`` for every
+#: trial; ``file``: per trial, from a lag file (``read_lag_file``).
+LAG_METHODS = ("none", "xcorr", "fixed", "file")
+#: Default of ``AlignmentSettings.min_correlation``: a lag whose correlation is below this
+#: is reported with a warning (a wrong sync, a reference angle that barely moves).
+DEFAULT_MIN_CORRELATION = 0.8
+# --- end lag options -----------------------------------------------------------------
 LAG_REFERENCES = ("positions", "estimate")
 OFFSET_POLICIES = ("none", "first-frames", "trial-mean")
 #: Angles the positions reference can compute (``<joint>.<component>``).
@@ -40,6 +48,9 @@ POSITION_ANGLES = (
     "l_hip.flexion",
     "r_hip.abduction",
     "l_hip.abduction",
+    # owndata (issue 14): a lab's sync gesture is often an elbow flexion.
+    "r_elbow.flexion",
+    "l_elbow.flexion",
 )
 COMPONENTS = rotations.ANATOMICAL_COMPONENTS
 
@@ -67,6 +78,15 @@ class AlignmentSettings:
         Number of scored frames averaged by ``first-frames``.
     min_overlap : float
         Smallest fraction of sensor frames a candidate lag must overlap the gold standard.
+    lag_s : float
+        The lag (seconds, gold time minus sensor time) applied by ``lag = "fixed"``.
+    lags : tuple of (str, float)
+        Per trial id, the lag applied by ``lag = "file"`` (read once from the lag file by
+        :func:`read_lag_file`, so a unit stays a pure function of its settings).
+    lag_file : str
+        Where ``lags`` came from (for the resolved config; not read again).
+    min_correlation : float
+        A lag whose correlation is below this gets a warning (:func:`lag_warnings`).
     """
 
     lag: str = "none"
@@ -76,16 +96,24 @@ class AlignmentSettings:
     offset: str = "none"
     offset_frames: int = 15
     min_overlap: float = 0.5
+    # owndata (issue 14): fixed lags and the correlation warning threshold.
+    lag_s: float = 0.0
+    lags: tuple[tuple[str, float], ...] = ()
+    lag_file: str = ""
+    min_correlation: float = DEFAULT_MIN_CORRELATION
 
 
 @dataclass(frozen=True)
 class LagEstimate:
     """Result of :func:`estimate_lag`: ``lag_s`` (gold time minus sensor time), the peak
-    correlation and the number of overlapping frames at the peak (0 when none qualified)."""
+    correlation and the number of overlapping frames at the peak (0 when none qualified);
+    ``at_edge`` is True when the peak is the search window's first or last lag (the true
+    lag is probably outside the window)."""
 
     lag_s: float
     correlation: float
     n_overlap: int
+    at_edge: bool = False
 
 
 def resolve_angle(angle: str, side: str) -> str:
@@ -245,16 +273,147 @@ def estimate_lag(
         return LagEstimate(0.0, np.nan, 0)
     best = int(np.nanargmax(corr))
     lag = float(lags[best])
+    # The window's first or last candidate that qualified: the peak may lie beyond it.
+    qualified = np.flatnonzero(np.isfinite(corr))
+    at_edge = best in (int(qualified[0]), int(qualified[-1])) and len(lags) > 1
     if 0 < best < len(lags) - 1 and np.isfinite(corr[best - 1 : best + 2]).all():
         c0, c1, c2 = corr[best - 1 : best + 2]
         curvature = c0 - 2 * c1 + c2
         if curvature < 0:
             lag += float(0.5 * (c0 - c2) / curvature * step_s)
-    return LagEstimate(lag, float(corr[best]), int(overlap[best]))
+    return LagEstimate(lag, float(corr[best]), int(overlap[best]), bool(at_edge))
+
+
+# --- lag options (owndata: issue 14) -------------------------------------------------
+
+
+def correlation_at_lag(
+    sensor_time: np.ndarray,
+    sensor_signal: np.ndarray,
+    gold_time: np.ndarray,
+    gold_signal: np.ndarray,
+    lag_s: float,
+) -> LagEstimate:
+    """The correlation of the two signals at a given lag (for a fixed or file lag).
+
+    Shapes as :func:`estimate_lag`; the correlation is NaN with fewer than 3 overlapping
+    frames or without variance.
+    """
+    g = resample_angles(gold_time, gold_signal, np.asarray(sensor_time, float) + lag_s)
+    s = np.asarray(sensor_signal, float)
+    ok = np.isfinite(g) & np.isfinite(s)
+    corr = _correlation(s[ok], g[ok]) if ok.sum() >= 3 else np.nan
+    return LagEstimate(float(lag_s), float(corr), int(ok.sum()))
+
+
+def settings_for_trial(settings: AlignmentSettings, trial_id: str) -> AlignmentSettings:
+    """The settings of one trial: ``lag = "file"`` becomes ``"fixed"`` at that trial's lag.
+
+    Raises
+    ------
+    ValueError
+        The lag file has no line for the trial.
+    """
+    if settings.lag != "file":
+        return settings
+    lags = dict(settings.lags)
+    if trial_id not in lags:
+        known = ", ".join(sorted(lags)[:8]) or "none"
+        raise ValueError(f"the lag file has no lag for trial {trial_id!r} (it has: {known})")
+    return replace(settings, lag="fixed", lag_s=float(lags[trial_id]))
+
+
+def read_lag_file(path: str | Path) -> tuple[tuple[str, float], ...]:
+    """Read a lag file: CSV with a header ``trial,lag_s`` then one line per trial.
+
+    ``lag_s`` is seconds, gold time minus sensor time (the gold value scored at sensor
+    time ``t`` is the gold standard's at ``t + lag_s``). ``#`` lines are comments.
+
+    Raises
+    ------
+    ValueError
+        A missing file, a bad header, a non-numeric lag or a duplicate trial, naming the
+        file and the line.
+    """
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except OSError as err:
+        raise ValueError(f"{path}: cannot read the lag file ({err.strerror or err})") from None
+    out: dict[str, float] = {}
+    header_seen = False
+    for lineno, raw in enumerate(lines, start=1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        cells = [c.strip() for c in line.split(",")]
+        if not header_seen:
+            if cells != ["trial", "lag_s"]:
+                raise ValueError(f"{path}, line {lineno}: the header must be 'trial,lag_s'")
+            header_seen = True
+            continue
+        if len(cells) != 2:
+            raise ValueError(f"{path}, line {lineno}: expected 'trial,lag_s', got {line!r}")
+        try:
+            lag = float(cells[1])
+        except ValueError:
+            lag = np.nan
+        if not np.isfinite(lag):
+            raise ValueError(f"{path}, line {lineno}: lag {cells[1]!r} is not a number")
+        if cells[0] in out:
+            raise ValueError(f"{path}, line {lineno}: trial {cells[0]!r} listed twice")
+        out[cells[0]] = lag
+    if not out:
+        raise ValueError(f"{path}: no lag lines (header 'trial,lag_s', then one per trial)")
+    return tuple(out.items())
+
+
+def lag_warnings(lag: LagEstimate, settings: AlignmentSettings) -> list[str]:
+    """Why a trial's lag should not be trusted, one message each (empty: none).
+
+    At the search window's edge (``xcorr`` only: the true lag is probably outside
+    ``max_lag_s``) and a correlation below ``settings.min_correlation`` or undefined.
+    """
+    if settings.lag == "none":
+        return []
+    out = []
+    if settings.lag == "xcorr" and lag.at_edge:
+        out.append(
+            f"lag {lag.lag_s:+.3f} s is at the edge of the search window "
+            f"(+-{settings.max_lag_s:g} s): the true lag is probably outside it; widen "
+            "alignment.max_lag_s (run: --max-lag) or give the lag (alignment.lag = 'fixed')"
+        )
+    if not np.isfinite(lag.correlation):
+        out.append(
+            f"lag {lag.lag_s:+.3f} s: no correlation could be computed for {settings.angle} "
+            "(no overlap or no motion); check the sync reference"
+        )
+    elif lag.correlation < settings.min_correlation:
+        out.append(
+            f"lag {lag.lag_s:+.3f} s has correlation {lag.correlation:.2f} < "
+            f"{settings.min_correlation:g} on {settings.angle}: the sync may be wrong; choose "
+            "a reference angle that moves in the trial (alignment.angle) or give the lag"
+        )
+    return out
+
+
+def elbow_flexion(points: np.ndarray, side: str) -> np.ndarray:
+    """Elbow flexion (T,) radians from tracked points (T, 12, 3): 0 straight, the angle
+    between upper arm and forearm; NaN where a point is missing."""
+    p = {name: np.asarray(points, float)[:, i] for i, name in enumerate(POINTS)}
+    upper = p[f"{side}_elbow"] - p[f"{side}_shoulder"]
+    fore = p[f"{side}_hand"] - p[f"{side}_elbow"]
+    norms = np.linalg.norm(upper, axis=-1) * np.linalg.norm(fore, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.sum(upper * fore, -1) / norms
+    return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+# --- end lag options -----------------------------------------------------------------
 
 
 def positions_angle(points: np.ndarray, angle: str) -> np.ndarray:
-    """A hip or knee angle computed geometrically from tracked points, for lag estimation.
+    """A hip, knee or elbow angle computed geometrically from tracked points, for lag estimation.
 
     Parameters
     ----------
@@ -266,7 +425,8 @@ def positions_angle(points: np.ndarray, angle: str) -> np.ndarray:
     Returns
     -------
     array, shape (T,)
-        Radians; knee flexion is the angle between thigh and shank; hip angles are the
+        Radians; knee (elbow) flexion is the angle between thigh and shank (upper arm
+        and forearm); hip angles are the
         thigh's direction in a trunk frame built from the shoulders and hips (y from
         mid-hips to mid-shoulders, z from the left to the right hip). NaN where a point is
         missing.
@@ -277,6 +437,8 @@ def positions_angle(points: np.ndarray, angle: str) -> np.ndarray:
         )
     joint, comp = parse_angle(angle)
     side = joint[0]
+    if joint.endswith("elbow"):  # owndata (issue 14)
+        return elbow_flexion(points, side)
     p = {name: np.asarray(points, float)[:, i] for i, name in enumerate(POINTS)}
     thigh = p[f"{side}_knee"] - p[f"{side}_hip"]
     if joint.endswith("knee"):

@@ -20,6 +20,8 @@ import numpy as np
 from jointbench.estimators.base import Observations, Trajectory
 from jointbench.evaluation.scoring import alignment, metrics
 from jointbench.evaluation.scoring.alignment import AlignmentSettings, LagEstimate
+from jointbench.models import rotations
+from jointbench.models.skeleton import JOINT_SLICES
 from jointbench.types.recordings import GoldStandard
 
 
@@ -76,14 +78,23 @@ def estimate_trial_lag(
     """
     if settings.lag == "none":
         return LagEstimate(0.0, np.nan, 0)
+    if settings.lag == "file":
+        raise ScoringError("lag 'file' must be resolved per trial (alignment.settings_for_trial)")
     angle = alignment.resolve_angle(settings.angle, side)
     joint, comp = alignment.parse_angle(angle)
-    gold_signal = gold_angles_of(gold, joint)[:, comp]
-    if settings.reference == "positions":
-        sensor_signal = alignment.positions_angle(observations.points, angle)
+    if joint.endswith("elbow"):
+        gold_signal, sensor_signal = _elbow_signals(trajectory, observations, gold, joint, settings)
     else:
-        rot = metrics.estimated_rotations(trajectory.states, joint)
-        sensor_signal = metrics.joint_angles(joint, rot)[:, comp]
+        gold_signal = gold_angles_of(gold, joint)[:, comp]
+        if settings.reference == "positions":
+            sensor_signal = alignment.positions_angle(observations.points, angle)
+        else:
+            rot = metrics.estimated_rotations(trajectory.states, joint)
+            sensor_signal = metrics.joint_angles(joint, rot)[:, comp]
+    if settings.lag == "fixed":
+        return alignment.correlation_at_lag(
+            observations.time, sensor_signal, gold.time, gold_signal, settings.lag_s
+        )
     return alignment.estimate_lag(
         observations.time,
         sensor_signal,
@@ -92,6 +103,40 @@ def estimate_trial_lag(
         settings.max_lag_s,
         min_overlap=settings.min_overlap,
     )
+
+
+def _elbow_signals(
+    trajectory: Trajectory,
+    observations: Observations,
+    gold: GoldStandard,
+    joint: str,
+    settings: AlignmentSettings,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(gold, sensor) elbow flexion signals, radians, for a lag reference (owndata).
+
+    The elbow is a 1-DOF joint (flexion about body +y on the right, -y on the left,
+    CONVENTIONS.md): the gold's is the rotation vector's component on that axis, or its
+    ``flexion`` angle column; the sensor side's is the positions' elbow angle or the
+    estimate's state value.
+    """
+    if joint in gold.rotations:
+        rot = gold.rotations[joint]
+        ok = np.isfinite(rot).all(axis=(-2, -1))
+        vec = np.full((len(rot), 3), np.nan)
+        vec[ok] = rotations.log(rot[ok])
+        gold_signal = vec[:, 1] * (1.0 if joint.startswith("r_") else -1.0)
+    elif joint in gold.angles:
+        gold_signal = gold.angles[joint][:, 0]
+    else:
+        raise ScoringError(
+            f"the gold standard has no {joint} for the lag reference "
+            f"(it has: {', '.join(gold.joints) or 'none'})"
+        )
+    if settings.reference == "positions":
+        sensor_signal = alignment.positions_angle(observations.points, f"{joint}.flexion")
+    else:
+        sensor_signal = np.asarray(trajectory.states, float)[:, JOINT_SLICES[joint].start]
+    return gold_signal, sensor_signal
 
 
 def score_trajectory(

@@ -58,7 +58,7 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     estimators = []                   # compared with each baseline; default all others
 
     [alignment]                       # jointbench.evaluation.scoring.alignment
-    lag = "none"                      # none | xcorr
+    lag = "none"                      # none | xcorr | fixed | file
     angle = "r_knee.flexion"          # reference angle of the lag ("hip.flexion": the
                                       # side doing the exercise)
     reference = "positions"           # positions | estimate
@@ -66,6 +66,9 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     offset = "none"                   # none | first-frames | trial-mean
     offset_frames = 15
     min_overlap = 0.5
+    lag_s = 0.0                       # lag = "fixed": gold time minus sensor time, s
+    lag_file = "lags.csv"             # lag = "file": CSV 'trial,lag_s', one line per trial
+    min_correlation = 0.8             # a lag correlating less gets a warning
 
     [scoring]
     joints = ["r_hip", "l_hip", "r_knee", "l_knee"]
@@ -522,8 +525,11 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
                 "offset",
                 "offset_frames",
                 "min_overlap",
+                "lag_s",  # owndata
+                "min_correlation",  # owndata
             )
-        },
+        }
+        | ({"lag_file": align.lag_file} if align.lag_file else {}),
         "scoring": {"joints": list(joints), "unverified": unverified},
         "executor": {
             "name": executor.name,
@@ -868,11 +874,29 @@ def _parse_alignment(sec: _Section) -> AlignmentSettings:
     offset = sec.get("offset", "str", "none", allowed=alignment_mod.OFFSET_POLICIES)
     offset_frames = sec.positive("offset_frames", "int", 15)
     min_overlap = sec.positive("min_overlap", "float", 0.5)
+    # --- owndata (issue 14): fixed lag, lag file, correlation warning threshold ---
+    lag_s = sec.get("lag_s", "float", 0.0)
+    lag_file = sec.get("lag_file", "str", None)
+    min_corr = sec.get("min_correlation", "float", alignment_mod.DEFAULT_MIN_CORRELATION)
+    if not -1.0 <= min_corr <= 1.0:
+        raise sec.error(f"alignment.min_correlation must be in [-1, 1], got {min_corr}")
+    if lag == "file" and lag_file is None:
+        raise sec.error("alignment.lag = 'file' needs alignment.lag_file (CSV: trial,lag_s)")
+    if lag_file is not None and lag != "file":
+        raise sec.error("alignment.lag_file is read only with alignment.lag = 'file'")
+    lags: tuple[tuple[str, float], ...] = ()
+    if lag_file is not None:
+        try:
+            lags = alignment_mod.read_lag_file(lag_file)
+        except ValueError as e:
+            raise sec.error(f"alignment.lag_file: {e}", "alignment.lag_file") from None
+    # --- end owndata ---
     sec.done()
     sided = alignment_mod.resolve_angle(angle, "right")
     try:
         joint, _ = alignment_mod.parse_angle(sided)
-        metrics.joint_kind(joint)
+        if not joint.endswith("elbow"):  # owndata: elbows are lag references too
+            metrics.joint_kind(joint)
     except ValueError as e:
         raise sec.error(f"alignment.angle: {e}", "alignment.angle") from None
     if reference == "positions" and sided not in alignment_mod.POSITION_ANGLES:
@@ -892,6 +916,10 @@ def _parse_alignment(sec: _Section) -> AlignmentSettings:
         offset=offset,
         offset_frames=offset_frames,
         min_overlap=float(min_overlap),
+        lag_s=float(lag_s),
+        lags=lags,
+        lag_file="" if lag_file is None else str(lag_file),
+        min_correlation=float(min_corr),
     )
 
 

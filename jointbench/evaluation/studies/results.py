@@ -101,6 +101,7 @@ def trials_table(results: Sequence[UnitResult]) -> Table:
             "gold_kind",
             "lag_s",
             "lag_corr",
+            "warnings",  # owndata (issue 14): lag at the window's edge, low correlation
             *[f"offset_{j}_{c}_deg" for j in joints for c in metrics.COMPONENTS],
             "n_frames",
             "n_valid",
@@ -130,6 +131,7 @@ def trials_table(results: Sequence[UnitResult]) -> Table:
             "gold_kind": m.get("gold_kind", ""),
             "lag_s": float(m.get("lag_s", np.nan)),
             "lag_corr": float(m.get("lag_corr", np.nan)),
+            "warnings": m.get("warnings", ""),
             "n_frames": n_frames,
             "n_valid": int(m.get("n_valid", 0)),
             "n_partial": int(m.get("n_partial", 0)),
@@ -160,6 +162,7 @@ _TEXT = (
     "status",
     "error",
     "gold_kind",
+    "warnings",
 )
 
 

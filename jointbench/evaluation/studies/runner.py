@@ -29,6 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from jointbench.estimators import base, registry
+from jointbench.evaluation.data import sanity
+from jointbench.evaluation.scoring import alignment
 from jointbench.evaluation.scoring.score import score_trajectory
 from jointbench.evaluation.scoring.stats import comparison_table, summary_table
 from jointbench.evaluation.studies import sources
@@ -140,19 +142,28 @@ def run_unit(spec: UnitSpec) -> UnitResult:
             spec.data, spec.trial, spec.calibration.n_static, spec.calibration.theta0
         )
         estimator = registry.build(spec.estimator.name, spec.estimator.params)
+        sanity.check_estimator_inputs(  # owndata (issue 14): fail, never score empty lines
+            spec.estimator.label,
+            type(estimator).needs_orientations,
+            observations.segment_rotations is not None,
+            f"trial {trial.id}",
+        )
         rng = unit_rng(spec)
         run_started = time.perf_counter()
         trajectory = base.run(estimator, observations, calibration, spec.noise.model, rng)
         run_s = time.perf_counter() - run_started
+        # owndata (issue 14): a lag file's lag for this trial; lag warnings recorded.
+        settings = alignment.settings_for_trial(spec.alignment, trial.id)
         scored = score_trajectory(
             trajectory,
             observations,
             trial.gold,
-            spec.alignment,
+            settings,
             spec.joints,
             trial.meta.side,
             spec.unverified,
         )
+        warnings = alignment.lag_warnings(scored.lag, settings)
     except Exception as e:  # noqa: BLE001 - a failed unit is recorded, the study goes on
         meta.update(
             error=f"{type(e).__name__}: {e}",
@@ -165,6 +176,7 @@ def run_unit(spec: UnitSpec) -> UnitResult:
         gold_kind=scored.kind,
         lag_s=scored.lag.lag_s,
         lag_corr=scored.lag.correlation,
+        warnings="; ".join(warnings),
         n_frames=len(trajectory),
         n_valid=int(trajectory.valid.sum()),
         n_partial=int(trajectory.partial.sum()),

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jointbench.evaluation.data import sanity
 from jointbench.models import rotations
 from jointbench.models.skeleton import JOINT_NAMES
 from jointbench.types.recordings import GOLD_CONVENTIONS, GoldStandard, RecordingError, SensorStream
@@ -49,7 +50,9 @@ ORTHONORMAL_TOLERANCE = 1e-2
 # --- the sensor stream ------------------------------------------------------------
 
 
-def read_nite_csv(path: str | Path, *, min_confidence: float = 0.5) -> SensorStream:
+def read_nite_csv(
+    path: str | Path, *, min_confidence: float = 0.5, checks: bool = True
+) -> SensorStream:
     """Read a ``jointbench-nite-stream 1`` file.
 
     Parameters
@@ -58,6 +61,9 @@ def read_nite_csv(path: str | Path, *, min_confidence: float = 0.5) -> SensorStr
     min_confidence : float
         Positions (orientations) with a confidence below this are untracked (NaN).
         NITE reports 0 (lost), 0.5 (uncertain) and 1 (tracked).
+    checks : bool
+        Run the sanity checks of :mod:`jointbench.evaluation.data.sanity` (frame rate,
+        segment lengths, a mirrored or left/right-swapped camera-space stream).
 
     Returns
     -------
@@ -115,9 +121,12 @@ def read_nite_csv(path: str | Path, *, min_confidence: float = 0.5) -> SensorStr
             _check_rotations(path, table, joint, mats, ok)
             # Project onto SO(3): printed matrices are orthonormal only to a few decimals.
             orientations[ok, j] = rotations.exp(rotations.log(mats[ok]))
-    return SensorStream(
+    stream = SensorStream(
         time=time, positions=positions, tracked=tracked, orientations=orientations, layout=NITE
     )
+    if checks:
+        sanity.check_stream(stream, str(path), camera_space=True)
+    return stream
 
 
 def write_nite_csv(path: str | Path, stream: SensorStream) -> None:
@@ -180,6 +189,7 @@ def read_gold_csv(path: str | Path) -> GoldStandard:
         )
     columns = _index_columns(path, table.header, _gold_columns())
     time = _check_time(path, table, table.values[:, columns[(TIME_COLUMN, "")]])
+    sanity.check_frame_rate(time, str(path), "gold")
     n = len(time)
     angles, rots = {}, {}
     for joint in JOINT_NAMES:
@@ -287,6 +297,13 @@ def _read_csv(path: Path) -> _Table:
             continue
         cells = [c.strip() for c in line.split(",")]
         if header is None:
+            if _all_numbers(cells):
+                # A header-less file: taking its first row for names would blame line 2.
+                raise RecordingError(
+                    f"{path}, line {lineno}: expected the header line (column names such as "
+                    f"{TIME_COLUMN}, ...), found a row of numbers; add the header "
+                    "(docs/formats.md)"
+                )
             header = cells
             continue
         if len(cells) != len(header):
@@ -300,6 +317,18 @@ def _read_csv(path: Path) -> _Table:
     if not rows:
         raise RecordingError(f"{path}: no data rows after the header")
     return _Table(header, np.stack(rows), line_numbers, meta, meta_lines)
+
+
+def _all_numbers(cells: list[str]) -> bool:
+    """Whether every non-empty cell parses as a number (and at least one is non-empty)."""
+    filled = [c for c in cells if c]
+    if not filled:
+        return False
+    try:
+        [float(c) for c in filled]
+    except ValueError:
+        return False
+    return True
 
 
 def _parse_row(path: Path, lineno: int, cells: list[str], header: list[str]) -> np.ndarray:
