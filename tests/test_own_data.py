@@ -388,3 +388,30 @@ def test_read_gold_csv_still_reads_a_proper_file(lab_trial, tmp_path):
     write_gold_csv(path, angles_only(lab_trial.gold))
     gold = read_gold_csv(path)
     assert "r_elbow" in gold.angles and np.isfinite(gold.angles["r_elbow"][:, 0]).all()
+
+
+# --- docs/own-data.md runs as written ---------------------------------------------------
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "own-data.md"
+
+
+def test_own_data_doc_example_runs_as_written(capsys, tmp_path, monkeypatch):
+    import re
+
+    text = DOC.read_text()
+    (make_lab,) = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    study_toml, train_toml = re.findall(r"```toml\n(.*?)```", text, flags=re.S)
+    monkeypatch.chdir(tmp_path)
+    exec(compile(make_lab, str(DOC), "exec"), {})  # noqa: S102 - our own docs
+    Path("my-lab.toml").write_text(study_toml)
+    Path("train.toml").write_text(train_toml)
+    code, _, err = run_cli(capsys, "study", "my-lab.toml", "--out", "results/my-lab", "--quiet")
+    assert code == 0, err
+    with open("results/my-lab/trials.csv") as f:
+        rows = list(csv.DictReader(r for r in f if not r.startswith("#")))
+    assert {r["trial"] for r in rows} == {"s1-step", "s1-back-knee"}
+    for r in rows:  # the doc's claim: the true 0.8 s lag is found, with no warning
+        assert abs(float(r["lag_s"]) - 0.8) < 0.03 and r["warnings"] == "", r
+    code, _, err = run_cli(capsys, "train", "train.toml", "--out", "noise-my-lab.toml")
+    assert code == 0, err
+    assert Path("noise-my-lab.toml").is_file()
