@@ -121,7 +121,9 @@ def check_body_scale(stream: SensorStream, where: str) -> None:
     )
 
 
-def check_facing(stream: SensorStream, where: str) -> None:
+def check_facing(
+    stream: SensorStream, where: str, camera_direction: np.ndarray | None = None
+) -> None:
     """Fail when a camera-space stream's subject faces away from the camera.
 
     Kinect-style trackers report camera space (origin at the camera, subject in front,
@@ -132,6 +134,15 @@ def check_facing(stream: SensorStream, where: str) -> None:
 
     Skipped when the trunk joint is within :data:`MIN_CAMERA_DISTANCE_M` of the origin
     (not camera space) or the trunk is not tracked in the first frames.
+
+    Parameters
+    ----------
+    stream : SensorStream
+    where : str
+    camera_direction : array, shape (3,), optional
+        Direction from the subject towards the camera in the stream's frame, for
+        frames whose origin is not the camera (MediaPipe world landmarks: -z). Default:
+        camera space, the direction from the trunk joint to the origin.
 
     Raises
     ------
@@ -146,15 +157,19 @@ def check_facing(stream: SensorStream, where: str) -> None:
         return
     p = np.median(points[:n][ok][:, idx], axis=0)  # (5, 3)
     trunk, rs, ls, rh, lh = p
-    if np.linalg.norm(trunk) < MIN_CAMERA_DISTANCE_M:
-        return
+    if camera_direction is None:
+        if np.linalg.norm(trunk) < MIN_CAMERA_DISTANCE_M:
+            return
+        camera = -trunk
+    else:
+        camera = np.asarray(camera_direction, float)
     up = 0.5 * (rs + ls) - 0.5 * (rh + lh)
     right = rh - lh
     forward = np.cross(up, right)
-    norm = np.linalg.norm(forward) * np.linalg.norm(trunk)
+    norm = np.linalg.norm(forward) * np.linalg.norm(camera)
     if norm == 0:
         return
-    towards_camera = float(forward @ -trunk) / norm
+    towards_camera = float(forward @ camera) / norm
     if towards_camera < -0.5:
         raise RecordingError(
             f"{where}: the subject faces away from the camera in the body frame built from "

@@ -142,11 +142,12 @@ def load_trial(data: DataSettings, key: TrialKey, require_gold: bool = True) -> 
 
         m, s, e = key.locator
         return read_uiprmd_trial(data.root, m, s, e, require_gold=require_gold)
-    from jointbench.evaluation.data.readers.nite_csv import read_gold_csv, read_nite_csv
+    # owndata (issue 14): any supported format, chosen from the file (readers.detect).
+    from jointbench.evaluation.data.readers.detect import read_gold, read_sensor
 
     t = data.trials[key.locator[0]]
-    sensor = read_nite_csv(t.sensor)
-    gold = read_gold_csv(t.gold) if t.gold is not None else None
+    sensor = read_sensor(t.sensor)
+    gold = read_gold(t.gold) if t.gold is not None else None
     meta = TrialMeta(subject=t.subject, exercise=t.exercise, side=t.side, source=str(t.sensor))
     return Trial(id=t.id, sensor=sensor, gold=gold, meta=meta)
 
