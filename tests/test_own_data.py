@@ -415,3 +415,96 @@ def test_own_data_doc_example_runs_as_written(capsys, tmp_path, monkeypatch):
     code, _, err = run_cli(capsys, "train", "train.toml", "--out", "noise-my-lab.toml")
     assert code == 0, err
     assert Path("noise-my-lab.toml").is_file()
+
+
+# --- the "new lab" test: every supported format, through a study -------------------------
+
+
+def _direct_errors(stream, gold) -> dict[str, np.ndarray]:
+    """The in-memory pipeline a study unit runs: calibrate, observe, estimate, score."""
+    from jointbench.estimators import base, registry
+    from jointbench.estimators.noise import NoiseModel
+    from jointbench.evaluation.scoring.score import score_trajectory
+    from jointbench.models.calibration import calibrate_stream, to_observations
+
+    calibration = calibrate_stream(stream)
+    observations = to_observations(stream, calibration)
+    estimator = registry.build("geometric", {})
+    traj = base.run(estimator, observations, calibration, NoiseModel.paper(),
+                    np.random.default_rng(0))  # fmt: skip
+    scored = score_trajectory(
+        traj, observations, gold, alignment.AlignmentSettings(), metrics.DEFAULT_JOINTS
+    )
+    return {j: s.error for j, s in scored.scores.items()}
+
+
+def test_new_lab_every_format_through_a_study(capsys, tmp_path):
+    import lab_formats as lf
+    from test_readers_formats import _centres, _gold_angles
+
+    from jointbench.evaluation.data.joint_centres import angles_from_joint_centres
+    from jointbench.evaluation.data.readers.opensim import POSE2SIM_NAMES
+    from jointbench.evaluation.studies.units import load_unit
+
+    artefacts = synthetic.SensorArtefacts(lost_rate_per_min=0.0)  # Kinect v1: every bone
+    trial = synthetic.make_trial("step", 21, duration=4.0, artefacts=artefacts)
+    d = tmp_path
+    write_nite_csv(d / "nite.csv", trial.sensor)
+    streams = {
+        "nite": (d / "nite.csv", trial.sensor),
+        "kinect-v1": (d / "v1.csv", lf.write_kinect_v1_csv(d / "v1.csv", trial.sensor)),
+        "kinect-v2": (d / "v2.csv", lf.write_kinect_v2_csv(d / "v2.csv", trial.sensor)),
+        # The device clock starts at 0 here, so that the gold (same clock) lines up as NITE's.
+        "azure": (d / "azure.json", lf.write_azure_json(d / "azure.json", trial.sensor, 0)),
+        "mediapipe": (d / "mp.csv", lf.write_mediapipe_csv(d / "mp.csv", trial.sensor)),
+    }
+    angles = _gold_angles(trial.gold)
+    # What a .mot holds: a knee has flexion only.
+    mot_angles = {j: a.copy() for j, a in angles.items()}
+    for j in ("r_knee", "l_knee"):
+        mot_angles[j][:, 1:] = np.nan
+    centres = _centres(trial)
+    write_gold_csv(d / "gold.csv", trial.gold)
+    lf.write_mot(d / "gold.mot", trial.gold, angles)
+    lf.write_trc(
+        d / "gold.trc", trial.gold.time, {POSE2SIM_NAMES[k]: v for k, v in centres.items()}
+    )
+    pig = replace(trial.gold, rotations={}, angles=angles, convention="plug-in-gait")
+    lf.write_c3d(d / "gold.c3d", pig)
+    golds = {
+        "csv": (d / "gold.csv", trial.gold),
+        "mot": (d / "gold.mot", replace(trial.gold, rotations={}, angles=mot_angles)),
+        "trc": (d / "gold.trc", angles_from_joint_centres(trial.gold.time, centres).gold),
+        "c3d": (d / "gold.c3d", pig),
+    }
+    pairs = [(s, "csv") for s in streams] + [("nite", g) for g in golds if g != "csv"]
+    trials_toml = "".join(
+        f'[[data.trials]]\nid = "{s}-{g}"\nsensor = "{streams[s][0]}"\ngold = "{golds[g][0]}"\n'
+        for s, g in pairs
+    )
+    config = d / "lab.toml"
+    config.write_text(
+        'estimators = ["geometric"]\n[study]\nname = "new-lab"\n[data]\nsource = "csv"\n'
+        + trials_toml
+        + '[comparisons]\nbaselines = ["geometric"]\n[executor]\nname = "serial"\n'
+        "[output]\nfigures = false\n"
+    )
+    code, _, err = run_cli(capsys, "study", str(config), "--out", str(d / "out"), "--quiet")
+    assert code == 0, err
+    units = {u.meta["trial"]: u for u in map(load_unit, (d / "out" / "units").glob("*.npz"))}
+    assert set(units) == {f"{s}-{g}" for s, g in pairs}
+    reference = _direct_errors(trial.sensor, trial.gold)  # the in-memory trial
+    for s, g in pairs:
+        unit = units[f"{s}-{g}"]
+        assert unit.ok, unit.meta.get("error")
+        expected = _direct_errors(streams[s][1], golds[g][1])
+        assert set(unit.scores) == set(expected)
+        for joint, error in expected.items():
+            # C3D stores float32 (1e-5 deg); the CSV files 10 significant digits.
+            atol = 1e-6 if g == "c3d" else 1e-7
+            np.testing.assert_allclose(
+                unit.scores[joint].error, error, atol=atol, equal_nan=True, err_msg=f"{s}-{g}"
+            )
+            if s in ("kinect-v1", "kinect-v2", "azure") and g == "csv":
+                # Same model points and orientations as NITE's: the in-memory trial's numbers.
+                np.testing.assert_allclose(error, reference[joint], atol=1e-6, equal_nan=True)
