@@ -352,6 +352,18 @@ def _study(args: argparse.Namespace) -> int:
         return EXIT_FAILED_UNITS
     seconds = time.monotonic() - started
     report = outcome.out_dir / "report.md"
+    # owndata (issue 14): a doubtful lag is listed in trials.csv; say so here too.
+    trials = outcome.tables.trials
+    if "warnings" in trials:
+        pairs = zip(trials["trial"], trials["warnings"], strict=True)
+        warned = sorted({str(t) for t, w in pairs if w})
+        if warned:
+            print(
+                f"jointbench: warning: {len(warned)} trial(s) with a doubtful lag "
+                f"({', '.join(warned[:5])}{', ...' if len(warned) > 5 else ''}): see the "
+                "warnings column of trials.csv",
+                file=sys.stderr,
+            )
     done = (
         f"{outcome.total} units ({outcome.skipped} resumed)"
         if outcome.skipped

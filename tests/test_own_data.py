@@ -257,6 +257,7 @@ def test_study_alignment_is_steerable_and_listed(
     out = tmp_path / "out"
     code, _, err = run_cli(capsys, "study", str(config), "--out", str(out), "--quiet")
     assert code == 0, err
+    assert ("doubtful lag (t1)" in err) == warned, err
     row = _trials_row(out)
     assert row["status"] == "ok"
     if lag is not None:
