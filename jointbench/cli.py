@@ -594,7 +594,9 @@ def _run_alignment(args: argparse.Namespace, gold):
     settings = replace(settings, **changes)
     sided = alignment.resolve_angle(settings.angle, "right")
     try:
-        alignment.parse_angle(sided)
+        joint, comp = alignment.parse_angle(sided)
+        if joint.endswith("elbow") and comp != 0:
+            raise ValueError(f"an elbow has flexion only, got {settings.angle!r}")
     except ValueError as e:
         raise ConfigError(f"--lag-angle: {e}") from None
     if settings.reference == "positions" and sided not in alignment.POSITION_ANGLES:

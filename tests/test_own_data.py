@@ -152,8 +152,9 @@ def test_run_with_a_fixed_lag(capsys, lab_files, tmp_path):
     [
         (["--lag", "soon"], "--lag"),
         (["--max-lag", "0"], "--max-lag"),
-        (["--lag-angle", "r_elbow.rotation"], "cannot be computed from positions"),
+        (["--lag-angle", "r_shoulder.flexion"], "cannot be computed from positions"),
         (["--min-correlation", "2"], "--min-correlation"),
+        (["--lag-reference", "estimate", "--lag-angle", "r_elbow.rotation"], "flexion only"),
     ],
 )
 def test_run_bad_alignment_flags_exit_2(capsys, lab_files, tmp_path, flags, fragment):

@@ -894,8 +894,11 @@ def _parse_alignment(sec: _Section) -> AlignmentSettings:
     sec.done()
     sided = alignment_mod.resolve_angle(angle, "right")
     try:
-        joint, _ = alignment_mod.parse_angle(sided)
-        if not joint.endswith("elbow"):  # owndata: elbows are lag references too
+        joint, comp = alignment_mod.parse_angle(sided)
+        if joint.endswith("elbow"):  # owndata: elbows are lag references too (1 DOF)
+            if comp != 0:
+                raise ValueError(f"an elbow has flexion only, got {angle!r}")
+        else:
             metrics.joint_kind(joint)
     except ValueError as e:
         raise sec.error(f"alignment.angle: {e}", "alignment.angle") from None
