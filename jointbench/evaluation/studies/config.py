@@ -28,7 +28,8 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     movements = [2, 5, 6]             # numbers; default all found
     subjects = [1, 2]
     repetitions = [1, 2]
-    # csv: NITE-style CSV recordings (jointbench.evaluation.data.readers.nite_csv)
+    # csv: a lab's own files, any format readers.detect knows (docs/own-data.md): NITE,
+    # Kinect v1/v2 SDK CSV, Azure Kinect JSON, MediaPipe CSV; gold .csv, .trc, .mot, .c3d
     [[data.trials]]
     sensor = "recordings/a.csv"       # required
     gold = "recordings/a_gold.csv"
