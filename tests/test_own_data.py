@@ -510,3 +510,49 @@ def test_new_lab_every_format_through_a_study(capsys, tmp_path):
             if s in ("kinect-v1", "kinect-v2", "azure") and g == "csv":
                 # Same model points and orientations as NITE's: the in-memory trial's numbers.
                 np.testing.assert_allclose(error, reference[joint], atol=1e-6, equal_nan=True)
+
+
+# --- elbows are scored too ------------------------------------------------------------
+
+
+@pytest.mark.parametrize("joint", ["r_elbow", "l_elbow"])
+def test_elbow_angles_are_the_state_flexion(joint):
+    states = np.zeros((4, 19))
+    states[:, JOINT_SLICES[joint].start] = [0.0, 0.3, 1.9, -0.2]  # rad, hand forward +
+    rot = metrics.estimated_rotations(states, joint)
+    angles = metrics.joint_angles(joint, rot)
+    np.testing.assert_allclose(angles[:, 0], states[:, JOINT_SLICES[joint].start], atol=1e-12)
+    np.testing.assert_allclose(angles[:, 1:], 0.0, atol=1e-12)
+    np.testing.assert_allclose(metrics.rotations_from_angles(joint, angles), rot, atol=1e-12)
+    err = metrics.error_components(joint, rot[1:], rot[:-1])  # estimate minus previous
+    np.testing.assert_allclose(err[:, 0], np.diff(states[:, JOINT_SLICES[joint].start]))
+
+
+def test_study_scores_elbows_against_gold_angles(capsys, lab_files, tmp_path):
+    sensor, gold = lab_files
+    config = _study(tmp_path, sensor, gold, 'lag = "fixed"\nlag_s = 2.5')
+    config.write_text(
+        config.read_text().replace("[alignment]", '[scoring]\njoints = ["r_elbow", "r_knee"]\n'
+                                   "[alignment]")
+    )  # fmt: skip
+    code, _, err = run_cli(capsys, "study", str(config), "--out", str(tmp_path / "o"), "--quiet")
+    assert code == 0, err
+    with (tmp_path / "o" / "summary.csv").open() as f:
+        rows = [r for r in csv.DictReader(f) if r["joint"] == "elbow" and r["side"] == "right"]
+    flexion = next(r for r in rows if r["component"] == "flexion" and r["exercise"] == "step")
+    # The same number as the in-memory pipeline on the files read back.
+    from jointbench.estimators import base, registry
+    from jointbench.estimators.noise import NoiseModel
+    from jointbench.evaluation.scoring.score import score_trajectory
+    from jointbench.models.calibration import calibrate_stream, to_observations
+
+    stream, gold_std = read_nite_csv(sensor), read_gold_csv(gold)
+    calibration = calibrate_stream(stream)
+    obs = to_observations(stream, calibration)
+    traj = base.run(registry.build("geometric", {}), obs, calibration, NoiseModel.paper(),
+                    np.random.default_rng(0))  # fmt: skip
+    settings = alignment.AlignmentSettings(lag="fixed", lag_s=2.5)
+    scored = score_trajectory(traj, obs, gold_std, settings, ("r_elbow", "r_knee"))
+    error = np.rad2deg(scored.scores["r_elbow"].error[:, 0])
+    assert float(flexion["mean"]) == pytest.approx(np.nanmean(np.abs(error)), abs=1e-3)
+    assert int(flexion["n"]) == int(np.isfinite(error).sum()) > 0

@@ -34,6 +34,9 @@ SCORABLE_JOINTS: dict[str, tuple[str, str]] = {
     "l_knee": ("left", "knee"),
     "r_shoulder": ("right", "shoulder"),
     "l_shoulder": ("left", "shoulder"),
+    # owndata (issue 14): elbows, in the frame of _ELBOW_TO_HIP (flexion about the axis).
+    "r_elbow": ("right", "elbow"),
+    "l_elbow": ("left", "elbow"),
 }
 #: The paper's analysis: hips and knees.
 DEFAULT_JOINTS: tuple[str, ...] = ("r_hip", "l_hip", "r_knee", "l_knee")
@@ -46,7 +49,35 @@ _ANATOMICAL_SIGNS = {
     "hip": np.array([1.0, 1.0, 1.0]),
     "knee": np.array([-1.0, 1.0, 1.0]),
     "shoulder": np.array([1.0, 1.0, 1.0]),
+    "elbow": np.array([1.0, 1.0, 1.0]),
 }
+# --- owndata (issue 14): elbow angles ---------------------------------------------------
+# An elbow's rotation is re-expressed in a frame where it reads like a hip's: C = Rx(+90°)
+# takes the right arm's T-posture direction (+z) to the thigh's (-y) and the elbow's axis
+# (+y) to the hip's flexion axis (+z), so the Z-X'-Y'' angles of C R C^T are elbow
+# flexion (hand forward +), then the two off-axis components (0 for a pure hinge). The
+# left elbow is mirrored through the sagittal plane first (its axis -y becomes +y).
+_ELBOW_TO_HIP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+_MIRROR_Z = np.diag([1.0, 1.0, -1.0])
+
+
+def _elbow_frame(matrices: np.ndarray, side: str) -> np.ndarray:
+    m = _MIRROR_Z @ matrices @ _MIRROR_Z if side == "left" else matrices
+    return _ELBOW_TO_HIP @ m @ _ELBOW_TO_HIP.T
+
+
+def _elbow_unframe(matrices: np.ndarray, side: str) -> np.ndarray:
+    m = _ELBOW_TO_HIP.T @ matrices @ _ELBOW_TO_HIP
+    return _MIRROR_Z @ m @ _MIRROR_Z if side == "left" else m
+
+
+def _anatomical(matrices: np.ndarray, side: str, kind: str) -> np.ndarray:
+    if kind == "elbow":
+        return rotations.anatomical_angles(_elbow_frame(matrices, side), "right")
+    return rotations.anatomical_angles(matrices, side) * _ANATOMICAL_SIGNS[kind]
+
+
+# --- end owndata -----------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -77,8 +108,8 @@ class AngleConvention:
 GOLD_CONVENTIONS: dict[str, AngleConvention] = {
     "jointbench": AngleConvention(
         name="jointbench",
-        signs={k: (1.0, 1.0, 1.0) for k in ("hip", "knee", "shoulder")},
-        verified={k: (True, True, True) for k in ("hip", "knee", "shoulder")},
+        signs={k: (1.0, 1.0, 1.0) for k in ("hip", "knee", "shoulder", "elbow")},
+        verified={k: (True, True, True) for k in ("hip", "knee", "shoulder", "elbow")},
         note="CONVENTIONS.md: ISB Z-X'-Y'', flexion/adduction/internal rotation positive.",
     ),
     # Vicon Plug-in-Gait's clinical angles: hip and knee flexion, adduction (knee: varus)
@@ -137,7 +168,7 @@ def joint_angles(joint: str, matrices: np.ndarray) -> np.ndarray:
     out = np.full((len(matrices), 3), np.nan)
     ok = _finite_rows(matrices)
     if ok.any():
-        out[ok] = rotations.anatomical_angles(matrices[ok], side) * _ANATOMICAL_SIGNS[kind]
+        out[ok] = _anatomical(matrices[ok], side, kind)
     return out
 
 
@@ -148,7 +179,10 @@ def rotations_from_angles(joint: str, angles: np.ndarray) -> np.ndarray:
     out = np.full((len(angles), 3, 3), np.nan)
     ok = np.isfinite(angles).all(axis=1)
     if ok.any():
-        out[ok] = rotations.from_anatomical(angles[ok] * _ANATOMICAL_SIGNS[kind], side)
+        if kind == "elbow":
+            out[ok] = _elbow_unframe(rotations.from_anatomical(angles[ok], "right"), side)
+        else:
+            out[ok] = rotations.from_anatomical(angles[ok] * _ANATOMICAL_SIGNS[kind], side)
     return out
 
 
@@ -186,7 +220,7 @@ def error_components(joint: str, estimate: np.ndarray, gold: np.ndarray) -> np.n
     ok = _finite_rows(estimate) & _finite_rows(gold)
     if ok.any():
         err = rotations.error_attitude(estimate[ok], gold[ok])
-        out[ok, :3] = rotations.anatomical_angles(err, side) * _ANATOMICAL_SIGNS[kind]
+        out[ok, :3] = _anatomical(err, side, kind)
         out[ok, 3] = rotations.rotation_angle(err)
     return out
 
