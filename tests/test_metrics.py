@@ -114,5 +114,5 @@ def test_gold_conventions_are_mapped_in_one_place():
     with pytest.raises(ValueError, match="unknown gold-standard convention"):
         metrics.map_gold_angles("r_hip", angles, "kinescan")
     assert metrics.GOLD_CONVENTIONS["plug-in-gait"].verified["knee"] == (True, False, False)
-    with pytest.raises(ValueError, match="cannot score joint 'r_elbow'"):
-        metrics.joint_kind("r_elbow")
+    with pytest.raises(ValueError, match="cannot score joint 'trunk'"):
+        metrics.joint_kind("trunk")  # elbows are scorable since issue 14

@@ -121,8 +121,14 @@ GOLD_CONVENTIONS: dict[str, AngleConvention] = {
     # knee's abduction and rotation are unverified.
     "plug-in-gait": AngleConvention(
         name="plug-in-gait",
-        signs={k: (1.0, 1.0, 1.0) for k in ("hip", "knee")},
-        verified={"hip": (True, True, True), "knee": (True, False, False)},
+        signs={k: (1.0, 1.0, 1.0) for k in ("hip", "knee", "elbow")},
+        # owndata (issue 14): ElbowAngles' x is flexion by Vicon's documentation, not
+        # checked against data: compared only with scoring.unverified.
+        verified={
+            "hip": (True, True, True),
+            "knee": (True, False, False),
+            "elbow": (False, False, False),
+        },
         note=(
             "Vicon Plug-in-Gait: flexion, adduction (knee varus) and internal rotation "
             "positive on both sides, the same signs as jointbench's; hips relative to the "
