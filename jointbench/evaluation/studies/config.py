@@ -32,9 +32,10 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     movements = [2, 5, 6]             # numbers; default all found
     subjects = [1, 2]
     repetitions = [1, 2]
-    gold = "plug-in-gait"             # plug-in-gait | markers (issue 13: the model's joint
-                                      # rotations from the Vicon markers)
-    # csv: NITE-style CSV recordings (jointbench.evaluation.data.readers.nite_csv)
+    gold = "plug-in-gait"             # plug-in-gait | markers (the model's joint rotations
+                                      # from the Vicon markers)
+    # csv: a lab's own files, any format readers.detect knows (docs/own-data.md): NITE,
+    # Kinect v1/v2 SDK CSV, Azure Kinect JSON, MediaPipe CSV; gold .csv, .trc, .mot, .c3d
     [[data.trials]]
     sensor = "recordings/a.csv"       # required
     gold = "recordings/a_gold.csv"
@@ -64,7 +65,7 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     estimators = []                   # compared with each baseline; default all others
 
     [alignment]                       # jointbench.evaluation.scoring.alignment
-    lag = "none"                      # none | xcorr
+    lag = "none"                      # none | xcorr | fixed | file
     angle = "r_knee.flexion"          # reference angle of the lag ("hip.flexion": the
                                       # side doing the exercise)
     reference = "positions"           # positions | estimate
@@ -77,6 +78,9 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     static_exercise = "static"        # static-trial: exercise name of the static recordings
     calibration_frames = 0            # both: first frames of the calibration trial used (0: all)
     min_overlap = 0.5
+    lag_s = 0.0                       # lag = "fixed": gold time minus sensor time, s
+    lag_file = "lags.csv"             # lag = "file": CSV 'trial,lag_s', one line per trial
+    min_correlation = 0.8             # a lag correlating less gets a warning
 
     [scoring]
     joints = ["r_hip", "l_hip", "r_knee", "l_knee"]
@@ -451,8 +455,11 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
                 "calibration_repetition",
                 "static_exercise",
                 "calibration_frames",
+                "lag_s",
+                "min_correlation",
             )
-        },
+        }
+        | ({"lag_file": align.lag_file} if align.lag_file else {}),
         "scoring": {"joints": list(joints), "unverified": scoring.unverified},
         "executor": {
             "name": executor.name,
@@ -777,9 +784,28 @@ def _parse_alignment(reader: _Reader, doc: Any) -> AlignmentSettings:
         )
         offset = new
     sided = alignment_mod.resolve_angle(sec.angle, "right")
+    if sec.lag == "file" and sec.lag_file is None:
+        raise reader.error(
+            "alignment.lag = 'file' needs alignment.lag_file (CSV: trial,lag_s)",
+            "alignment.lag_file",
+        )
+    if sec.lag_file is not None and sec.lag != "file":
+        raise reader.error(
+            "alignment.lag_file is read only with alignment.lag = 'file'", "alignment.lag_file"
+        )
+    lags: tuple[tuple[str, float], ...] = ()
+    if sec.lag_file is not None:
+        try:
+            lags = alignment_mod.read_lag_file(sec.lag_file)
+        except ValueError as e:
+            raise reader.error(f"alignment.lag_file: {e}", "alignment.lag_file") from None
     try:
-        joint, _ = alignment_mod.parse_angle(sided)
-        metrics.joint_kind(joint)
+        joint, comp = alignment_mod.parse_angle(sided)
+        if joint.endswith("elbow"):  # elbows are lag references too (1 DOF)
+            if comp != 0:
+                raise ValueError(f"an elbow has flexion only, got {sec.angle!r}")
+        else:
+            metrics.joint_kind(joint)
     except ValueError as e:
         raise reader.error(f"alignment.angle: {e}", "alignment.angle") from None
     if sec.reference == "positions" and sided not in alignment_mod.POSITION_ANGLES:
@@ -800,6 +826,10 @@ def _parse_alignment(reader: _Reader, doc: Any) -> AlignmentSettings:
         calibration_repetition=sec.calibration_repetition,
         static_exercise=sec.static_exercise,
         calibration_frames=sec.calibration_frames,
+        lag_s=sec.lag_s,
+        lags=lags,
+        lag_file="" if sec.lag_file is None else sec.lag_file,
+        min_correlation=sec.min_correlation,
     )
 
 

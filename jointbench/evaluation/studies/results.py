@@ -102,6 +102,7 @@ def trials_table(results: Sequence[UnitResult]) -> Table:
             "gold_kind",
             "lag_s",
             "lag_corr",
+            "warnings",  # owndata (issue 14): lag at the window's edge, low correlation
             *[f"offset_{j}_{c}_deg" for j in joints for c in metrics.COMPONENTS],
             "n_frames",
             "n_valid",
@@ -132,6 +133,7 @@ def trials_table(results: Sequence[UnitResult]) -> Table:
             "gold_kind": m.get("gold_kind", ""),
             "lag_s": float(m.get("lag_s", np.nan)),
             "lag_corr": float(m.get("lag_corr", np.nan)),
+            "warnings": m.get("warnings", ""),
             "n_frames": n_frames,
             "n_valid": int(m.get("n_valid", 0)),
             "n_partial": int(m.get("n_partial", 0)),
@@ -163,6 +165,7 @@ _TEXT = (
     "role",
     "error",
     "gold_kind",
+    "warnings",
 )
 
 

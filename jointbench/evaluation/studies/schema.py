@@ -161,6 +161,11 @@ class AlignmentSection(Schema):
     calibration_repetition: Positive = 1
     static_exercise: str = "static"
     calibration_frames: Annotated[int, Field(ge=0, strict=True)] = 0  # 0: all frames
+    lag_s: Annotated[float, Field(allow_inf_nan=False)] = 0.0  # lag = "fixed"
+    lag_file: str | None = None  # lag = "file": a CSV of trial,lag_s
+    min_correlation: Annotated[float, Field(ge=-1, le=1, allow_inf_nan=False)] = (
+        alignment.DEFAULT_MIN_CORRELATION
+    )
 
 
 class ScoringSection(Schema):
