@@ -1,0 +1,154 @@
+"""Reference outputs of every shipped estimator config and of the PF's variants.
+
+Issue 11 reorganises the estimators' internals without changing their numbers. This
+script runs each ``jointbench/configs/estimators/*.toml`` (``pf-real.toml`` with the
+trained noise model ``configs/noise/uiprmd-s01.toml``, the others with the synthetic
+generator's full ``Σy``) and a set of particle-filter variants (every code path of the
+filter: annealing, Student t, fit proposals, smoothing, constant velocity, the numpy
+backend) on two seeded synthetic trials through :func:`jointbench.estimators.base.run`,
+and saves or checks the trajectories.
+
+Usage::
+
+    python benchmarks/estimator_reference.py --save /tmp/pf-ref
+    python benchmarks/estimator_reference.py --check /tmp/pf-ref
+
+``tests/test_estimator_reference.py`` runs the check against the copy in
+``tests/data/estimator_reference.npz``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from jointbench.estimators import registry
+from jointbench.estimators.base import run
+from jointbench.estimators.noise import NoiseModel
+from jointbench.evaluation.data import synthetic
+from jointbench.models.calibration import calibrate_stream, to_observations
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIGS = REPO / "jointbench" / "configs"
+
+#: (exercise, seed) of the two synthetic trials, 2.5 s at 30 Hz each.
+TRIALS = (("sit-front-knee", 1), ("side-hip", 2))
+DURATION_S = 2.5
+
+#: PF variants beyond the shipped configs: one per code path, few particles.
+PF_VARIANTS: dict[str, dict] = {
+    "pf-numpy": {"particles": 64, "compiled": False},
+    "pf-numpy-covariance": {"particles": 64, "compiled": False, "resampling": "stratified"},
+    "pf-anneal": {"particles": 64, "anneal_layers": 3},
+    "pf-anneal-partitioned": {"particles": 64, "anneal_layers": 2, "sampling": "partitioned"},
+    "pf-student-t": {"particles": 64, "likelihood": "student-t", "dof": 4.0},
+    "pf-fit-dls": {"particles": 64, "fit_fraction": 0.2, "fit_iterations": 3},
+    "pf-smoothing": {"particles": 64, "smoothing_lag": 4, "trigger": "ess"},
+    "pf-smoothing-numpy": {"particles": 64, "smoothing_lag": 3, "compiled": False},
+    "pf-cv": {"particles": 64, "motion": "constant-velocity", "damping": 0.8},
+    "pf-clamp-residual": {"particles": 64, "rom_trimming": "clamp", "resampling": "residual"},
+    "pf-none-anatomical": {"particles": 64, "rom_trimming": "none", "rom_space": "anatomical"},
+    "pf-everything-numpy": {
+        "particles": 48,
+        "sampling": "partitioned",
+        "anneal_layers": 2,
+        "likelihood": "student-t",
+        "fit_fraction": 0.1,
+        "fit_source": "geometric",
+        "smoothing_lag": 3,
+        "motion": "constant-velocity",
+        "rom_space": "anatomical",
+        "trigger": "ess",
+        "compiled": False,
+        "obs_scale": 2.0,
+    },
+}
+
+#: Smaller particle counts for the shipped PF configs (512 is too slow for a test).
+PF_PARTICLES = 128
+
+
+def cases() -> list[tuple[str, str, dict, str]]:
+    """(case name, estimator name, params, noise) of every case."""
+    out = []
+    for path in sorted((CONFIGS / "estimators").glob("*.toml")):
+        name, _label, params = registry.load_config(path)
+        if name == "pf":
+            params = {**params, "particles": PF_PARTICLES}
+        noise = "uiprmd-s01" if path.stem == "pf-real" else "synthetic"
+        out.append((path.stem, name, params, noise))
+    for case, params in PF_VARIANTS.items():
+        out.append((case, "pf", params, "synthetic"))
+    return out
+
+
+def compute() -> dict[str, np.ndarray]:
+    """Every case's states, covariances (when reported), valid flags and diagnostics."""
+    noises = {
+        "synthetic": synthetic.default_noise_model(),
+        "uiprmd-s01": NoiseModel.load(CONFIGS / "noise" / "uiprmd-s01.toml"),
+    }
+    recordings = []
+    for exercise, seed in TRIALS:
+        trial = synthetic.make_trial(exercise, seed, duration=DURATION_S, hold=0.5)
+        calibration = calibrate_stream(trial.sensor)
+        recordings.append((f"{exercise}-{seed}", to_observations(trial.sensor, calibration), calibration))
+    out: dict[str, np.ndarray] = {}
+    for case, name, params, noise in cases():
+        for label, observations, calibration in recordings:
+            estimator = registry.build(name, params)
+            traj = run(estimator, observations, calibration, noises[noise], np.random.default_rng(7))
+            key = f"{case}/{label}"
+            out[f"{key}/states"] = traj.states
+            out[f"{key}/valid"] = traj.valid
+            if traj.covariances is not None:
+                out[f"{key}/covariances"] = traj.covariances
+            for diag, values in traj.diagnostics.items():
+                out[f"{key}/diag/{diag}"] = np.asarray(values)
+    return out
+
+
+def compare(got: dict[str, np.ndarray], want: dict[str, np.ndarray]) -> list[str]:
+    """One line per difference: missing or extra keys, shapes, largest absolute gap."""
+    problems = [f"missing {k}" for k in sorted(set(want) - set(got))]
+    problems += [f"extra {k}" for k in sorted(set(got) - set(want))]
+    for key in sorted(set(got) & set(want)):
+        a, b = np.asarray(got[key]), np.asarray(want[key])
+        if a.shape != b.shape:
+            problems.append(f"{key}: shape {a.shape} != {b.shape}")
+        elif not np.array_equal(a, b, equal_nan=a.dtype.kind == "f"):
+            gap = np.nanmax(np.abs(a.astype(float) - b.astype(float)))
+            problems.append(f"{key}: differs, largest gap {gap:.3g}")
+    return problems
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    group = parser.add_mutually_exclusive_group(required=True)
+    group.add_argument("--save", type=Path, help="directory to write reference.npz into")
+    group.add_argument("--check", type=Path, help="directory holding reference.npz")
+    args = parser.parse_args(argv)
+    got = compute()
+    if args.save:
+        args.save.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(args.save / "reference.npz", **got)
+        for key, value in got.items():
+            if key.endswith("/states"):
+                target = args.save / (key.replace("/", "__") + ".npy")
+                np.save(target, value)
+        print(f"saved {len(got)} arrays to {args.save}")
+        return 0
+    with np.load(args.check / "reference.npz") as ref:
+        want = dict(ref)
+    problems = compare(got, want)
+    for line in problems:
+        print(line)
+    print(f"{len(got)} arrays, {len(problems)} differences")
+    return 1 if problems else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
