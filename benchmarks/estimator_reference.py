@@ -50,7 +50,7 @@ PF_VARIANTS: dict[str, dict] = {
     "pf-smoothing-numpy": {"particles": 64, "smoothing_lag": 3, "compiled": False},
     "pf-cv": {"particles": 64, "motion": "constant-velocity", "damping": 0.8},
     "pf-clamp-residual": {"particles": 64, "rom_trimming": "clamp", "resampling": "residual"},
-    "pf-none-anatomical": {"particles": 64, "rom_trimming": "none", "rom_space": "anatomical"},
+    "pf-none": {"particles": 64, "rom_trimming": "none"},
     "pf-everything-numpy": {
         "particles": 48,
         "sampling": "partitioned",
@@ -95,12 +95,16 @@ def compute() -> dict[str, np.ndarray]:
     for exercise, seed in TRIALS:
         trial = synthetic.make_trial(exercise, seed, duration=DURATION_S, hold=0.5)
         calibration = calibrate_stream(trial.sensor)
-        recordings.append((f"{exercise}-{seed}", to_observations(trial.sensor, calibration), calibration))
+        recordings.append(
+            (f"{exercise}-{seed}", to_observations(trial.sensor, calibration), calibration)
+        )
     out: dict[str, np.ndarray] = {}
     for case, name, params, noise in cases():
         for label, observations, calibration in recordings:
             estimator = registry.build(name, params)
-            traj = run(estimator, observations, calibration, noises[noise], np.random.default_rng(7))
+            traj = run(
+                estimator, observations, calibration, noises[noise], np.random.default_rng(7)
+            )
             key = f"{case}/{label}"
             out[f"{key}/states"] = traj.states
             out[f"{key}/valid"] = traj.valid
@@ -111,18 +115,31 @@ def compute() -> dict[str, np.ndarray]:
     return out
 
 
-def compare(got: dict[str, np.ndarray], want: dict[str, np.ndarray]) -> list[str]:
-    """One line per difference: missing or extra keys, shapes, largest absolute gap."""
+def compare(
+    got: dict[str, np.ndarray], want: dict[str, np.ndarray], rtol: float = 1e-12
+) -> tuple[list[str], list[str]]:
+    """(problems, rounding): keys that differ beyond ``rtol`` (or are missing, extra or
+    reshaped), and keys that differ only within it (floating-point order changed)."""
     problems = [f"missing {k}" for k in sorted(set(want) - set(got))]
     problems += [f"extra {k}" for k in sorted(set(got) - set(want))]
+    rounding = []
     for key in sorted(set(got) & set(want)):
         a, b = np.asarray(got[key]), np.asarray(want[key])
         if a.shape != b.shape:
             problems.append(f"{key}: shape {a.shape} != {b.shape}")
-        elif not np.array_equal(a, b, equal_nan=a.dtype.kind == "f"):
-            gap = np.nanmax(np.abs(a.astype(float) - b.astype(float)))
-            problems.append(f"{key}: differs, largest gap {gap:.3g}")
-    return problems
+            continue
+        if np.array_equal(a, b, equal_nan=a.dtype.kind == "f"):
+            continue
+        a, b = a.astype(float), b.astype(float)
+        gap = float(np.nanmax(np.abs(a - b)))
+        scale = float(np.nanmax(np.abs(b))) or 1.0
+        line = f"{key}: largest gap {gap:.3g} (relative {gap / scale:.3g})"
+        same_nan = np.array_equal(np.isnan(a), np.isnan(b))
+        if same_nan and np.allclose(a, b, rtol=rtol, atol=rtol * scale, equal_nan=True):
+            rounding.append(line)
+        else:
+            problems.append(line)
+    return problems, rounding
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -143,10 +160,16 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     with np.load(args.check / "reference.npz") as ref:
         want = dict(ref)
-    problems = compare(got, want)
+    problems, rounding = compare(got, want)
+    for line in rounding:
+        print("within 1e-12:", line)
     for line in problems:
-        print(line)
-    print(f"{len(got)} arrays, {len(problems)} differences")
+        print("DIFFERS:", line)
+    identical = len(got) - len(problems) - len(rounding)
+    print(
+        f"{len(got)} arrays: {identical} bit-identical, {len(rounding)} within 1e-12 "
+        f"(relative to the array's largest value), {len(problems)} beyond"
+    )
     return 1 if problems else 0
 
 

@@ -67,6 +67,15 @@ class Estimator(ABC):
     def step(self, frame: Frame) -> Estimate:
         """Consume one frame. Never raises on a bad frame: it says so in the estimate."""
 
+    def revisions(self) -> Mapping[int, Estimate]:
+        """Estimates of earlier frames revised by later ones, by frame index (offline use).
+
+        An offline estimator (the particle filter's fixed-lag smoother) returns new
+        :class:`Estimate` objects here instead of changing ones it has returned;
+        :func:`run` puts them in place of the streamed ones. Default: none.
+        """
+        return {}
+
 
 def stream(
     estimator: Estimator,
@@ -89,6 +98,12 @@ def run(
     noise_model: NoiseModel,
     rng: np.random.Generator,
 ) -> Trajectory:
-    """Run ``estimator`` over a whole recording: the one generic batch loop."""
+    """Run ``estimator`` over a whole recording: the one generic batch loop.
+
+    The trajectory holds the streamed estimates with the estimator's
+    :meth:`Estimator.revisions` (e.g. fixed-lag smoothed states) in their place.
+    """
     estimates = list(stream(estimator, observations.frames(), calibration, noise_model, rng))
+    for index, revised in estimator.revisions().items():
+        estimates[index] = revised
     return Trajectory.from_estimates(observations.time, estimates)

@@ -1,6 +1,6 @@
 """Point-wise observation likelihoods and the partition of the body for partitioned sampling.
 
-The paper's likelihood (:class:`jointbench.estimators.pf.GaussianLikelihood`) is one
+The paper's likelihood (:class:`jointbench.estimators.pf.likelihood.GaussianLikelihood`) is one
 Gaussian over the 36 coordinates with the full ``Σy``. The particle filter's variants
 need it split into terms: per tracked point (a heavy-tailed density per point), and per
 body partition (partitioned sampling weighs the trunk, then each limb, by its own
@@ -27,17 +27,18 @@ Densities of one point's residual ``e_k = y_k - f_k(θ)`` (3,), whitened by the 
     ``-|r|²/2``; as ``ν → ∞`` it tends to the Gaussian above.
 
 The forward kinematics is the compiled kernel of :mod:`jointbench.models.fast` (tested
-equal to :func:`jointbench.models.kinematics.forward_kinematics`).
+equal to :func:`jointbench.models.kinematics.forward_kinematics`) unless another is
+given (the particle filter's numpy backend gives the numpy one).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import gammaln
 
-from jointbench.models import fast
 from jointbench.models.skeleton import (
     JOINT_SLICES,
     LIMBS,
@@ -107,15 +108,28 @@ class PointLikelihood:
     density : {"gaussian", "student-t"}
     dof : float
         Degrees of freedom ``ν`` of the Student t, > 0 (ignored by the Gaussian).
+    forward_kinematics : callable, optional
+        ``(skeleton, thetas (N, 19)) -> (N, 36)``; default the compiled
+        :func:`jointbench.models.fast.forward_kinematics`.
     """
 
     def __init__(
-        self, skeleton: Skeleton, obs_cov: np.ndarray, density: str = "gaussian", dof: float = 4.0
+        self,
+        skeleton: Skeleton,
+        obs_cov: np.ndarray,
+        density: str = "gaussian",
+        dof: float = 4.0,
+        forward_kinematics: Callable[[Skeleton, np.ndarray], np.ndarray] | None = None,
     ) -> None:
         if density not in POINT_DENSITIES:
             raise ValueError(f"density must be one of {POINT_DENSITIES}, got {density!r}")
         if not dof > 0:
             raise ValueError(f"dof must be > 0, got {dof!r}")
+        if forward_kinematics is None:
+            from jointbench.models import fast  # late: numba compiles on first use
+
+            forward_kinematics = fast.forward_kinematics
+        self.forward_kinematics = forward_kinematics
         self.skeleton = skeleton
         self.density = density
         self.dof = float(dof)
@@ -154,7 +168,7 @@ class PointLikelihood:
         out = np.zeros((n, N_POINTS))
         if not tracked.any():
             return out
-        fk = fast.forward_kinematics(self.skeleton, particles).reshape(n, N_POINTS, 3)
+        fk = self.forward_kinematics(self.skeleton, particles).reshape(n, N_POINTS, 3)
         idx = np.flatnonzero(tracked)
         residual = np.asarray(y, float).reshape(N_POINTS, 3)[idx] - fk[:, idx]  # (N, m, 3)
         # (m, N, 3) @ (m, 3, 3): one small matmul per point, far cheaper than an einsum.

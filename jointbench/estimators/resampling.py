@@ -136,10 +136,20 @@ def get_scheme(name: str) -> Scheme:
 
 
 def effective_sample_size(weights: np.ndarray) -> float:
-    """Kish's effective sample size ``1 / sum(w_i^2)`` of normalised weights, in [1, N]."""
+    """Kish's effective sample size ``(sum w_i)^2 / sum(w_i^2)``, in [1, N].
+
+    The one ESS of the package: the resampling trigger, the particle filter's
+    diagnostics and its annealing schedule all call it (the filter through
+    :func:`jointbench.estimators.pf.state.log_weights_ess` for log-weights).
+
+    Parameters
+    ----------
+    weights : array, shape (N,)
+        Non-negative, any positive total (``1 / sum(w_i^2)`` of normalised weights).
+    """
     w = np.asarray(weights, dtype=float)
-    w = w / w.sum()
-    return float(1.0 / np.dot(w, w))
+    total = w.sum()
+    return float(total * total / (w @ w))
 
 
 def always(weights: np.ndarray, threshold: float) -> bool:

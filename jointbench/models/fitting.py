@@ -433,8 +433,10 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
-def _log_rows(matrices: np.ndarray) -> np.ndarray:
-    """``rotations.log`` of (k, 3, 3) rotations: the compiled twin (tested equal)."""
+def _log_rows(matrices: np.ndarray, compiled: bool = True) -> np.ndarray:
+    """``rotations.log`` of (k, 3, 3) rotations: the compiled twin (tested equal) or it."""
+    if not compiled:
+        return rotations.log(matrices)
     from jointbench.models import fast  # late: numba compiles on first use
 
     return fast.log_matrices(matrices)
@@ -548,6 +550,7 @@ def geometric_pose(
     *,
     straight_threshold: float = np.deg2rad(10.0),
     previous: dict[str, np.ndarray] | None = None,
+    compiled: bool = True,
 ) -> GeometricPose:
     """Joint angles computed directly from the points: segment frames, no fit.
 
@@ -571,6 +574,9 @@ def geometric_pose(
         Radians.
     previous : dict[str, array (3, 3)], optional
         The limb rotations of an earlier frame (:attr:`GeometricPose.limb_rotations`).
+    compiled : bool
+        Convert the rotations with the compiled ``fast.log_matrices`` (default) or
+        with the numpy/scipy :func:`jointbench.models.rotations.log` (same to rounding).
 
     Returns
     -------
@@ -615,6 +621,6 @@ def geometric_pose(
         limbs[prox] = joint
         slices.append(JOINT_SLICES[prox])
         matrices.append(joint)
-    for s, rotvec in zip(slices, _log_rows(np.stack(matrices)), strict=True):
+    for s, rotvec in zip(slices, _log_rows(np.stack(matrices), compiled), strict=True):
         state[s] = rotvec
     return GeometricPose(state, limbs, tuple(straight))

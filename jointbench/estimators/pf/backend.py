@@ -1,0 +1,113 @@
+"""Where the particle filter's arithmetic runs: the numba kernels or plain numpy.
+
+A :class:`Backend` is the set of array kernels the filter's components call. The two
+compute the same math (``tests/test_fast_kernels.py`` checks the kernels against their
+numpy references to rounding); ``"numpy"`` imports and calls nothing compiled
+(``tests/test_pf_variants.py`` checks it with every compiled kernel made to raise), so
+it is the reference the compiled path is compared with.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from jointbench.estimators.motion import RangeOfMotionLike
+from jointbench.models import kinematics, limits, rotations
+from jointbench.models.skeleton import Skeleton
+
+LogLikelihood = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class Backend:
+    """The kernels of one backend.
+
+    Attributes
+    ----------
+    name : {"numba", "numpy"}
+    compiled : bool
+        Whether the kernels are the compiled ones (passed on to the motion models and
+        the geometric fit, which choose their own kernels by it).
+    integrate : callable
+        ``(thetas (N, 19), deltas (N, 19)) -> (N, 19)``: ``θ ⊕ δ``.
+    weighted_mean : callable
+        ``(thetas (N, 19), weights (N,)) -> (19,)``: the chordal mean on the manifold.
+    tangent_covariance : callable
+        ``(thetas (N, 19), mean (19,), weights (N,)) -> (19, 19)``, rad².
+    forward_kinematics : callable
+        ``(skeleton, thetas (N, 19)) -> (N, 36)``, metres.
+    full_gaussian : callable
+        ``(skeleton, obs_cov (36, 36)) -> log_likelihood``: the Gaussian with the full
+        ``Σy`` (:class:`jointbench.estimators.pf.likelihood.GaussianLikelihood`, or the
+        compiled FK fused with the whitened residual).
+    attitude_box : callable
+        ``(rom) -> RangeOfMotionLike`` whose attitude-space ``within`` may be compiled.
+    """
+
+    name: str
+    compiled: bool
+    integrate: Callable[[np.ndarray, np.ndarray], np.ndarray]
+    weighted_mean: Callable[[np.ndarray, np.ndarray], np.ndarray]
+    tangent_covariance: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+    forward_kinematics: Callable[[Skeleton, np.ndarray], np.ndarray]
+    full_gaussian: Callable[[Skeleton, np.ndarray], LogLikelihood]
+    attitude_box: Callable[[limits.RangeOfMotion], RangeOfMotionLike]
+
+
+class CompiledBox:
+    """A range of motion whose attitude-space ``within`` runs compiled (same answers)."""
+
+    def __init__(self, rom: limits.RangeOfMotion) -> None:
+        from jointbench.models import fast  # only the numba backend gets here
+
+        self.rom = rom
+        self._within_box = fast.within_box
+
+    def within(self, thetas: np.ndarray, space: str) -> np.ndarray:
+        """``rom.within(thetas, space)``, shape (N,) bool."""
+        if space != "attitude":
+            return self.rom.within(thetas, space)
+        return self._within_box(np.ascontiguousarray(thetas), self.rom.lower, self.rom.upper)
+
+    def clamp(self, thetas: np.ndarray, space: str) -> np.ndarray:
+        """``rom.clamp(thetas, space)``, shape (N, 19)."""
+        return self.rom.clamp(thetas, space)
+
+
+def numpy_backend() -> Backend:
+    """The numpy references (:mod:`jointbench.models.rotations`, ``kinematics``)."""
+    from jointbench.estimators.pf.likelihood import GaussianLikelihood
+
+    return Backend(
+        name="numpy",
+        compiled=False,
+        integrate=rotations.integrate,
+        weighted_mean=rotations.weighted_mean,
+        tangent_covariance=rotations.tangent_covariance,
+        forward_kinematics=kinematics.forward_kinematics,
+        full_gaussian=GaussianLikelihood,
+        attitude_box=lambda rom: rom,
+    )
+
+
+def numba_backend() -> Backend:
+    """The compiled kernels of :mod:`jointbench.models.fast`."""
+    from jointbench.models import fast  # late: numba compiles on first use
+
+    return Backend(
+        name="numba",
+        compiled=True,
+        integrate=fast.integrate,
+        weighted_mean=fast.weighted_mean,
+        tangent_covariance=fast.tangent_covariance,
+        forward_kinematics=fast.forward_kinematics,
+        full_gaussian=fast.Likelihood,
+        attitude_box=CompiledBox,
+    )
+
+
+#: Backends by name.
+BACKENDS: dict[str, Callable[[], Backend]] = {"numba": numba_backend, "numpy": numpy_backend}

@@ -1,0 +1,236 @@
+"""How the particle filter proposes a frame's particles: the motion model trimmed to the
+ranges of motion (the bootstrap proposal), optionally mixed with draws around a fit.
+
+:class:`RomTrimming` is the range-of-motion component (the trimming mode, the ranges and
+the space they are checked in); :class:`Bootstrap` samples the motion model through it
+(Gordon, Salmond & Smith 1993); :class:`FitMixture` then replaces a fraction of the
+propagated particles by draws around the frame's fitted posture (sensor-resetting
+localisation: Lenser & Veloso 2000; Thrun et al. 2001 "Mixture-MCL"; see
+:class:`jointbench.estimators.pf.ParticleFilter`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+
+from jointbench.estimators import motion as motion_models
+from jointbench.estimators.likelihoods import Partition
+from jointbench.estimators.motion import ParticleState, RangeOfMotionLike
+from jointbench.estimators.pf.state import Cloud
+from jointbench.models.fitting import NumpyKinematics, Whitener, fit_pose, geometric_pose
+from jointbench.models.skeleton import N_DOF, N_POINTS, Skeleton
+
+if TYPE_CHECKING:
+    from jointbench.estimators.noise import NoiseModel
+    from jointbench.estimators.pf.backend import Backend
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One weighting stage of a frame: its partition and the motion restricted to it."""
+
+    partition: Partition
+    motion: motion_models.MotionModel
+
+
+@dataclass(frozen=True)
+class RomTrimming:
+    """Range-of-motion trimming: how propagated particles are kept within the ranges.
+
+    Attributes
+    ----------
+    trimming : callable
+        From :data:`jointbench.estimators.motion.TRIMMING`.
+    rom : RangeOfMotionLike or None
+        None with ``"none"`` trimming (no ranges at all).
+    space : {"attitude", "anatomical"}
+    redraws : int
+        Redraws of an out-of-range particle before it is clamped (``"reject"``).
+    """
+
+    trimming: motion_models.Trimming
+    rom: RangeOfMotionLike | None
+    space: str
+    redraws: int
+
+    def propagate(
+        self,
+        previous: ParticleState,
+        motion: motion_models.MotionModel,
+        rng: np.random.Generator,
+        noise_model: NoiseModel,
+        params: motion_models.MotionParams,
+    ) -> motion_models.Trimmed:
+        """Sample ``motion`` from ``previous`` and trim (see ``motion.propagate_trimmed``)."""
+        return motion_models.propagate_trimmed(
+            previous,
+            motion,
+            self.trimming,
+            rng,
+            noise_model,
+            params,
+            self.rom,
+            self.space,
+            self.redraws,
+        )
+
+    def clamp(self, thetas: np.ndarray) -> np.ndarray:
+        """``thetas`` (N, 19) with the out-of-range rows clamped onto the ranges."""
+        if self.rom is None:
+            return thetas
+        out = ~self.rom.within(thetas, self.space)
+        if out.any():
+            thetas = thetas.copy()
+            thetas[out] = self.rom.clamp(thetas[out], self.space)
+        return thetas
+
+    def project_one(self, theta: np.ndarray) -> np.ndarray:
+        """One posture (19,) clamped onto the ranges."""
+        return self.rom.clamp(theta[None], self.space)[0]
+
+
+class Proposed(NamedTuple):
+    """One stage's proposal: the particles, how many were clamped, how many fitted."""
+
+    particles: ParticleState
+    clamped: int
+    injected: int
+
+
+@dataclass(frozen=True)
+class Bootstrap:
+    """The motion model trimmed to the ranges of motion: the paper's proposal."""
+
+    trimming: RomTrimming
+    noise_model: NoiseModel
+    motion_params: motion_models.MotionParams
+
+    def prepare(
+        self, y: np.ndarray, mask: np.ndarray, last_estimate: np.ndarray
+    ) -> np.ndarray | None:
+        """What the frame's proposals share (the fit, for a mixture); None here."""
+        return None
+
+    def propose(
+        self,
+        stage: Stage,
+        previous: ParticleState,
+        rng: np.random.Generator,
+        context: np.ndarray | None,
+    ) -> Proposed:
+        """Propagate ``previous`` through ``stage``'s motion, trimmed."""
+        trimmed = self.trimming.propagate(
+            previous, stage.motion, rng, self.noise_model, self.motion_params
+        )
+        return Proposed(trimmed.state, trimmed.clamped, 0)
+
+
+@dataclass(frozen=True)
+class FitMixture(Bootstrap):
+    """The bootstrap proposal with ``fraction`` of the particles drawn around a fit.
+
+    Attributes
+    ----------
+    fraction : float
+        In (0, 1): the share of the particles replaced each stage.
+    source : {"dls", "geometric"}
+        Damped least squares warm-started at the last estimate
+        (:func:`jointbench.models.fitting.fit_pose`) or the geometric posture
+        (:func:`jointbench.models.fitting.geometric_pose`).
+    spread : float
+        SD of the draws around the fit as a multiple of the step SDs, >= 0.
+    iterations : int
+        Levenberg–Marquardt iterations of the ``"dls"`` fit.
+    skeleton : Skeleton
+    backend : Backend
+    """
+
+    fraction: float
+    source: str
+    spread: float
+    iterations: int
+    skeleton: Skeleton
+    backend: Backend
+    kinematics: NumpyKinematics
+    whitener: Whitener
+
+    def prepare(
+        self, y: np.ndarray, mask: np.ndarray, last_estimate: np.ndarray
+    ) -> np.ndarray | None:
+        """The frame's fitted posture (19,), or None when nothing is observed."""
+        if not mask.any():
+            return None
+        start = last_estimate
+        if self.source == "geometric":
+            tracked = mask.reshape(N_POINTS, 3).all(axis=1)
+            pose = geometric_pose(
+                self.skeleton, y.reshape(N_POINTS, 3), tracked, compiled=self.backend.compiled
+            ).state
+            return np.where(np.isfinite(pose), pose, start)
+        project = None if self.trimming.rom is None else self.trimming.project_one
+        return fit_pose(
+            self.kinematics,
+            y,
+            mask,
+            start,
+            self.whitener,
+            max_iterations=self.iterations,
+            project=project,
+        ).state
+
+    def propose(
+        self,
+        stage: Stage,
+        previous: ParticleState,
+        rng: np.random.Generator,
+        context: np.ndarray | None,
+    ) -> Proposed:
+        """Bootstrap, then ``round(fraction N)`` particles redrawn around the fit."""
+        bootstrap = super().propose(stage, previous, rng, context)
+        if context is None:
+            return bootstrap
+        state = bootstrap.particles
+        n = len(state)
+        n_fit = int(round(self.fraction * n))
+        if n_fit == 0:
+            return bootstrap
+        index = rng.choice(n, n_fit, replace=False)
+        dofs = stage.partition.dofs
+        delta = np.zeros((n_fit, N_DOF))
+        sd = self.spread * self.noise_model.step_sd[dofs]
+        delta[:, dofs] = rng.standard_normal((n_fit, len(dofs))) * sd
+        drawn = self.backend.integrate(np.tile(context, (n_fit, 1)), delta)
+        thetas = state.thetas[index].copy()
+        thetas[:, dofs] = drawn[:, dofs]
+        thetas = self.trimming.clamp(thetas)
+        moved = stage.motion.moved_to(previous.take(index), state.take(index), thetas)
+        return Proposed(state.put(index, moved), bootstrap.clamped, n_fit)
+
+
+@dataclass(frozen=True)
+class Diffusion:
+    """The annealing layers' diffusion: a Gaussian step on some DOFs, clamped to the ranges.
+
+    Attributes
+    ----------
+    trimming : RomTrimming
+    backend : Backend
+    noise_model : NoiseModel
+        Its ``step_sd`` (19,), radians per frame, scales the step.
+    """
+
+    trimming: RomTrimming
+    backend: Backend
+    noise_model: NoiseModel
+
+    def __call__(self, cloud: Cloud, dofs: np.ndarray, scale: float, rng) -> Cloud:
+        """``cloud`` with ``dofs`` moved by ``N(0, (scale · step_sd)²)`` (velocities kept)."""
+        n = len(cloud)
+        delta = np.zeros((n, N_DOF))
+        sd = scale * self.noise_model.step_sd[dofs]
+        delta[:, dofs] = rng.standard_normal((n, len(dofs))) * sd
+        thetas = self.trimming.clamp(self.backend.integrate(cloud.particles.thetas, delta))
+        return cloud.with_particles(ParticleState(thetas, cloud.particles.velocities))

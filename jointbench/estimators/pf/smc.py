@@ -1,0 +1,136 @@
+"""One frame of the particle filter, from its components (the generic SMC step).
+
+The components come by role, as ``particles`` separates the Feynman–Kac model from the
+SMC algorithm and Stone Soup passes predictors, updaters and resamplers in:
+
+``stages``
+    The partitions weighed in turn, each with the motion model restricted to its DOFs
+    (one stage, the whole body, unless partitioned sampling).
+``proposal``
+    :class:`~jointbench.estimators.pf.proposals.Bootstrap` or ``FitMixture`` (with the
+    range-of-motion trimming inside).
+``likelihood``
+    A :class:`~jointbench.estimators.pf.likelihood.StageLikelihood`.
+``weighting``
+    :class:`~jointbench.estimators.pf.weighting.OnePass` or ``AdaptiveAnnealing``.
+``resampler``
+    :class:`~jointbench.estimators.pf.resampler.Resampler`.
+``smoother``
+    The output stage (:mod:`jointbench.estimators.pf.smoothing`).
+``backend``
+    The kernels (:mod:`jointbench.estimators.pf.backend`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from jointbench.estimators.pf.backend import Backend
+from jointbench.estimators.pf.likelihood import StageLikelihood
+from jointbench.estimators.pf.proposals import Bootstrap, Stage
+from jointbench.estimators.pf.resampler import Resampler
+from jointbench.estimators.pf.smoothing import FixedLagSmoother, NoSmoothing
+from jointbench.estimators.pf.state import Cloud
+from jointbench.estimators.pf.weighting import AdaptiveAnnealing, OnePass
+from jointbench.estimators.resampling import effective_sample_size
+
+
+class FrameResult(NamedTuple):
+    """What one frame produced: the next cloud, the estimate's pieces and diagnostics."""
+
+    cloud: Cloud
+    mean: np.ndarray
+    covariance: np.ndarray | None
+    diagnostics: dict[str, float]
+
+
+@dataclass(frozen=True)
+class Components:
+    """The particle filter's components for one run (built by the facade's ``reset``)."""
+
+    stages: tuple[Stage, ...]
+    proposal: Bootstrap
+    likelihood: StageLikelihood
+    weighting: OnePass | AdaptiveAnnealing
+    resampler: Resampler
+    smoother: NoSmoothing | FixedLagSmoother
+    backend: Backend
+    covariance: bool
+    report_stages: bool
+
+
+def smc_step(
+    c: Components,
+    cloud: Cloud,
+    frame: int,
+    y: np.ndarray,
+    mask: np.ndarray,
+    last_estimate: np.ndarray,
+    rng: np.random.Generator,
+) -> FrameResult:
+    """Propagate, weigh, estimate and resample one frame.
+
+    Parameters
+    ----------
+    c : Components
+    cloud : Cloud
+        After the previous frame.
+    frame : int
+        This frame's index in the recording (for the smoother).
+    y : array, shape (36,)
+        Metres; NaN where not observed.
+    mask : array of bool, shape (36,)
+        Observed coordinates.
+    last_estimate : array, shape (19,)
+        The previous frame's estimate (the fit's warm start).
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    FrameResult
+    """
+    observed = bool(mask.any())
+    context = c.proposal.prepare(y, mask, last_estimate)
+    whole_body = len(c.stages) == 1
+
+    def log_g(stage: Stage, thetas: np.ndarray) -> np.ndarray:
+        return c.likelihood.stage_log_g(stage.partition, whole_body, thetas, y, mask)
+
+    increment, clamped, layers, injected = 0.0, 0, 0, 0
+    ess_min, resampled = np.inf, False
+    for k, stage in enumerate(c.stages):
+        proposed = c.proposal.propose(stage, cloud.particles, rng, context)
+        cloud = cloud.with_particles(proposed.particles)
+        clamped += proposed.clamped
+        injected += proposed.injected
+        if not observed:
+            continue
+        weighed = c.weighting.weigh(stage, cloud, log_g, rng)
+        cloud = weighed.cloud
+        increment += weighed.increment
+        layers += weighed.layers
+        ess_min = min(ess_min, weighed.ess_min)
+        resampled |= weighed.resampled
+        if k < len(c.stages) - 1 and c.resampler.due(cloud.weights()):
+            cloud = c.resampler.resample(cloud, rng)
+            resampled = True
+    weights = cloud.weights()
+    ess = effective_sample_size(weights)
+    thetas = cloud.particles.thetas
+    mean = c.backend.weighted_mean(thetas, weights)
+    cov = c.backend.tangent_covariance(thetas, mean, weights) if c.covariance else None
+    c.smoother.revise(frame, cloud, weights)
+    if observed and c.resampler.due(weights):
+        cloud = c.resampler.resample(cloud, rng)
+        resampled = True
+    cloud = cloud.remembering(c.smoother.lag)
+    diagnostics = {"ess": ess, "log_likelihood": increment, "resampled": resampled}
+    diagnostics["clamped"] = clamped
+    if c.report_stages:
+        diagnostics["ess_min"] = ess if not np.isfinite(ess_min) else min(ess_min, ess)
+        diagnostics["layers"] = layers
+        diagnostics["fit_injected"] = injected
+    return FrameResult(cloud, mean, cov, diagnostics)
