@@ -193,8 +193,8 @@ def test_covariance_is_the_weighted_tangent_covariance_and_optional(slow) -> Non
     est.reset(cal.skeleton, cal, NoiseModel.paper().scaled(obs=5.0), np.random.default_rng(0))
     for frame in frames:
         e = est.step(frame)
-    weights = np.exp(est.log_weights_)
-    thetas = est.state_.thetas
+    weights = np.exp(est.cloud_.log_weights)
+    thetas = est.cloud_.particles.thetas
     # No resampling happened (threshold 1%), so the stored cloud is the estimated one.
     assert not e.diagnostics["resampled"]
     np.testing.assert_allclose(e.state, rotations.weighted_mean(thetas, weights), atol=1e-12)
@@ -221,7 +221,7 @@ def test_same_seed_same_result_different_seed_different_particles(slow) -> None:
         est.reset(cal.skeleton, cal, NoiseModel.paper(), np.random.default_rng(seed))
         for frame in list(obs.frames())[:4]:
             est.step(frame)
-        return est.state_.thetas
+        return est.cloud_.particles.thetas
 
     np.testing.assert_array_equal(cloud(1), cloud(1))
     assert not np.array_equal(cloud(1), cloud(2))
@@ -286,7 +286,9 @@ def test_diagnostics_keys_are_the_same_every_frame(slow) -> None:
 @pytest.mark.parametrize("trigger", sorted(resampling.TRIGGERS))
 def test_every_scheme_and_trigger_runs(slow, scheme, trigger) -> None:
     obs, cal, truth = slow
-    est = ParticleFilter(particles=256, resampling=scheme, trigger=trigger, ess_threshold=0.3)
+    # The threshold applies to the ESS trigger only (a non-default one is refused otherwise).
+    threshold = {"ess_threshold": 0.3} if trigger == "ess" else {}
+    est = ParticleFilter(particles=256, resampling=scheme, trigger=trigger, **threshold)
     # Wider observation noise keeps the ESS high enough for the trigger to matter.
     traj = _run(est, obs, cal, noise=NoiseModel.paper().scaled(obs=4.0))
     resampled = traj.diagnostics["resampled"].astype(bool)
@@ -306,10 +308,10 @@ def test_ess_trigger_carries_weights_into_the_marginal_likelihood(slow) -> None:
     est = ParticleFilter(particles=200, trigger="ess", ess_threshold=0.01, rom_trimming="none")
     est.reset(cal.skeleton, cal, noise, np.random.default_rng(3))
     est.step(frames[0])
-    prior_log_w = est.log_weights_.copy()
+    prior_log_w = est.cloud_.log_weights.copy()
     rng_copy = np.random.default_rng(3)
     rng_copy.bit_generator.state = est.rng_.bit_generator.state
-    state_before = est.state_
+    state_before = est.cloud_.particles
     e = est.step(frames[1])
     # Same draws by hand: the increment is log sum_i W_{t-1,i} g(y | θ_i).
     moved = motion.random_walk(state_before, rng_copy, noise, motion.MotionParams())
@@ -378,9 +380,9 @@ def test_pf_runs_with_constant_velocity_and_resamples_velocities(slow) -> None:
     est = ParticleFilter(particles=256, motion="constant-velocity", damping=0.8)
     traj = _run(est, obs, cal)
     assert np.all(np.isfinite(traj.states))
-    assert est.state_.velocities.shape == (256, N_DOF)
-    assert np.all(np.isfinite(est.state_.velocities))
-    assert np.any(est.state_.velocities != 0)
+    assert est.cloud_.particles.velocities.shape == (256, N_DOF)
+    assert np.all(np.isfinite(est.cloud_.particles.velocities))
+    assert np.any(est.cloud_.particles.velocities != 0)
     assert rms_deg(traj.states, truth, LEG_DOFS) < 8.0
 
 
@@ -510,7 +512,7 @@ def test_pf_keeps_particles_in_the_ranges_of_motion(mode, space) -> None:
     est = ParticleFilter(particles=256, rom_trimming=mode, rom_space=space)
     traj = _run(est, obs, cal)
     rom = RangeOfMotion.healthy_adult()
-    assert rom.within(est.state_.thetas, space).all()
+    assert rom.within(est.cloud_.particles.thetas, space).all()
     assert traj.diagnostics["clamped"].sum() > 0
     assert np.all(np.isfinite(traj.states))
 
@@ -519,5 +521,5 @@ def test_pf_without_trimming_lets_the_knees_hyperextend() -> None:
     obs, cal = recording(at_knee_limit())
     est = ParticleFilter(particles=256, rom_trimming="none")
     traj = _run(est, obs, cal)
-    assert not RangeOfMotion.healthy_adult().within(est.state_.thetas, "attitude").all()
+    assert not RangeOfMotion.healthy_adult().within(est.cloud_.particles.thetas, "attitude").all()
     assert traj.diagnostics["clamped"].sum() == 0

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jointbench.estimators.likelihoods import GaussianLikelihood
 from jointbench.estimators.motion import RangeOfMotionLike
 from jointbench.models import kinematics, limits, rotations
 from jointbench.models.skeleton import Skeleton
@@ -41,7 +42,7 @@ class Backend:
         ``(skeleton, thetas (N, 19)) -> (N, 36)``, metres.
     full_gaussian : callable
         ``(skeleton, obs_cov (36, 36)) -> log_likelihood``: the Gaussian with the full
-        ``Σy`` (:class:`jointbench.estimators.pf.likelihood.GaussianLikelihood`, or the
+        ``Σy`` (:class:`jointbench.estimators.likelihoods.GaussianLikelihood`, or the
         compiled FK fused with the whitened residual).
     attitude_box : callable
         ``(rom) -> RangeOfMotionLike`` whose attitude-space ``within`` may be compiled.
@@ -79,8 +80,6 @@ class CompiledBox:
 
 def numpy_backend() -> Backend:
     """The numpy references (:mod:`jointbench.models.rotations`, ``kinematics``)."""
-    from jointbench.estimators.pf.likelihood import GaussianLikelihood
-
     return Backend(
         name="numpy",
         compiled=False,

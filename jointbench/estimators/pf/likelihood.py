@@ -2,7 +2,8 @@
 
 ``"gaussian"``
     The paper's: one Gaussian around the forward kinematics with the full ``Σy``
-    (:class:`GaussianLikelihood`, or its compiled twin ``models.fast.Likelihood``).
+    (:class:`jointbench.estimators.likelihoods.GaussianLikelihood`, or its compiled
+    twin ``models.fast.Likelihood``).
     It does not factorise over body partitions, so it serves joint sampling only.
 ``"gaussian-blockdiag"``
     The Gaussian of each tracked point under its 3×3 block of ``Σy``: the covariances
@@ -24,77 +25,18 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
-from scipy.linalg import solve_triangular
 
-from jointbench.estimators.likelihoods import Partition, PointLikelihood
-from jointbench.models.kinematics import forward_kinematics
+from jointbench.estimators.likelihoods import GaussianLikelihood, Partition, PointLikelihood
 from jointbench.models.skeleton import Skeleton
 
 if TYPE_CHECKING:
     from jointbench.estimators.noise import NoiseModel
     from jointbench.estimators.pf.backend import Backend, LogLikelihood
 
+__all__ = ["LIKELIHOODS", "GaussianLikelihood", "Pointwise", "WholeBodyGaussian"]
+
 #: Likelihood names (the ``likelihood`` hyperparameter).
 LIKELIHOODS = ("gaussian", "gaussian-blockdiag", "student-t")
-
-
-class GaussianLikelihood:
-    """``log g(y | θ)``: Gaussian around the forward kinematics with the full ``Σy``.
-
-    Missing coordinates are marginalised out: the density is that of the observed
-    sub-vector under the observed sub-block of ``Σy`` (exact for a Gaussian). The
-    whitening factor ``L⁻¹`` of each sub-block's Cholesky factor and its log
-    normaliser are cached by mask, so a recording with a few tracking patterns
-    factorises a few matrices.
-
-    Parameters
-    ----------
-    skeleton : Skeleton
-    obs_cov : array, shape (36, 36)
-        ``Σy`` in square metres.
-    """
-
-    def __init__(self, skeleton: Skeleton, obs_cov: np.ndarray) -> None:
-        self.skeleton = skeleton
-        self.obs_cov = np.asarray(obs_cov, dtype=float)
-        self._whitening: dict[bytes, tuple[np.ndarray, float]] = {}
-
-    def whitening(self, observed_mask: np.ndarray) -> tuple[np.ndarray, float]:
-        """(``L⁻¹`` of the observed block, shape (m, m); its log normalising constant)."""
-        key = observed_mask.tobytes()
-        if key not in self._whitening:
-            block = self.obs_cov[np.ix_(observed_mask, observed_mask)]
-            chol = np.linalg.cholesky(block)
-            inv_chol = solve_triangular(chol, np.eye(len(block)), lower=True)
-            log_norm = -0.5 * len(block) * np.log(2 * np.pi) - np.sum(np.log(np.diag(chol)))
-            self._whitening[key] = (inv_chol, float(log_norm))
-        return self._whitening[key]
-
-    def __call__(
-        self, particles: np.ndarray, y: np.ndarray, observed_mask: np.ndarray
-    ) -> np.ndarray:
-        """Log-density of ``y`` for every particle.
-
-        Parameters
-        ----------
-        particles : array, shape (N, 19)
-        y : array, shape (36,)
-            Observation, metres; only ``y[observed_mask]`` is read.
-        observed_mask : array of bool, shape (36,)
-
-        Returns
-        -------
-        array, shape (N,)
-            ``log g(y_obs | θ_i)``; zeros when nothing is observed.
-        """
-        if not observed_mask.any():
-            return np.zeros(len(particles))
-        inv_chol, log_norm = self.whitening(observed_mask)
-        residuals = (
-            y[observed_mask] - forward_kinematics(self.skeleton, particles)[:, observed_mask]
-        )
-        white = residuals @ inv_chol.T
-        return log_norm - 0.5 * np.einsum("ij,ij->i", white, white)
 
 
 class StageLikelihood(Protocol):
