@@ -3,6 +3,7 @@ and reduces to the paper's filter where it should; the shipped pf-real config ru
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,7 @@ from conformance import noiseless_recording
 from test_pf import smooth_states  # the PF suite's smooth, bent-limb motion
 
 from jointbench.estimators import motion, registry
-from jointbench.estimators.base import Observations, run
+from jointbench.estimators.base import Observations, run, stream
 from jointbench.estimators.likelihoods import PointLikelihood, body_partitions
 from jointbench.estimators.noise import NoiseModel
 from jointbench.estimators.pf import GaussianLikelihood, ParticleFilter, tempering_increment
@@ -35,7 +36,8 @@ VARIANTS = {
     "smoothing": {"smoothing_lag": 4},
     "constant-velocity": {"motion": "constant-velocity", "damping": 0.8},
     "anatomical-ess": {"rom_space": "anatomical", "trigger": "ess"},
-    "compiled": {"compiled": True},
+    "blockdiag": {"likelihood": "gaussian-blockdiag"},
+    "numpy-backend": {"compiled": False},
     "everything": {
         "sampling": "partitioned",
         "anneal_layers": 2,
@@ -45,7 +47,6 @@ VARIANTS = {
         "motion": "constant-velocity",
         "rom_space": "anatomical",
         "trigger": "ess",
-        "compiled": True,
         "obs_scale": 2.0,
     },
 }
@@ -129,6 +130,86 @@ def test_check_params_names_the_new_parameters(params, named) -> None:
         ParticleFilter(**params).check_params()
 
 
+@pytest.mark.parametrize(
+    ("params", "named", "setting"),
+    [
+        ({"ess_threshold": 0.3}, "ess_threshold", "trigger='always'"),
+        ({"rom_redraws": 2, "rom_trimming": "clamp"}, "rom_redraws", "rom_trimming='clamp'"),
+        ({"rom_space": "anatomical", "rom_trimming": "none"}, "rom_space", "rom_trimming='none'"),
+        ({"damping": 0.5}, "damping", "motion='random-walk'"),
+        ({"dof": 8.0}, "dof", "likelihood='gaussian'"),
+        ({"anneal_ess": 0.3}, "anneal_ess", "anneal_layers=1"),
+        ({"anneal_jitter": 3.0}, "anneal_jitter", "anneal_layers=1"),
+        ({"fit_source": "geometric"}, "fit_source", "fit_fraction=0.0"),
+        ({"fit_spread": 2.0}, "fit_spread", "fit_fraction=0.0"),
+        ({"fit_iterations": 3}, "fit_iterations", "fit_fraction=0.0"),
+        (
+            {"fit_iterations": 3, "fit_fraction": 0.2, "fit_source": "geometric"},
+            "fit_iterations",
+            "fit_source='geometric'",
+        ),
+    ],
+)
+def test_a_parameter_that_does_not_apply_is_an_error(params, named, setting) -> None:
+    with pytest.raises(ValueError, match=f"^{named}=.* does not apply with {setting}"):
+        ParticleFilter(**params).check_params()
+    with pytest.raises(registry.ConfigError, match=named):
+        registry.build("pf", params)
+
+
+def test_inapplicable_parameters_at_their_defaults_still_load() -> None:
+    """Spelling out a default that does not apply is allowed (``to_config`` writes every
+    parameter, and the written config must load)."""
+    pf = ParticleFilter(damping=0.9, dof=4.0, ess_threshold=0.5, fit_iterations=10)
+    pf.check_params()
+    assert registry.build("pf", pf.get_params()).get_params() == pf.get_params()
+
+
+@pytest.mark.parametrize("path", sorted((CONFIGS / "estimators").glob("pf*.toml")), ids=str)
+def test_shipped_pf_configs_load_and_build(path) -> None:
+    """Each shipped config loads; only the partitioned ones warn (their "gaussian" is the
+    point-wise one), and nothing else does."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        est = registry.from_config(path)
+    assert isinstance(est, ParticleFilter)
+    messages = [str(w.message) for w in caught]
+    if est.sampling == "partitioned":
+        assert messages and all("gaussian-blockdiag" in m for m in messages)
+    else:
+        assert messages == []
+
+
+def test_gaussian_under_partitioned_sampling_is_the_blockdiag_likelihood_said_aloud(
+    noiseless,
+) -> None:
+    """The point-wise Gaussian is never chosen silently: under partitioned sampling
+    ``"gaussian"`` warns, and gives exactly the explicit ``"gaussian-blockdiag"``."""
+    obs, cal, _ = noiseless
+    with pytest.warns(UserWarning, match="covariances between points dropped"):
+        implicit = _run(ParticleFilter(particles=48, sampling="partitioned"), obs, cal, seed=1)
+    explicit = _run(
+        ParticleFilter(particles=48, sampling="partitioned", likelihood="gaussian-blockdiag"),
+        obs,
+        cal,
+        seed=1,
+    )
+    np.testing.assert_array_equal(implicit.states, explicit.states)
+
+
+def test_blockdiag_differs_from_the_full_gaussian_on_a_correlated_sigma(noiseless) -> None:
+    """With cross-point covariances the two Gaussians are different models."""
+    obs, cal, _ = noiseless
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(N_OBS, N_OBS)) * 0.02
+    noise = NoiseModel(NoiseModel.paper().step_sd, a @ a.T + np.eye(N_OBS) * 1e-3)
+    full = _run(ParticleFilter(particles=48), obs, cal, seed=1, noise=noise)
+    blocks = _run(
+        ParticleFilter(particles=48, likelihood="gaussian-blockdiag"), obs, cal, seed=1, noise=noise
+    )
+    assert not np.allclose(full.diagnostics["log_likelihood"], blocks.diagnostics["log_likelihood"])
+
+
 def test_the_new_hyperparameters_default_to_the_papers_filter() -> None:
     pf = ParticleFilter()
     assert (pf.sampling, pf.anneal_layers, pf.likelihood) == ("joint", 1, "gaussian")
@@ -184,8 +265,7 @@ def test_point_likelihood_is_the_product_of_the_points_marginals() -> None:
 def test_one_annealing_layer_at_exponent_one_is_the_plain_filter(noiseless) -> None:
     obs, cal, _ = noiseless
     plain = _run(ParticleFilter(particles=64), obs, cal, seed=3)
-    # The layer parameters are irrelevant with one layer.
-    one = _run(ParticleFilter(particles=64, anneal_layers=1, anneal_jitter=3.0), obs, cal, seed=3)
+    one = _run(ParticleFilter(particles=64, anneal_layers=1), obs, cal, seed=3)
     np.testing.assert_array_equal(plain.states, one.states)
     # Five layers allowed, but a target ESS below one particle is met at once: the
     # adaptive schedule takes the whole exponent in its first layer.
@@ -267,13 +347,48 @@ def test_restricted_motion_moves_only_its_dofs() -> None:
     assert np.all(moved.thetas[:, dofs] != state.thetas[:, dofs])
 
 
-def test_compiled_kernels_give_the_papers_filter_to_rounding(noiseless) -> None:
+@pytest.mark.parametrize("variant", sorted(set(VARIANTS) - {"numpy-backend"}))
+def test_numba_and_numpy_backends_agree_on_every_variant(noiseless, variant) -> None:
+    """Same seed, same draws: the compiled kernels give the numpy backend's filter to
+    rounding, on every variant (resampling indexes included: the states would jump
+    otherwise)."""
     obs, cal, _ = noiseless
-    plain = _run(ParticleFilter(particles=64, resampling="systematic"), obs, cal, seed=2)
-    fast = _run(
-        ParticleFilter(particles=64, resampling="systematic", compiled=True), obs, cal, seed=2
+    params = {**VARIANTS[variant], "particles": 64}
+    numba = _run(ParticleFilter(compiled=True, **params), obs, cal, seed=2)
+    numpy = _run(ParticleFilter(compiled=False, **params), obs, cal, seed=2)
+    np.testing.assert_allclose(numba.states, numpy.states, rtol=0, atol=1e-8)
+    np.testing.assert_array_equal(numba.diagnostics["resampled"], numpy.diagnostics["resampled"])
+    np.testing.assert_allclose(
+        numba.diagnostics["log_likelihood"], numpy.diagnostics["log_likelihood"], rtol=1e-9
     )
-    np.testing.assert_allclose(fast.states, plain.states, atol=1e-8)
+
+
+def _compiled_modules():
+    """Every module holding numba kernels the particle filter could call."""
+    from jointbench.models import fast
+
+    return [fast]
+
+
+@pytest.mark.parametrize("variant", ["numpy-backend", "everything", "fit-geometric", "student-t"])
+def test_the_numpy_backend_calls_nothing_compiled(noiseless, monkeypatch, variant) -> None:
+    """Every public and private callable of the compiled modules made to raise: the
+    numpy backend still runs (and the compiled one does not, so the trap works)."""
+    obs, cal, _ = noiseless
+
+    def trap(*args, **kwargs):
+        raise AssertionError("a compiled kernel was called on the numpy backend")
+
+    for module in _compiled_modules():
+        for name in dir(module):
+            if callable(getattr(module, name)) and not name.startswith("__"):
+                if getattr(getattr(module, name), "__module__", None) == module.__name__:
+                    monkeypatch.setattr(module, name, trap)
+    params = {**VARIANTS[variant], "particles": 32, "compiled": False}
+    traj = _run(ParticleFilter(**params), obs, cal, seed=0)
+    assert np.all(np.isfinite(traj.states))
+    with pytest.raises(AssertionError, match="compiled kernel"):
+        _run(ParticleFilter(**{**params, "compiled": True}), obs, cal, seed=0)
 
 
 # --- smoothing and the fit proposal ---------------------------------------------------
@@ -316,6 +431,26 @@ def test_smoothing_revises_only_the_last_frames_estimates(noiseless) -> None:
     np.testing.assert_array_equal(smoothed.states[-1], filtered.states[-1])
     assert not np.array_equal(smoothed.states[:-1], filtered.states[:-1])
     np.testing.assert_array_equal(smoothed.diagnostics["ess"], filtered.diagnostics["ess"])
+
+
+def test_smoothing_never_mutates_a_returned_estimate(noiseless) -> None:
+    """The streamed estimates stay the filtered ones; run() assembles the smoothed
+    trajectory from the smoother's own new estimates."""
+    obs, cal, _ = noiseless
+    est = ParticleFilter(particles=64, smoothing_lag=3)
+    streamed, copies = [], []
+    for e in stream(est, obs.frames(), cal, NoiseModel.paper(), np.random.default_rng(1)):
+        streamed.append(e)
+        copies.append(e.state.copy())
+    for e, c in zip(streamed, copies, strict=True):
+        np.testing.assert_array_equal(e.state, c)
+    filtered = _run(ParticleFilter(particles=64), obs, cal, seed=1)
+    np.testing.assert_array_equal(np.stack(copies), filtered.states)
+    revised = est.revisions()
+    assert sorted(revised) == list(range(len(obs) - 1))
+    assert all(revised[i] is not streamed[i] for i in revised)
+    smoothed = _run(ParticleFilter(particles=64, smoothing_lag=3), obs, cal, seed=1)
+    np.testing.assert_array_equal(smoothed.states[:-1], [revised[i].state for i in sorted(revised)])
 
 
 def test_fit_proposal_follows_a_fast_movement_the_random_walk_cannot() -> None:

@@ -345,13 +345,13 @@ class ParticleFilter(Estimator):
     ] = True
 
     def check_params(self) -> None:
-        """Raise ``ValueError`` naming the first hyperparameter out of its declaration."""
-        check_params(self)
+        """Raise ``ValueError`` naming the first hyperparameter out of its declaration.
 
-    def resolved_likelihood(self) -> str:
-        """The likelihood component's name: ``"gaussian"`` under partitioned sampling is
-        the point-wise ``"gaussian-blockdiag"`` (warned about)."""
-        if self.likelihood == "gaussian" and self.sampling == "partitioned":
+        Warns (``UserWarning``) when ``likelihood="gaussian"`` is read as the point-wise
+        ``"gaussian-blockdiag"`` under partitioned sampling.
+        """
+        check_params(self)
+        if self.likelihood != self.resolved_likelihood():
             warnings.warn(
                 'likelihood="gaussian" with sampling="partitioned" uses the point-wise '
                 "Gaussian on Σy's 3×3 blocks (covariances between points dropped); say "
@@ -359,6 +359,11 @@ class ParticleFilter(Estimator):
                 UserWarning,
                 stacklevel=2,
             )
+
+    def resolved_likelihood(self) -> str:
+        """The likelihood component's name: ``"gaussian"`` under partitioned sampling is
+        the point-wise ``"gaussian-blockdiag"`` (the full Σy does not factorise)."""
+        if self.likelihood == "gaussian" and self.sampling == "partitioned":
             return "gaussian-blockdiag"
         return self.likelihood
 
