@@ -166,7 +166,7 @@ def test_gaussian_likelihood_caches_one_factor_per_mask_and_is_zero_without_data
     part[:9] = False
     for mask in (full, part, full, part):
         lik(particles, y, mask)
-    assert len(lik._whitening) == 2
+    assert len(lik.factors) == 2
     np.testing.assert_array_equal(lik(particles, y, np.zeros(N_OBS, bool)), np.zeros(3))
 
 

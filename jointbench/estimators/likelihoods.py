@@ -37,7 +37,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_triangular
 from scipy.special import gammaln
 
 from jointbench.models.kinematics import forward_kinematics
@@ -50,6 +49,7 @@ from jointbench.models.skeleton import (
     SEGMENTS,
     Skeleton,
 )
+from jointbench.models.whitening import BlockWhitening
 
 #: Densities of one point's whitened residual.
 POINT_DENSITIES = ("gaussian", "student-t")
@@ -209,18 +209,12 @@ class GaussianLikelihood:
     def __init__(self, skeleton: Skeleton, obs_cov: np.ndarray) -> None:
         self.skeleton = skeleton
         self.obs_cov = np.asarray(obs_cov, dtype=float)
-        self._whitening: dict[bytes, tuple[np.ndarray, float]] = {}
+        self.factors = BlockWhitening(self.obs_cov)
 
     def whitening(self, observed_mask: np.ndarray) -> tuple[np.ndarray, float]:
         """(``L⁻¹`` of the observed block, shape (m, m); its log normalising constant)."""
-        key = observed_mask.tobytes()
-        if key not in self._whitening:
-            block = self.obs_cov[np.ix_(observed_mask, observed_mask)]
-            chol = np.linalg.cholesky(block)
-            inv_chol = solve_triangular(chol, np.eye(len(block)), lower=True)
-            log_norm = -0.5 * len(block) * np.log(2 * np.pi) - np.sum(np.log(np.diag(chol)))
-            self._whitening[key] = (inv_chol, float(log_norm))
-        return self._whitening[key]
+        factor = self.factors.factor(observed_mask)
+        return factor.whiten, factor.log_norm
 
     def __call__(
         self, particles: np.ndarray, y: np.ndarray, observed_mask: np.ndarray

@@ -61,7 +61,6 @@ import os
 from collections import OrderedDict
 
 import numpy as np
-import scipy.linalg
 from numba import njit
 
 from jointbench.models.skeleton import (
@@ -75,6 +74,7 @@ from jointbench.models.skeleton import (
     TRUNK_ATTACHMENTS,
     Skeleton,
 )
+from jointbench.models.whitening import BlockWhitening
 
 __all__ = [
     "Likelihood",
@@ -1148,43 +1148,18 @@ class Likelihood:
         self.diagonal = bool(np.all(cov[~np.eye(N_OBS, dtype=bool)] == 0.0))
         self.max_masks = int(max_masks)
         self._chain = _chain_constants(skeleton)
-        self._factors: OrderedDict[bytes, tuple[np.ndarray, np.ndarray, float]] = OrderedDict()
+        self._factors = BlockWhitening(cov, max_masks)
 
     def factor(self, observed_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """Observed indices (m,), whitening ``W = L^-1`` (m, m) and the log-normaliser.
 
         ``L`` is the lower Cholesky factor of ``obs_cov[o][:, o]``; the constant is
-        ``-sum(log diag L) - m/2 log(2 pi)``.
+        ``-sum(log diag L) - m/2 log(2 pi)`` (:class:`jointbench.models.whitening.BlockWhitening`).
         """
         mask = np.asarray(observed_mask, dtype=bool).reshape(-1)
         if mask.shape != (N_OBS,):
             raise ValueError(f"observed_mask must have shape ({N_OBS},), got {mask.shape}")
-        key = mask.tobytes()
-        hit = self._factors.get(key)
-        if hit is not None:
-            self._factors.move_to_end(key)
-            return hit
-        index = np.flatnonzero(mask).astype(np.int64)
-        m = len(index)
-        if m == 0:
-            whiten = np.zeros((0, 0))
-            constant = 0.0
-        else:
-            sub = self.obs_cov[np.ix_(index, index)]
-            try:
-                chol = np.linalg.cholesky(sub)
-            except np.linalg.LinAlgError:
-                raise ValueError(
-                    "obs_cov is not positive definite on the observed coordinates"
-                ) from None
-            whiten = scipy.linalg.solve_triangular(chol, np.eye(m), lower=True)
-            whiten = np.ascontiguousarray(np.tril(whiten))
-            constant = float(-np.sum(np.log(np.diag(chol))) - 0.5 * m * _LOG_2PI)
-        entry = (index, whiten, constant)
-        self._factors[key] = entry
-        if len(self._factors) > self.max_masks:
-            self._factors.popitem(last=False)
-        return entry
+        return self._factors.factor(mask)
 
     def __call__(
         self,

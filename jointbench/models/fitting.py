@@ -35,7 +35,6 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from scipy.linalg import solve_triangular
 
 from jointbench.models import rotations
 from jointbench.models.kinematics import forward_kinematics, jacobian
@@ -50,6 +49,7 @@ from jointbench.models.skeleton import (
     SEGMENTS,
     Skeleton,
 )
+from jointbench.models.whitening import BlockWhitening
 
 #: Damping beyond which a step is numerically zero: the solver stops there.
 _MAX_DAMPING = 1e16
@@ -113,27 +113,14 @@ class Whitener:
         if cov.shape != (N_OBS, N_OBS) or not np.all(np.isfinite(cov)):
             raise FittingError(f"obs_cov must be a finite ({N_OBS}, {N_OBS}) matrix")
         self.obs_cov = cov
-        self._cache: dict[bytes, np.ndarray] = {}
+        self._cache = BlockWhitening(cov, max_masks=256)
 
     def factor(self, mask: np.ndarray) -> np.ndarray:
         """``W = L⁻¹`` for the lower Cholesky factor ``L`` of ``Σy[mask, mask]``, (m, m)."""
-        key = np.packbits(mask).tobytes()
-        inverse = self._cache.get(key)
-        if inverse is None:
-            sub = self.obs_cov[np.ix_(mask, mask)]
-            try:
-                chol = np.linalg.cholesky(sub)
-            except np.linalg.LinAlgError:
-                raise FittingError(
-                    "obs_cov is not positive definite on the observed block"
-                ) from None
-            # Kept as an explicit inverse: one small product per use, where a triangular
-            # solve per call costs far more in call overhead (and BLAS threading).
-            inverse = solve_triangular(chol, np.eye(len(chol)), lower=True)
-            if len(self._cache) > 256:  # tracking patterns are few; stay bounded anyway
-                self._cache.clear()
-            self._cache[key] = inverse
-        return inverse
+        try:
+            return self._cache.factor(mask).whiten
+        except ValueError:
+            raise FittingError("obs_cov is not positive definite on the observed block") from None
 
     def whiten(self, mask: np.ndarray, values: np.ndarray) -> np.ndarray:
         """``W @ values`` for values of shape (m,) or (m, k)."""
@@ -433,10 +420,8 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
-def _log_rows(matrices: np.ndarray, compiled: bool = True) -> np.ndarray:
-    """``rotations.log`` of (k, 3, 3) rotations: the compiled twin (tested equal) or it."""
-    if not compiled:
-        return rotations.log(matrices)
+def _log_rows(matrices: np.ndarray) -> np.ndarray:
+    """``rotations.log`` of (k, 3, 3) rotations: the compiled twin (tested equal)."""
     from jointbench.models import fast  # late: numba compiles on first use
 
     return fast.log_matrices(matrices)
@@ -621,6 +606,8 @@ def geometric_pose(
         limbs[prox] = joint
         slices.append(JOINT_SLICES[prox])
         matrices.append(joint)
-    for s, rotvec in zip(slices, _log_rows(np.stack(matrices), compiled), strict=True):
+    for s, rotvec in zip(
+        slices, (_log_rows if compiled else rotations.log)(np.stack(matrices)), strict=True
+    ):
         state[s] = rotvec
     return GeometricPose(state, limbs, tuple(straight))
