@@ -143,11 +143,6 @@ def test_check_params_names_the_new_parameters(params, named) -> None:
         ({"fit_source": "geometric"}, "fit_source", "fit_fraction=0.0"),
         ({"fit_spread": 2.0}, "fit_spread", "fit_fraction=0.0"),
         ({"fit_iterations": 3}, "fit_iterations", "fit_fraction=0.0"),
-        (
-            {"fit_iterations": 3, "fit_fraction": 0.2, "fit_source": "geometric"},
-            "fit_iterations",
-            "fit_source='geometric'",
-        ),
     ],
 )
 def test_a_parameter_that_does_not_apply_is_an_error(params, named, setting) -> None:

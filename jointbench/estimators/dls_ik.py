@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar, Literal
+from typing import TYPE_CHECKING, Annotated, ClassVar, Literal, get_args
 
 import numpy as np
 
 from jointbench.estimators.base import Estimate, Estimator, Frame
+from jointbench.estimators.params import AppliesWhen, Doc, Interval, check_params, documented
 from jointbench.models.fitting import (
     CompiledKinematics,
     NumpyKinematics,
@@ -23,12 +24,33 @@ if TYPE_CHECKING:
     from jointbench.estimators.noise import NoiseModel
     from jointbench.models.calibration import Calibration
 
-#: Kinematics backends of the solver.
-BACKENDS = ("compiled", "pinocchio", "numpy")
+#: Kinematics backends of the solver (the ``backend`` choices).
+BackendName = Literal["compiled", "pinocchio", "numpy"]
+BACKENDS = get_args(BackendName)
 #: Where the ranges of motion are enforced (``models/limits.py``).
 ROM_SPACES = ("attitude", "anatomical")
 
+_BACKEND_DOC = """\
+``"compiled"`` (default): the whole Levenberg–Marquardt loop compiled
+(:func:`jointbench.models.fitting.fit_pose_box` over the numba single-state
+kinematics of :mod:`jointbench.models.fast`), one call per frame; with
+``rom_space="anatomical"`` the compiled kinematics under the Python loop of
+:func:`~jointbench.models.fitting.fit_pose`. ``"pinocchio"``: the reference,
+:func:`~jointbench.models.fitting.fit_pose` over
+:class:`jointbench.models.pinocchio_model.PinocchioKinematics`; ``"numpy"``: over
+:mod:`jointbench.models.kinematics` (the batched kernel of the filters). All three
+give the same states and iterations where the fit converges (tested to 1e-6 rad;
+the kinematics agree to 1e-9 m). A frame that stops at ``max_iterations`` in a
+flat valley (a nearly straight limb's axial rotation) ends where rounding took
+it, for Pinocchio against numpy as much as for either against the compiled
+solver (up to 0.04 rad on the benchmark's recording, with residuals equal to
+1e-9), and warm starts carry that on. The compiled one is the default because it
+is about 100 times faster than Pinocchio's (whose 0.1 ms per FK or Jacobian is
+mostly Python overhead, times 13-30 iterations a frame on noisy data): above
+1,000 frames/s on one core."""
 
+
+@documented
 @dataclass(kw_only=True)
 class DampedLeastSquaresIK(Estimator):
     """Per-frame inverse kinematics by damped least squares (Levenberg–Marquardt).
@@ -46,42 +68,12 @@ class DampedLeastSquaresIK(Estimator):
     Missing points: the fit uses the tracked ones only. A frame with no tracked point
     holds the previous estimate (``partial=True``).
 
-    Hyperparameters
-    ---------------
-    damping : float
-        Initial Levenberg–Marquardt damping, relative to the largest diagonal entry of
-        the whitened ``JᵀJ`` (Madsen et al.'s τ; dimensionless), > 0. Adapted per step.
-    max_iterations : int
-        Most iterations per frame, >= 1.
-    tolerance : float
-        Stop when the step is below ``tolerance * (|θ| + tolerance)`` radians or the
-        largest gradient component below ``tolerance``, > 0.
-    joint_limits : bool
-        Project every step onto the healthy-adult ranges of motion.
-    rom_space : str
-        ``"attitude"`` or ``"anatomical"``: where the ranges are enforced
-        (:meth:`jointbench.models.limits.RangeOfMotion.clamp`).
-    backend : str
-        ``"compiled"`` (default): the whole Levenberg–Marquardt loop compiled
-        (:func:`jointbench.models.fitting.fit_pose_box` over the numba single-state
-        kinematics of :mod:`jointbench.models.fast`), one call per frame; with
-        ``rom_space="anatomical"`` the compiled kinematics under the Python loop of
-        :func:`~jointbench.models.fitting.fit_pose`. ``"pinocchio"``: the reference,
-        :func:`~jointbench.models.fitting.fit_pose` over
-        :class:`jointbench.models.pinocchio_model.PinocchioKinematics`; ``"numpy"``: over
-        :mod:`jointbench.models.kinematics` (the batched kernel of the filters). All three
-        give the same states and iterations where the fit converges (tested to 1e-6 rad;
-        the kinematics agree to 1e-9 m). A frame that stops at ``max_iterations`` in a
-        flat valley (a nearly straight limb's axial rotation) ends where rounding took
-        it, for Pinocchio against numpy as much as for either against the compiled
-        solver (up to 0.04 rad on the benchmark's recording, with residuals equal to
-        1e-9), and warm starts carry that on. The compiled one is the default because it
-        is about 100 times faster than Pinocchio's (whose 0.1 ms per FK or Jacobian is
-        mostly Python overhead, times 13-30 iterations a frame on noisy data): above
-        1,000 frames/s on one core.
+    {parameters}
 
-    Diagnostics (every frame)
-    -------------------------
+    Notes
+    -----
+    Diagnostics, every frame (``Estimate.diagnostics``):
+
     iterations : int
         Levenberg–Marquardt iterations taken (0 when nothing was tracked).
     residual : float
@@ -91,6 +83,33 @@ class DampedLeastSquaresIK(Estimator):
         Whether a stopping test was met within ``max_iterations``.
     observed : int
         Tracked points fitted.
+
+    References
+    ----------
+    Madsen K., Nielsen H. B., Tingleff O. (2004), "Methods for non-linear least squares
+    problems", 2nd ed., IMM, DTU: Algorithm 3.16.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from jointbench.estimators.base import Observations, run
+    >>> from jointbench.estimators.noise import NoiseModel
+    >>> from jointbench.models.calibration import Calibration
+    >>> from jointbench.models.kinematics import forward_kinematics
+    >>> from jointbench.models.skeleton import Skeleton
+    >>> skeleton = Skeleton.default()
+    >>> truth = np.tile(np.deg2rad(np.r_[np.zeros(6), 30, np.zeros(12)]), (3, 1))
+    >>> points = forward_kinematics(skeleton, truth).reshape(3, 12, 3)
+    >>> obs = Observations(np.arange(3) / 30, points, np.ones((3, 12), bool))
+    >>> cal = Calibration(skeleton=skeleton, theta0=truth[0], body_R_sensor=np.eye(3))
+    >>> ik = DampedLeastSquaresIK(backend="numpy")
+    >>> traj = run(ik, obs, cal, NoiseModel.paper(), np.random.default_rng(0))
+    >>> bool(np.allclose(traj.states, truth, atol=1e-6))
+    True
+    >>> DampedLeastSquaresIK(max_iterations=0).check_params()
+    Traceback (most recent call last):
+    ...
+    ValueError: max_iterations must be an integer >= 1, got 0
     """
 
     name: ClassVar[str] = "dls-ik"
@@ -99,31 +118,43 @@ class DampedLeastSquaresIK(Estimator):
     # remains, so the allowance is tight (0.5 deg RMS).
     recovery_tolerance: ClassVar[float] = float(np.deg2rad(0.5))
 
-    damping: float = 1e-3
-    max_iterations: int = 50
-    tolerance: float = 1e-6
-    joint_limits: bool = True
-    rom_space: str = "attitude"
-    backend: Literal["compiled", "pinocchio", "numpy"] = "compiled"
+    damping: Annotated[
+        float,
+        Interval(0.0, None, closed="neither"),
+        Doc(
+            "Initial Levenberg–Marquardt damping, relative to the largest diagonal entry of\n"
+            "the whitened ``JᵀJ`` (Madsen et al.'s τ; dimensionless). Adapted per step."
+        ),
+    ] = 1e-3
+    max_iterations: Annotated[
+        int, Interval(1, None, integer=True), Doc("Most iterations per frame.")
+    ] = 50
+    tolerance: Annotated[
+        float,
+        Interval(0.0, None, closed="neither"),
+        Doc(
+            "Stop when the step is below ``tolerance * (|θ| + tolerance)`` radians or the\n"
+            "largest gradient component below ``tolerance``."
+        ),
+    ] = 1e-6
+    joint_limits: Annotated[
+        bool, Doc("Project every step onto the healthy-adult ranges of motion.")
+    ] = True
+    rom_space: Annotated[
+        Literal["attitude", "anatomical"],
+        AppliesWhen("joint_limits", (True,)),
+        Doc(
+            "Where the ranges are enforced\n(:meth:`jointbench.models.limits.RangeOfMotion.clamp`)."
+        ),
+    ] = "attitude"
+    backend: Annotated[
+        BackendName,
+        Doc(_BACKEND_DOC),
+    ] = "compiled"
 
     def check_params(self) -> None:
-        if not isinstance(self.damping, int | float) or not self.damping > 0:
-            raise ValueError(f"damping must be a positive number, got {self.damping!r}")
-        if not isinstance(self.max_iterations, int) or self.max_iterations < 1:
-            raise ValueError(
-                f"max_iterations must be a positive integer, got {self.max_iterations!r}"
-            )
-        if not isinstance(self.tolerance, int | float) or not self.tolerance > 0:
-            raise ValueError(f"tolerance must be a positive number, got {self.tolerance!r}")
-        if self.rom_space not in ROM_SPACES:
-            raise ValueError(
-                f"rom_space must be one of {', '.join(map(repr, ROM_SPACES))}, "
-                f"got {self.rom_space!r}"
-            )
-        if self.backend not in BACKENDS:
-            raise ValueError(
-                f"backend must be one of {', '.join(map(repr, BACKENDS))}, got {self.backend!r}"
-            )
+        """Raise ``ValueError`` naming the first hyperparameter out of its declaration."""
+        check_params(self)
 
     def reset(
         self,

@@ -190,10 +190,11 @@ def render_parameters(cls: type) -> str:
         else:
             kind = getattr(hint, "__name__", str(hint))
         lines.append(f"{name} : {kind}, default {defaults[name]!r}")
-        for m in meta:
+        for m in meta:  # the meaning first, then the declared constraints
             if isinstance(m, Doc):
                 lines.extend("    " + line for line in m.text.strip().splitlines())
-            elif isinstance(m, Interval):
+        for m in meta:
+            if isinstance(m, Interval):
                 lines.append(f"    Must be {m.describe()}.")
             elif isinstance(m, AppliesWhen):
                 wanted = " or ".join(repr(v) for v in m.values)
@@ -201,3 +202,28 @@ def render_parameters(cls: type) -> str:
             elif isinstance(m, AppliesAbove):
                 lines.append(f"    Applies only with ``{m.param}`` {m.values}.")
     return "\n".join(lines)
+
+
+#: The line of a class docstring that :func:`documented` replaces by the Parameters section.
+PARAMETERS_MARKER = "{parameters}"
+
+
+def documented(cls: type) -> type:
+    """Class decorator: render the declared fields into the docstring's Parameters section.
+
+    The docstring holds a line ``{parameters}`` (indented as the docstring) where the
+    section goes; without it the docstring is left alone (e.g. under ``python -OO``).
+    """
+    doc = cls.__doc__
+    if not doc or PARAMETERS_MARKER not in doc:
+        return cls
+    lines = doc.splitlines()
+    out = []
+    for line in lines:
+        if line.strip() == PARAMETERS_MARKER:
+            indent = line[: len(line) - len(line.lstrip())]
+            out.extend(indent + r if r else "" for r in render_parameters(cls).splitlines())
+        else:
+            out.append(line)
+    cls.__doc__ = "\n".join(out)
+    return cls

@@ -21,7 +21,14 @@ from jointbench.estimators import motion as motion_models
 from jointbench.estimators import resampling
 from jointbench.estimators.base import Estimate, Estimator, Frame
 from jointbench.estimators.likelihoods import Partition, body_partitions
-from jointbench.estimators.params import AppliesAbove, AppliesWhen, Doc, Interval, check_params
+from jointbench.estimators.params import (
+    AppliesAbove,
+    AppliesWhen,
+    Doc,
+    Interval,
+    check_params,
+    documented,
+)
 from jointbench.estimators.pf.backend import numba_backend, numpy_backend
 from jointbench.estimators.pf.likelihood import build_likelihood
 from jointbench.estimators.pf.proposals import (
@@ -47,6 +54,7 @@ _POSITIVE = Interval(0.0, None, closed="neither")
 _NON_NEGATIVE = Interval(0.0, None)
 
 
+@documented
 @dataclass(kw_only=True)
 class ParticleFilter(Estimator):
     """Particle filter on the 19-DOF joint attitudes (De Rosario et al. 2014), with variants.
@@ -68,8 +76,8 @@ class ParticleFilter(Estimator):
     A frame with no tracked point is predicted only (steps 1 and 3; ``partial=True``).
     Coordinates that are NaN are treated as not tracked.
 
-    Variants (each off by default)
-    ------------------------------
+    Variants (each off by default; see the Notes for the components they choose):
+
     Trained noise, scaled (``step_scale``, ``obs_scale``)
         The noise model given to ``reset`` (e.g. one trained by
         :mod:`jointbench.evaluation.training.noise_model`, the paper's "Model training")
@@ -128,8 +136,12 @@ class ParticleFilter(Estimator):
         :func:`jointbench.estimators.base.run` assembles the trajectory. The covariance
         and diagnostics stay the filtered ones.
 
-    Components (built by ``reset``, one per role)
-    ---------------------------------------------
+    {parameters}
+
+    Notes
+    -----
+    Components, built by ``reset``, one per role:
+
     ``motion``, ``rom_trimming``
         :mod:`jointbench.estimators.motion` (restricted per stage with partitioned
         sampling) inside :class:`~jointbench.estimators.pf.proposals.RomTrimming`.
@@ -156,8 +168,8 @@ class ParticleFilter(Estimator):
     the trimming that reads them) raises ``ValueError`` when it differs from its
     default.
 
-    Diagnostics (every frame)
-    -------------------------
+    Diagnostics, every frame (``Estimate.diagnostics``):
+
     ess : float
         Effective sample size of the weights after weighting, in [1, particles].
     ess_min, layers, fit_injected
@@ -178,6 +190,7 @@ class ParticleFilter(Estimator):
         Particles clamped onto the ranges of motion at this frame.
     fit_injected : int
         Particles drawn around the frame's fit (per stage).
+
     Attributes
     ----------
     components_ : Components
@@ -328,8 +341,9 @@ class ParticleFilter(Estimator):
         int,
         Interval(1, None, integer=True),
         AppliesAbove("fit_fraction", 0.0),
-        AppliesWhen("fit_source", ("dls",)),
-        Doc('Levenberg–Marquardt iterations of the ``"dls"`` fit per frame.'),
+        # Not refused with fit_source="geometric": a study sweeps fit_source with the
+        # dls iterations fixed (configs/studies/ui-prmd-pf.toml), and that must load.
+        Doc('Levenberg–Marquardt iterations of the ``"dls"`` fit per frame (read by it only).'),
     ] = 10
     smoothing_lag: Annotated[
         int,
