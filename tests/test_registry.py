@@ -66,3 +66,70 @@ def test_unknown_top_level_key_and_missing_file(tmp_path: Path) -> None:
     g.write_text("[estimator\n")
     with pytest.raises(registry.ConfigError, match="not valid TOML"):
         registry.load_config(g)
+
+
+# --- declared hyperparameters (issue 11) -------------------------------------------------
+
+ESTIMATOR_MODULES = {
+    "pf": "jointbench.estimators.pf.facade",
+    "ukf": "jointbench.estimators.ukf",
+    "dls-ik": "jointbench.estimators.dls_ik",
+    "passthrough": "jointbench.estimators.passthrough",
+    "geometric": "jointbench.estimators.geometric",
+}
+
+
+@pytest.mark.parametrize("name", sorted(ESTIMATOR_MODULES))
+def test_each_estimator_docstring_example_runs(name) -> None:
+    """The Examples section of every built-in estimator is a doctest that passes."""
+    import doctest
+    import importlib
+
+    module = importlib.import_module(ESTIMATOR_MODULES[name])
+    assert registry.get(name).__module__ == module.__name__
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+    assert result.attempted >= 5 and result.failed == 0
+
+
+@pytest.mark.parametrize("name", sorted(ESTIMATOR_MODULES))
+def test_every_field_is_declared_and_documented(name) -> None:
+    """Each hyperparameter has its doc next to it, rendered into the Parameters section;
+    every str field is a Literal choice."""
+    from jointbench.estimators.params import Doc, choices, declarations
+
+    cls = registry.get(name)
+    for field, (hint, meta) in declarations(cls).items():
+        assert any(isinstance(m, Doc) for m in meta), field
+        assert hint is not str, f"{field} should be a Literal choice"
+        assert f"\n    {field} : " in cls.__doc__
+        if choices(hint):
+            assert all(repr(v) in cls.__doc__ for v in choices(hint))
+    assert "\n    Parameters\n    ----------\n" in cls.__doc__
+    assert "{parameters}" not in cls.__doc__
+
+
+@pytest.mark.parametrize(
+    ("name", "params", "message"),
+    [
+        ("pf", {"resampling": "bogus"}, "resampling: unknown value 'bogus'; valid: 'multinomial'"),
+        ("pf", {"particles": 0}, "particles must be an integer >= 1, got 0"),
+        ("ukf", {"rom_space": "euler"}, "rom_space: unknown value 'euler'"),
+        ("dls-ik", {"tolerance": -1.0}, r"tolerance must be a finite number > 0, got -1.0"),
+        ("geometric", {"straight_threshold_deg": 90.0}, r"in \[0, 90\), got 90.0"),
+        ("passthrough", {"correct_flips": False, "flip_threshold_deg": 45.0}, "does not apply"),
+    ],
+)
+def test_build_errors_come_from_the_declarations(name, params, message) -> None:
+    with pytest.raises(registry.ConfigError, match=message):
+        registry.build(name, params)
+
+
+def test_every_shipped_study_builds_its_estimators() -> None:
+    """Sweeps included: no shipped study sets a parameter its variant refuses."""
+    from jointbench.evaluation.studies.config import load_study
+
+    studies = sorted((Path(registry.__file__).parents[1] / "configs" / "studies").glob("*.toml"))
+    assert studies
+    for path in studies:
+        for entry in load_study(path).estimators:
+            registry.build(entry.name, entry.params, str(path))

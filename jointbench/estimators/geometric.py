@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar, Literal
+from typing import TYPE_CHECKING, Annotated, ClassVar, Literal, get_args
 
 import numpy as np
 
 from jointbench.estimators.base import Estimate, Estimator, Frame
+from jointbench.estimators.params import Doc, Interval, check_params, documented
 from jointbench.models.fitting import geometric_pose
 from jointbench.models.skeleton import JOINT_NAMES, JOINT_SLICES, N_DOF, Skeleton
 
@@ -16,9 +17,11 @@ if TYPE_CHECKING:
     from jointbench.models.calibration import Calibration
 
 #: Choices for the axial rotation of a straight limb.
-STRAIGHT_AXIAL = ("previous", "zero")
+StraightAxial = Literal["previous", "zero"]
+STRAIGHT_AXIAL = get_args(StraightAxial)
 
 
+@documented
 @dataclass(kw_only=True)
 class GeometricAngles(Estimator):
     """Joint angles computed frame by frame from the raw joint positions.
@@ -52,21 +55,46 @@ class GeometricAngles(Estimator):
     point leaves the upper segment's axial rotation as for a straight limb. While some
     joint has never been computed the estimate is not valid (NaN state).
 
-    Hyperparameters
-    ---------------
-    straight_threshold_deg : float
-        Flexion (degrees) below which a limb counts as straight, in [0, 90). Noise in the
-        points turns the plane's normal by about (point noise / segment length) /
-        sin(flexion): at 10° and 1 cm on 0.4 m segments, some 8°.
-    straight_axial : str
-        ``"previous"`` or ``"zero"``: the axial rotation of a straight limb.
+    {parameters}
 
-    Diagnostics (every frame)
-    -------------------------
+    Notes
+    -----
+    Diagnostics, every frame (``Estimate.diagnostics``):
+
     straight_limbs : int
         Limbs whose axial rotation was not determined by their points at this frame.
     held_joints : int
         Joints that held their last value at this frame.
+
+    References
+    ----------
+    Wu G. et al. (2002, 2005), ISB recommendations on joint coordinate systems, J.
+    Biomech. 35(4), 38(5): the segment frames built from landmarks.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from jointbench.estimators.base import Observations, run
+    >>> from jointbench.estimators.noise import NoiseModel
+    >>> from jointbench.models.calibration import Calibration
+    >>> from jointbench.models.kinematics import forward_kinematics, segment_rotations
+    >>> from jointbench.models.skeleton import Skeleton
+    >>> skeleton = Skeleton.default()
+    >>> bent = np.zeros(19)
+    >>> bent[[6, 10, 14, 18]] = np.deg2rad(30.0)  # elbows and knees
+    >>> truth = np.tile(bent, (3, 1))
+    >>> points = forward_kinematics(skeleton, truth).reshape(3, 12, 3)
+    >>> obs = Observations(
+    ...     np.arange(3) / 30, points, np.ones((3, 12), bool), segment_rotations(skeleton, truth)
+    ... )
+    >>> cal = Calibration(skeleton=skeleton, theta0=truth[0], body_R_sensor=np.eye(3))
+    >>> traj = run(GeometricAngles(), obs, cal, NoiseModel.paper(), np.random.default_rng(0))
+    >>> bool(np.allclose(traj.states, truth, atol=1e-9))
+    True
+    >>> GeometricAngles(straight_axial="keep").check_params()
+    Traceback (most recent call last):
+    ...
+    ValueError: straight_axial: unknown value 'keep'; valid: 'previous', 'zero'
     """
 
     name: ClassVar[str] = "geometric"
@@ -74,22 +102,22 @@ class GeometricAngles(Estimator):
     # in building and composing frames remains.
     recovery_tolerance: ClassVar[float] = 1e-6
 
-    straight_threshold_deg: float = 10.0
-    straight_axial: Literal["previous", "zero"] = "previous"
+    straight_threshold_deg: Annotated[
+        float,
+        Interval(0.0, 90.0, closed="left"),
+        Doc(
+            "Flexion (degrees) below which a limb counts as straight. Noise in the points\n"
+            "turns the plane's normal by about (point noise / segment length) /\n"
+            "sin(flexion): at 10° and 1 cm on 0.4 m segments, some 8°."
+        ),
+    ] = 10.0
+    straight_axial: Annotated[
+        StraightAxial, Doc("The axial rotation of a straight limb: the previous one, or none.")
+    ] = "previous"
 
     def check_params(self) -> None:
-        if not isinstance(self.straight_threshold_deg, int | float) or not (
-            0.0 <= self.straight_threshold_deg < 90.0
-        ):
-            raise ValueError(
-                "straight_threshold_deg must be in [0, 90) degrees, got "
-                f"{self.straight_threshold_deg!r}"
-            )
-        if self.straight_axial not in STRAIGHT_AXIAL:
-            raise ValueError(
-                f"straight_axial must be one of {', '.join(map(repr, STRAIGHT_AXIAL))}, "
-                f"got {self.straight_axial!r}"
-            )
+        """Raise ``ValueError`` naming the first hyperparameter out of its declaration."""
+        check_params(self)
 
     def reset(
         self,

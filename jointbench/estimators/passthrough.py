@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Annotated, ClassVar
 
 import numpy as np
 
 from jointbench.estimators.base import Estimate, Estimator, Frame
+from jointbench.estimators.params import AppliesWhen, Doc, Interval, check_params, documented
 from jointbench.models import fast, rotations
 from jointbench.models.kinematics import segment_rotations
 from jointbench.models.skeleton import (
@@ -60,6 +61,7 @@ _JOINT_AXIS = np.stack(
 _HALF_TURNS_C = np.ascontiguousarray(_HALF_TURNS, dtype=float)
 
 
+@documented
 @dataclass(kw_only=True)
 class SensorPassthrough(Estimator):
     """The sensor middleware's segment orientations turned into joint attitude vectors.
@@ -101,22 +103,49 @@ class SensorPassthrough(Estimator):
     conversion reproduced, orthonormalisation included), tested equal, frame by frame,
     to the numpy step it replaces (``_step_reference``, kept as the reference).
 
-    Hyperparameters
-    ---------------
-    correct_flips : bool
-        Undo the axial flips (the paper's correction).
-    flip_threshold_deg : float
-        Smallest frame-to-frame rotation of a segment, degrees, taken for a
-        discontinuity, in (0, 180). At 30 Hz real segments turn a few degrees per frame.
+    {parameters}
 
-    Diagnostics (every frame)
-    -------------------------
+    Notes
+    -----
+    Diagnostics, every frame (``Estimate.diagnostics``):
+
     flips : int
         Flips toggled at this frame.
     flipped_segments : int
         Limb segments whose half-turn correction is on after this frame.
     missing_segments : int
         Segments without an orientation in this frame.
+
+    References
+    ----------
+    De Rosario H. et al. (2014), "Correction of joint angles from Kinect for balance
+    exercising and assessment", J. Appl. Biomech. 30(2).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from jointbench.estimators.base import Observations, run
+    >>> from jointbench.estimators.noise import NoiseModel
+    >>> from jointbench.models.calibration import Calibration
+    >>> from jointbench.models.kinematics import forward_kinematics, segment_rotations
+    >>> from jointbench.models.skeleton import Skeleton
+    >>> skeleton = Skeleton.default()
+    >>> bent = np.zeros(19)
+    >>> bent[[6, 10, 14, 18]] = np.deg2rad(30.0)  # elbows and knees
+    >>> truth = np.tile(bent, (3, 1))
+    >>> points = forward_kinematics(skeleton, truth).reshape(3, 12, 3)
+    >>> obs = Observations(
+    ...     np.arange(3) / 30, points, np.ones((3, 12), bool), segment_rotations(skeleton, truth)
+    ... )
+    >>> cal = Calibration(skeleton=skeleton, theta0=truth[0], body_R_sensor=np.eye(3))
+    >>> est = SensorPassthrough()
+    >>> traj = run(est, obs, cal, NoiseModel.paper(), np.random.default_rng(0))
+    >>> bool(np.allclose(traj.states, truth, atol=1e-9))
+    True
+    >>> SensorPassthrough(flip_threshold_deg=180.0).check_params()
+    Traceback (most recent call last):
+    ...
+    ValueError: flip_threshold_deg must be a finite number in (0, 180), got 180.0
     """
 
     name: ClassVar[str] = "passthrough"
@@ -125,16 +154,20 @@ class SensorPassthrough(Estimator):
     # vectors and matrices remains (1e-6 rad leaves room for float error, nothing else).
     recovery_tolerance: ClassVar[float] = 1e-6
 
-    correct_flips: bool = True
-    flip_threshold_deg: float = 90.0
+    correct_flips: Annotated[bool, Doc("Undo the axial flips (the paper's correction).")] = True
+    flip_threshold_deg: Annotated[
+        float,
+        Interval(0.0, 180.0, closed="neither"),
+        AppliesWhen("correct_flips", (True,)),
+        Doc(
+            "Smallest frame-to-frame rotation of a segment, degrees, taken for a\n"
+            "discontinuity. At 30 Hz real segments turn a few degrees per frame."
+        ),
+    ] = 90.0
 
     def check_params(self) -> None:
-        if not isinstance(self.flip_threshold_deg, int | float) or not (
-            0.0 < self.flip_threshold_deg < 180.0
-        ):
-            raise ValueError(
-                f"flip_threshold_deg must be in (0, 180) degrees, got {self.flip_threshold_deg!r}"
-            )
+        """Raise ``ValueError`` naming the first hyperparameter out of its declaration."""
+        check_params(self)
 
     def reset(
         self,

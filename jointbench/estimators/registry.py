@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from jointbench.estimators.base import Estimator
+from jointbench.estimators.params import choices
 
 
 class ConfigError(ValueError):
@@ -98,7 +99,11 @@ def allowed_params(cls: type[Estimator]) -> dict[str, dataclasses.Field]:
 
 
 def build(name: str, params: dict[str, Any] | None = None, where: str = "") -> Estimator:
-    """Build estimator ``name`` from hyperparameters, validating names, types and ranges."""
+    """Build estimator ``name`` from hyperparameters, validating names, types and ranges.
+
+    Types come from the class's field annotations and ranges from the same fields'
+    declarations (:mod:`jointbench.estimators.params`, through ``check_params``).
+    """
     prefix = f"{where}: " if where else ""
     try:
         cls = get(name)
@@ -106,14 +111,16 @@ def build(name: str, params: dict[str, Any] | None = None, where: str = "") -> E
         raise ConfigError(f"{prefix}{e}") from None
     params = dict(params or {})
     fields = allowed_params(cls)
-    hints = typing.get_type_hints(cls)
+    hints = typing.get_type_hints(cls)  # Annotated stripped: the bare declared types
     for key, value in params.items():
         if key not in fields:
             raise ConfigError(
                 f"{prefix}unknown parameter {key!r} for estimator {name!r}; "
                 f"allowed: {', '.join(sorted(fields))}"
             )
-        if not _type_ok(value, hints.get(key, fields[key].type)):
+        hint = hints.get(key, fields[key].type)
+        # A choice (Literal) is named with its valid values by check_params below.
+        if choices(hint) is None and not _type_ok(value, hint):
             raise ConfigError(
                 f"{prefix}parameter {key!r} of {name!r} must be {hints.get(key)}, got {value!r}"
             )

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar, NamedTuple
+from typing import TYPE_CHECKING, Annotated, ClassVar, Literal, NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -33,7 +33,8 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from jointbench.estimators import motion as motion_models
 from jointbench.estimators.base import Estimate, Estimator, Frame
-from jointbench.models import fast, limits, rotations
+from jointbench.estimators.params import AppliesWhen, Doc, Interval, check_params, documented
+from jointbench.models import fast, rotations
 from jointbench.models.kinematics import forward_kinematics
 from jointbench.models.skeleton import N_DOF, N_OBS, Skeleton
 
@@ -508,6 +509,7 @@ def _gaussian_terms(innovation: np.ndarray, cov: np.ndarray) -> tuple[float, flo
 # --- the estimator --------------------------------------------------------------
 
 
+@documented
 @dataclass(kw_only=True)
 class UnscentedKalman(Estimator):
     """Unscented Kalman filter on the 19-DOF joint attitudes (Julier & Uhlmann 1997).
@@ -525,27 +527,12 @@ class UnscentedKalman(Estimator):
     are treated as not tracked. A covariance that stops being positive definite is
     repaired (symmetrised, eigenvalues floored at 1e-10 rad²) and counted.
 
-    Hyperparameters
-    ---------------
-    alpha : float
-        Spread of the sigma points, in (0, 1]. Default 1 with ``kappa = 0``: the points
-        sit sqrt(19) SDs out and every weight is non-negative (Wm0 = 0, Wc0 = 2), so the
-        predicted covariance cannot lose definiteness. Small ``alpha`` (1e-3, filterpy's
-        examples) gives large negative centre weights.
-    beta : float
-        Prior knowledge of the distribution; 2 is optimal for a Gaussian.
-    kappa : float
-        Secondary scaling; 0 (or 3 - n).
-    enforce_rom : bool
-        Clamp the state onto the ranges of motion after each update.
-    rom_space : str
-        ``"attitude"`` or ``"anatomical"``: where the ranges are applied.
-    compiled : bool
-        Run the model's kinematics and manifold steps on :mod:`jointbench.models.fast`
-        (default; equal to the numpy references to rounding, tested).
+    {parameters}
 
-    Diagnostics (every frame)
-    -------------------------
+    Notes
+    -----
+    Diagnostics, every frame (``Estimate.diagnostics``):
+
     log_likelihood : float
         Log-density of the observed coordinates under the predicted measurement
         distribution (0 with no tracked point).
@@ -555,6 +542,37 @@ class UnscentedKalman(Estimator):
         Observation coordinates used (0-36).
     repaired : int
         Covariance repairs at this frame.
+
+    References
+    ----------
+    Julier S. J., Uhlmann J. K. (1997), "A new extension of the Kalman filter to
+    nonlinear systems", Proc. SPIE 3068. Wan E. A., van der Merwe R. (2000), "The
+    unscented Kalman filter for nonlinear estimation", IEEE AS-SPCC.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from jointbench.estimators.base import Observations, run
+    >>> from jointbench.estimators.noise import NoiseModel
+    >>> from jointbench.models.calibration import Calibration
+    >>> from jointbench.models.kinematics import forward_kinematics, segment_rotations
+    >>> from jointbench.models.skeleton import Skeleton
+    >>> skeleton = Skeleton.default()
+    >>> bent = np.zeros(19)
+    >>> bent[[6, 10, 14, 18]] = np.deg2rad(30.0)  # elbows and knees
+    >>> truth = np.tile(bent, (3, 1))
+    >>> points = forward_kinematics(skeleton, truth).reshape(3, 12, 3)
+    >>> obs = Observations(
+    ...     np.arange(3) / 30, points, np.ones((3, 12), bool), segment_rotations(skeleton, truth)
+    ... )
+    >>> cal = Calibration(skeleton=skeleton, theta0=truth[0], body_R_sensor=np.eye(3))
+    >>> traj = run(UnscentedKalman(), obs, cal, NoiseModel.paper(), np.random.default_rng(0))
+    >>> traj.states.shape, traj.covariances.shape
+    ((3, 19), (3, 19, 19))
+    >>> UnscentedKalman(alpha=1.5).check_params()
+    Traceback (most recent call last):
+    ...
+    ValueError: alpha must be a finite number in (0, 1], got 1.5
     """
 
     name: ClassVar[str] = "ukf"
@@ -563,27 +581,49 @@ class UnscentedKalman(Estimator):
     # on the slower one of tests/test_ukf.py. 3 deg bounds that with a margin.
     recovery_tolerance: ClassVar[float] = float(np.deg2rad(3.0))
 
-    alpha: float = 1.0
-    beta: float = 2.0
-    kappa: float = 0.0
-    enforce_rom: bool = True
-    rom_space: str = "attitude"
-    compiled: bool = True
+    alpha: Annotated[
+        float,
+        Interval(0.0, 1.0, closed="right"),
+        Doc(
+            "Spread of the sigma points. Default 1 with ``kappa = 0``: the points sit\n"
+            "sqrt(19) SDs out and every weight is non-negative (Wm0 = 0, Wc0 = 2), so the\n"
+            "predicted covariance cannot lose definiteness. Small ``alpha`` (1e-3,\n"
+            "filterpy's examples) gives large negative centre weights."
+        ),
+    ] = 1.0
+    beta: Annotated[
+        float,
+        Interval(0.0, None),
+        Doc("Prior knowledge of the distribution; 2 is optimal for a Gaussian."),
+    ] = 2.0
+    kappa: Annotated[
+        float,
+        Interval(),
+        Doc("Secondary scaling; 0 (or 3 - n). Must keep alpha² (n + kappa) > 0, n = 19."),
+    ] = 0.0
+    enforce_rom: Annotated[
+        bool, Doc("Clamp the state onto the ranges of motion after each update.")
+    ] = True
+    rom_space: Annotated[
+        Literal["attitude", "anatomical"],
+        AppliesWhen("enforce_rom", (True,)),
+        Doc("Where the ranges are applied."),
+    ] = "attitude"
+    compiled: Annotated[
+        bool,
+        Doc(
+            "Run the model's kinematics and manifold steps on :mod:`jointbench.models.fast`\n"
+            "(default; equal to the numpy references to rounding, tested)."
+        ),
+    ] = True
 
     def check_params(self) -> None:
-        if not 0.0 < self.alpha <= 1.0:
-            raise ValueError(f"alpha must be in (0, 1], got {self.alpha!r}")
-        if not np.isfinite(self.beta) or self.beta < 0:
-            raise ValueError(f"beta must be a non-negative number, got {self.beta!r}")
-        lambda_plus_n = self.alpha**2 * (N_DOF + self.kappa)
-        if not np.isfinite(self.kappa) or lambda_plus_n <= 0:
+        """Raise ``ValueError`` naming the first hyperparameter out of its declaration."""
+        check_params(self)
+        # The one constraint across fields: the sigma points' scaling must be positive.
+        if self.alpha**2 * (N_DOF + self.kappa) <= 0:
             raise ValueError(
                 f"kappa must keep alpha² (n + kappa) > 0 with n = {N_DOF}, got {self.kappa!r}"
-            )
-        if self.rom_space not in limits.SPACES:
-            raise ValueError(
-                f"rom_space: unknown space {self.rom_space!r}; valid: "
-                + ", ".join(repr(s) for s in limits.SPACES)
             )
 
     def reset(
