@@ -1,4 +1,4 @@
-"""The compiled kernels (jointbench.models.fast) equal their numpy/scipy references."""
+"""The compiled kernels (jointbench.models.kernels) equal their numpy/scipy references."""
 
 from __future__ import annotations
 
@@ -12,6 +12,10 @@ from scipy.stats import multivariate_normal
 
 from jointbench.estimators.noise import NoiseModel
 from jointbench.models import fast, kinematics, limits, rotations
+from jointbench.models.kernels import kinematics as kinematics_kernels
+from jointbench.models.kernels import likelihood as likelihood_kernels
+from jointbench.models.kernels import manifold, pose, scalar
+from jointbench.models.kernels import matrices as matrix_kernels
 from jointbench.models.skeleton import (
     N_DOF,
     N_OBS,
@@ -85,7 +89,7 @@ def test_sincos_matches_libm_within_a_few_ulp():
         ]
     )
     for x in xs:
-        s, c = fast._sincos(float(x))
+        s, c = scalar.sincos(float(x))
         bound = 4e-16 * max(1.0, abs(x) / 10.0)
         assert abs(s - math.sin(x)) <= bound, x
         assert abs(c - math.cos(x)) <= bound, x
@@ -97,7 +101,7 @@ def test_atan2_of_non_negative_arguments_matches_libm():
         [rng.random((2000, 2)), [[0.0, 1.0], [1.0, 0.0], [1.0, 1.0], [1e-9, 1.0], [1.0, 1e-9]]]
     )
     for y, x in pairs:
-        assert abs(fast._atan2_nonneg(y, x) - math.atan2(y, x)) <= 3e-16
+        assert abs(scalar.atan2_nonneg(y, x) - math.atan2(y, x)) <= 3e-16
 
 
 # --- forward kinematics ---------------------------------------------------------------
@@ -108,7 +112,7 @@ def test_forward_kinematics_equals_the_reference(n):
     rng = np.random.default_rng(n)
     sk = skeleton()
     thetas = random_states(rng, n)
-    got = fast.forward_kinematics(sk, thetas)
+    got = kinematics_kernels.forward_kinematics(sk, thetas)
     assert got.shape == (n, N_OBS)
     np.testing.assert_allclose(got, kinematics.forward_kinematics(sk, thetas), rtol=0, atol=TOL)
 
@@ -116,7 +120,7 @@ def test_forward_kinematics_equals_the_reference(n):
 def test_forward_kinematics_of_the_null_state_is_the_t_posture_and_out_is_filled():
     sk = Skeleton.default()
     out = np.full((2, N_OBS), np.nan)
-    got = fast.forward_kinematics(sk, np.zeros((2, N_DOF)), out=out)
+    got = kinematics_kernels.forward_kinematics(sk, np.zeros((2, N_DOF)), out=out)
     assert got is out
     np.testing.assert_allclose(got, kinematics.forward_kinematics(sk, np.zeros((2, N_DOF))))
 
@@ -126,15 +130,15 @@ def test_forward_kinematics_takes_non_contiguous_states_and_rejects_bad_shapes()
     sk = skeleton()
     thetas = random_states(rng, 40)[::3]
     np.testing.assert_allclose(
-        fast.forward_kinematics(sk, thetas),
+        kinematics_kernels.forward_kinematics(sk, thetas),
         kinematics.forward_kinematics(sk, thetas),
         rtol=0,
         atol=TOL,
     )
     with pytest.raises(ValueError, match="shape"):
-        fast.forward_kinematics(sk, np.zeros((3, 18)))
+        kinematics_kernels.forward_kinematics(sk, np.zeros((3, 18)))
     with pytest.raises(ValueError, match="shape"):
-        fast.forward_kinematics(sk, np.zeros(N_DOF))
+        kinematics_kernels.forward_kinematics(sk, np.zeros(N_DOF))
 
 
 # --- likelihood -----------------------------------------------------------------------
@@ -161,7 +165,7 @@ def test_likelihood_equals_scipy_logpdf_on_the_observed_block(covariance, n):
     rng = np.random.default_rng(10 + n)
     sk = skeleton()
     cov = full_covariance(rng) if covariance == "full" else NoiseModel.paper().obs_cov
-    lik = fast.Likelihood(sk, cov)
+    lik = likelihood_kernels.Likelihood(sk, cov)
     assert lik.diagonal == (covariance == "diagonal")
     truth = random_states(rng, 1) * 0.3
     y = kinematics.forward_kinematics(sk, truth)[0] + rng.normal(0.0, 0.02, N_OBS)
@@ -177,7 +181,7 @@ def test_likelihood_equals_scipy_logpdf_on_the_observed_block(covariance, n):
 
 def test_likelihood_with_nothing_observed_is_zero():
     sk = skeleton()
-    lik = fast.Likelihood(sk, NoiseModel.paper().obs_cov)
+    lik = likelihood_kernels.Likelihood(sk, NoiseModel.paper().obs_cov)
     got = lik(
         random_states(np.random.default_rng(0), 5), np.full(N_OBS, np.nan), np.zeros(36, bool)
     )
@@ -186,7 +190,7 @@ def test_likelihood_with_nothing_observed_is_zero():
 
 def test_likelihood_caches_one_factor_per_mask():
     rng = np.random.default_rng(4)
-    lik = fast.Likelihood(skeleton(), full_covariance(rng), max_masks=2)
+    lik = likelihood_kernels.Likelihood(skeleton(), full_covariance(rng), max_masks=2)
     a, b, c = _masks(rng)[:3]
     first = lik.factor(a)
     assert lik.factor(a.copy()) is first
@@ -203,17 +207,17 @@ def test_log_likelihood_function_equals_the_class_and_sees_edits_of_a_writeable_
     thetas = random_states(rng, 50) * 0.2
     y = kinematics.forward_kinematics(sk, thetas[:1])[0]
     mask = np.ones(N_OBS, bool)
-    got = fast.log_likelihood(sk, thetas, y, mask, cov)
-    np.testing.assert_array_equal(got, fast.Likelihood(sk, cov)(thetas, y, mask))
+    got = likelihood_kernels.log_likelihood(sk, thetas, y, mask, cov)
+    np.testing.assert_array_equal(got, likelihood_kernels.Likelihood(sk, cov)(thetas, y, mask))
     cov *= 4.0  # in place: a cached factor of the old Σy must not be served
     np.testing.assert_allclose(
-        fast.log_likelihood(sk, thetas, y, mask, cov),
+        likelihood_kernels.log_likelihood(sk, thetas, y, mask, cov),
         _reference_logpdf(sk, thetas, y, mask, cov),
         rtol=1e-10,
     )
     readonly = NoiseModel.paper().obs_cov
     np.testing.assert_allclose(
-        fast.log_likelihood(sk, thetas, y, mask, readonly),
+        likelihood_kernels.log_likelihood(sk, thetas, y, mask, readonly),
         _reference_logpdf(sk, thetas, y, mask, readonly),
         rtol=1e-10,
     )
@@ -222,12 +226,12 @@ def test_log_likelihood_function_equals_the_class_and_sees_edits_of_a_writeable_
 def test_likelihood_rejects_bad_input_with_clear_messages():
     sk = skeleton()
     with pytest.raises(ValueError, match="obs_cov must have shape"):
-        fast.Likelihood(sk, np.eye(35))
+        likelihood_kernels.Likelihood(sk, np.eye(35))
     bad = np.eye(N_OBS)
     bad[0, 1] = 0.5
     with pytest.raises(ValueError, match="symmetric"):
-        fast.Likelihood(sk, bad)
-    lik = fast.Likelihood(sk, np.eye(N_OBS))
+        likelihood_kernels.Likelihood(sk, bad)
+    lik = likelihood_kernels.Likelihood(sk, np.eye(N_OBS))
     with pytest.raises(ValueError, match="observed_mask"):
         lik(np.zeros((2, N_DOF)), np.zeros(N_OBS), np.ones(35, bool))
     with pytest.raises(ValueError, match="y must have"):
@@ -235,7 +239,9 @@ def test_likelihood_rejects_bad_input_with_clear_messages():
     singular = np.zeros((N_OBS, N_OBS))
     singular[3:, 3:] = np.eye(N_OBS - 3)
     with pytest.raises(ValueError, match="positive definite"):
-        fast.Likelihood(sk, singular)(np.zeros((1, N_DOF)), np.zeros(N_OBS), np.ones(36, bool))
+        likelihood_kernels.Likelihood(sk, singular)(
+            np.zeros((1, N_DOF)), np.zeros(N_OBS), np.ones(36, bool)
+        )
 
 
 # --- the manifold ---------------------------------------------------------------------
@@ -256,7 +262,7 @@ def test_integrate_equals_the_reference(n):
     thetas = random_states(rng, n)
     for delta_sd in (1e-5, 0.05, 1.0):  # scipy's series branch (<= 1e-3 rad) and beyond
         deltas = rng.normal(0.0, delta_sd, (n, N_DOF))
-        got = fast.integrate(thetas, deltas)
+        got = manifold.integrate(thetas, deltas)
         ref = rotations.integrate(thetas, deltas)
         assert got.shape == (n, N_DOF)
         # Results are canonical (angle <= pi) in both; only a result at pi itself could
@@ -272,7 +278,7 @@ def test_integrate_near_pi_keeps_the_rotation():
     thetas[:, 0:3] = axis * (np.pi - rng.uniform(0.0, 1e-9, n))[:, None]
     deltas = np.zeros((n, N_DOF))
     deltas[:, 0:3] = axis * rng.uniform(0.0, 2e-9, n)[:, None]  # crosses pi
-    got = fast.integrate(thetas, deltas)
+    got = manifold.integrate(thetas, deltas)
     assert np.all(np.linalg.norm(got[:, 0:3], axis=1) <= np.pi + 1e-15)
     _same_rotations(got, rotations.integrate(thetas, deltas), atol=1e-12)
 
@@ -282,7 +288,7 @@ def test_integrate_in_place_and_zero_delta():
     thetas = rotations.canonical(random_states(rng, 100))
     ref = rotations.integrate(thetas, np.zeros_like(thetas))
     work = thetas.copy()
-    assert fast.integrate(work, np.zeros_like(work), out=work) is work
+    assert manifold.integrate(work, np.zeros_like(work), out=work) is work
     np.testing.assert_allclose(work, ref, rtol=0, atol=TOL)
 
 
@@ -292,10 +298,10 @@ def test_random_walk_draws_what_the_reference_draws():
     ref = rotations.integrate(
         thetas, step_sd * np.random.default_rng(99).standard_normal(thetas.shape)
     )
-    got = fast.random_walk(thetas, step_sd, np.random.default_rng(99))
+    got = manifold.random_walk(thetas, step_sd, np.random.default_rng(99))
     np.testing.assert_allclose(got, ref, rtol=0, atol=TOL)
     with pytest.raises(ValueError, match="step_sd"):
-        fast.random_walk(thetas, step_sd[:5], np.random.default_rng(0))
+        manifold.random_walk(thetas, step_sd[:5], np.random.default_rng(0))
 
 
 @pytest.mark.parametrize("n", [1, 4096])
@@ -303,10 +309,10 @@ def test_difference_equals_the_reference_and_inverts_integrate(n):
     rng = np.random.default_rng(30 + n)
     origin = rotations.canonical(random_states(rng, 1))[0]
     thetas = rotations.integrate(origin, rng.normal(0.0, 0.7, (n, N_DOF)))
-    got = fast.difference(origin, thetas)
+    got = manifold.difference(origin, thetas)
     assert got.shape == (n, N_DOF)
     np.testing.assert_allclose(got, rotations.difference(origin, thetas), rtol=0, atol=TOL)
-    np.testing.assert_allclose(fast.integrate(np.tile(origin, (n, 1)), got), thetas, atol=1e-9)
+    np.testing.assert_allclose(manifold.integrate(np.tile(origin, (n, 1)), got), thetas, atol=1e-9)
 
 
 @pytest.mark.parametrize("n", [1, 65, 4096])
@@ -316,13 +322,13 @@ def test_weighted_mean_equals_the_reference(n):
     thetas = rotations.integrate(center, rng.normal(0.0, 0.2, (n, N_DOF)))
     weights = rng.random(n) * 3.0
     np.testing.assert_allclose(
-        fast.weighted_mean(thetas, weights),
+        manifold.weighted_mean(thetas, weights),
         rotations.weighted_mean(thetas, weights),
         rtol=0,
         atol=TOL,
     )
     np.testing.assert_allclose(
-        fast.weighted_mean(thetas), rotations.weighted_mean(thetas), rtol=0, atol=TOL
+        manifold.weighted_mean(thetas), rotations.weighted_mean(thetas), rtol=0, atol=TOL
     )
 
 
@@ -333,7 +339,7 @@ def test_weighted_mean_respects_the_wrap_at_pi():
     axis = np.array([0.0, 0.6, 0.8])
     angles = np.where(rng.random(n) < 0.5, 1.0, -1.0) * (np.pi - rng.uniform(0.0, 0.05, n))
     thetas[:, 3:6] = angles[:, None] * axis  # +-179 deg about one axis: mean near 180 deg
-    got = fast.weighted_mean(thetas)
+    got = manifold.weighted_mean(thetas)
     assert np.linalg.norm(got[3:6]) > np.pi - 0.05
     _same_rotations(got, rotations.weighted_mean(thetas))
 
@@ -343,14 +349,15 @@ def test_tangent_covariance_equals_the_reference():
     center = rotations.canonical(random_states(rng, 1) * 0.5)[0]
     thetas = rotations.integrate(center, rng.normal(0.0, 0.3, (1000, N_DOF)))
     weights = rng.random(1000)
-    mean = fast.weighted_mean(thetas, weights)
-    got = fast.tangent_covariance(thetas, mean, weights)
+    mean = manifold.weighted_mean(thetas, weights)
+    got = manifold.tangent_covariance(thetas, mean, weights)
     assert got.shape == (N_DOF, N_DOF)
     np.testing.assert_allclose(
         got, rotations.tangent_covariance(thetas, mean, weights), rtol=0, atol=1e-12
     )
     np.testing.assert_allclose(
-        fast.tangent_covariance(thetas[:1], mean), rotations.tangent_covariance(thetas[:1], mean)
+        manifold.tangent_covariance(thetas[:1], mean),
+        rotations.tangent_covariance(thetas[:1], mean),
     )
 
 
@@ -359,7 +366,7 @@ def test_within_box_equals_the_range_of_motion_check():
     rom = limits.RangeOfMotion.healthy_adult()
     thetas = random_states(rng, 3000) * rng.uniform(0.0, 0.4, (3000, 1))
     thetas[:5] = np.nan
-    got = fast.within_box(thetas, rom.lower, rom.upper)
+    got = manifold.within_box(thetas, rom.lower, rom.upper)
     ref = rom.within(thetas, "attitude")
     assert got.dtype == bool and got.shape == (3000,)
     assert 0.1 < ref.mean() < 0.9  # both outcomes are exercised
@@ -377,7 +384,7 @@ def test_pose_jacobian_equals_the_reference_kinematics():
     ref_points = kinematics.forward_kinematics(sk, thetas)
     ref_jac = kinematics.jacobian(sk, thetas)
     for theta, points_ref, jac_ref in zip(thetas, ref_points, ref_jac, strict=True):
-        points, jac = fast.pose_jacobian(sk, theta)
+        points, jac = pose.pose_jacobian(sk, theta)
         assert points.shape == (N_OBS,) and jac.shape == (N_OBS, N_DOF)
         np.testing.assert_allclose(points, points_ref, rtol=0, atol=TOL)
         np.testing.assert_allclose(jac, jac_ref, rtol=0, atol=TOL)
@@ -388,12 +395,12 @@ def test_pose_jacobian_matches_central_differences_along_the_tangent():
     sk = skeleton()
     h = 1e-6
     for theta in rng.normal(0.0, 1.0, (10, N_DOF)):
-        _, jac = fast.pose_jacobian(sk, theta)
+        _, jac = pose.pose_jacobian(sk, theta)
         for i in range(N_DOF):
             step = np.zeros(N_DOF)
             step[i] = h
-            plus = fast.pose_jacobian(sk, rotations.integrate(theta, step))[0]
-            minus = fast.pose_jacobian(sk, rotations.integrate(theta, -step))[0]
+            plus = pose.pose_jacobian(sk, rotations.integrate(theta, step))[0]
+            minus = pose.pose_jacobian(sk, rotations.integrate(theta, -step))[0]
             np.testing.assert_allclose(jac[:, i], (plus - minus) / (2 * h), atol=1e-8)
 
 
@@ -405,7 +412,7 @@ def test_clamp_box_equals_the_attitude_clamp_bit_for_bit():
     ref = rom.clamp(thetas, "attitude")
     changed = 0
     for theta, expected in zip(thetas, ref, strict=True):
-        got = fast.clamp_box(theta, rom.lower, rom.upper)
+        got = pose.clamp_box(theta, rom.lower, rom.upper)
         np.testing.assert_array_equal(got, expected)
         changed += not np.array_equal(got, theta)
     assert 200 < changed < 1900  # both branches are exercised
@@ -419,11 +426,11 @@ def test_spd_solve_equals_lapack_and_falls_back_on_a_singular_system():
         jac[:, 4] = jac[:, 5]  # a rank deficiency, as a straight limb's axial rotation
         system = jac.T @ jac + mu * np.eye(N_DOF)
         rhs = rng.normal(size=N_DOF)
-        fast._solve_spd(system, rhs, chol, out)
+        pose.solve_spd(system, rhs, chol, out)
         np.testing.assert_allclose(out, np.linalg.solve(system, rhs), rtol=rtol, atol=0)
     indefinite = np.diag(np.r_[-1.0, np.ones(N_DOF - 1)])
     rhs = rng.normal(size=N_DOF)
-    fast._solve_spd(indefinite, rhs, chol, out)  # not SPD: the LU fallback
+    pose.solve_spd(indefinite, rhs, chol, out)  # not SPD: the LU fallback
     np.testing.assert_allclose(out, np.linalg.solve(indefinite, rhs), rtol=1e-14)
 
 
@@ -442,7 +449,7 @@ def _near_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
 def test_log_matrices_equals_scipys_from_matrix_as_rotvec():
     rng = np.random.default_rng(24)
     matrices = _near_rotations(rng, 3000)
-    got = fast.log_matrices(matrices)
+    got = matrix_kernels.log_matrices(matrices)
     ref = rotations.log(matrices)
     # As rotations (a half-turn's vector may come out with either sign at pi)...
     apart = rotations.log(np.swapaxes(rotations.exp(got), -1, -2) @ rotations.exp(ref))
@@ -451,14 +458,14 @@ def test_log_matrices_equals_scipys_from_matrix_as_rotvec():
     away = np.linalg.norm(ref, axis=1) < np.pi - 1e-3
     np.testing.assert_allclose(got[away], ref[away], rtol=0, atol=TOL)
     with pytest.raises(ValueError, match="matrices"):
-        fast.log_matrices(np.eye(3))
+        matrix_kernels.log_matrices(np.eye(3))
 
 
 def test_twist_angles_equal_the_revolute_angle():
     rng = np.random.default_rng(25)
     matrices = _near_rotations(rng, 1500)
     for joint in ("r_elbow", "l_knee"):
-        got = fast.twist_angles(matrices, REVOLUTE_AXES[joint])
+        got = matrix_kernels.twist_angles(matrices, REVOLUTE_AXES[joint])
         ref = rotations.revolute_angle(joint, matrices)
         np.testing.assert_allclose(rotations.wrap_angle(got - ref), 0.0, atol=TOL)
 
@@ -529,14 +536,62 @@ def test_integrate_broadcasts_like_the_reference_and_checks_out():
     origin = rotations.canonical(random_states(rng, 1))[0]
     deltas = rng.normal(0.0, 0.3, (50, N_DOF))
     np.testing.assert_allclose(
-        fast.integrate(origin, deltas), rotations.integrate(origin, deltas), atol=TOL
+        manifold.integrate(origin, deltas), rotations.integrate(origin, deltas), atol=TOL
     )
-    single = fast.integrate(origin, deltas[0])
+    single = manifold.integrate(origin, deltas[0])
     assert single.shape == (N_DOF,)
     np.testing.assert_allclose(single, rotations.integrate(origin, deltas[0]), atol=TOL)
     with pytest.raises(ValueError, match="broadcast"):
-        fast.integrate(np.zeros((3, N_DOF)), np.zeros((4, N_DOF)))
+        manifold.integrate(np.zeros((3, N_DOF)), np.zeros((4, N_DOF)))
     with pytest.raises(ValueError, match="out must be"):
-        fast.integrate(deltas, deltas, out=np.empty((50, N_DOF), dtype=np.float32))
+        manifold.integrate(deltas, deltas, out=np.empty((50, N_DOF), dtype=np.float32))
     with pytest.raises(ValueError, match="out must be"):
-        fast.forward_kinematics(skeleton(), deltas, out=np.empty((N_OBS, 50)).T)
+        kinematics_kernels.forward_kinematics(skeleton(), deltas, out=np.empty((N_OBS, 50)).T)
+
+
+def test_the_former_fast_module_only_re_exports_and_nothing_imports_it() -> None:
+    """``models/fast.py`` is a name kept for other branches: the kernels' public API,
+    nothing else, and no module of the package or the benchmarks imports it."""
+    import ast
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    for name in fast.__all__:
+        assert getattr(fast, name).__module__.startswith("jointbench.models.kernels.")
+    for path in [*repo.glob("jointbench/**/*.py"), *repo.glob("benchmarks/*.py")]:
+        if path.name == "fast.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.module == "jointbench.models":
+                assert "fast" not in [a.name for a in node.names], path
+            if isinstance(node, ast.ImportFrom | ast.Import):
+                names = [node.module] if isinstance(node, ast.ImportFrom) else []
+                names += [a.name for a in node.names]
+                assert "jointbench.models.fast" not in names, path
+
+
+def test_no_module_calls_another_modules_private_kernel() -> None:
+    """``module._name`` attribute access on a jointbench module, anywhere in the package."""
+    import ast
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    for path in repo.glob("jointbench/**/*.py"):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        modules = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("jointbench"):
+                modules |= {a.asname or a.name for a in node.names}
+            if isinstance(node, ast.Import):
+                modules |= {
+                    a.asname or a.name for a in node.names if a.name.startswith("jointbench")
+                }
+        for node in ast.walk(tree):
+            if (
+                isinstance(node, ast.Attribute)
+                and isinstance(node.value, ast.Name)
+                and node.value.id in modules
+                and node.attr.startswith("_")
+                and not node.attr.startswith("__")
+            ):
+                raise AssertionError(f"{path}: {node.value.id}.{node.attr}")

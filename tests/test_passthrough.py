@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jointbench.estimators import registry
-from jointbench.estimators.base import Observations, run
+from jointbench.estimators import passthrough, registry
+from jointbench.estimators.base import Estimate, Observations, run
 from jointbench.estimators.noise import NoiseModel
+from jointbench.estimators.passthrough import SensorPassthrough
 from jointbench.models import rotations
 from jointbench.models.calibration import Calibration, calibrate_stream, to_observations
 from jointbench.models.kinematics import forward_kinematics, segment_rotations
@@ -253,7 +254,7 @@ def test_compiled_step_equals_the_reference_step_frame_by_frame(correct_flips: b
             tracked=tracked[t],
             segment_rotations=rots[t],
         )
-        a, b = compiled.step(frame), reference._step_reference(frame)
+        a, b = compiled.step(frame), reference_step(reference, frame)
         assert (a.valid, a.partial, a.diagnostics) == (b.valid, b.partial, b.diagnostics), t
         # Uncorrected, a flipped thigh (forearm) makes the knee's (elbow's) relative
         # rotation a half-turn about an axis perpendicular to the joint's: its twist is
@@ -267,3 +268,72 @@ def test_compiled_step_equals_the_reference_step_frame_by_frame(correct_flips: b
         np.testing.assert_allclose(compiled.previous_, reference.previous_, atol=1e-12)
         flips += a.diagnostics["flips"]
     assert flips == (4 if correct_flips else 0)  # both flips on and off
+
+
+# --- the numpy reference of the compiled step (test-only, moved out of the package) ---
+
+
+def reference_step(self: SensorPassthrough, frame) -> Estimate:
+    """The numpy/scipy step that ``SensorPassthrough.step`` compiles (tested equal to it)."""
+    n_seg = len(SEGMENT_NAMES)
+    if frame.segment_rotations is None:
+        rots = np.full((n_seg, 3, 3), np.nan)
+    else:
+        rots = np.array(frame.segment_rotations, dtype=float).reshape(n_seg, 3, 3)
+    present = _is_rotation(rots)
+    rots[self.flipped_ & present] = (
+        rots[self.flipped_ & present] @ passthrough.HALF_TURNS[self.flipped_ & present]
+    )
+    flips = 0
+    if self.correct_flips:
+        flips = _correct_flips(self, rots, present)
+    self.previous_[present] = rots[present]
+
+    computed = 0
+    for k, (joint, parent, child) in enumerate(passthrough.JOINT_SEGMENTS):
+        c = passthrough.SEGMENT_INDEX[child]
+        p = None if parent is None else passthrough.SEGMENT_INDEX[parent]
+        if not present[c] or (p is not None and not present[p]):
+            continue
+        relative = rots[c] if p is None else rots[p].T @ rots[c]
+        s = JOINT_SLICES[joint]
+        if s.stop - s.start == 3:
+            self.state_[s] = rotations.log(relative)
+        else:
+            self.state_[s] = rotations.revolute_angle(joint, relative)
+        self.seen_[k] = True
+        computed += 1
+    return self.estimate_from(
+        frame,
+        flips,
+        computed,
+        int(present.sum()),
+        int(self.flipped_.sum()),
+        bool(self.seen_.all()),
+    )
+
+
+def _correct_flips(self: SensorPassthrough, rots: np.ndarray, present: np.ndarray) -> int:
+    """Toggle the half-turn of limb segments that jumped by one; returns how many."""
+    idx = passthrough.LIMB_INDEX[present[passthrough.LIMB_INDEX]]
+    if len(idx) == 0:
+        return 0
+    prev_t = np.swapaxes(self.previous_[idx], -1, -2)
+    jump = rotations.rotation_angle(prev_t @ rots[idx])
+    turned = rots[idx] @ passthrough.HALF_TURNS[idx]
+    jump_turned = rotations.rotation_angle(prev_t @ turned)
+    toggle = (jump > self.threshold_) & (jump_turned < np.pi - self.threshold_)
+    hit = idx[toggle]
+    rots[hit] = turned[toggle]
+    self.flipped_[hit] = ~self.flipped_[hit]
+    return int(toggle.sum())
+
+
+def _is_rotation(matrices: np.ndarray) -> np.ndarray:
+    """Which of (..., 3, 3) are finite rotation matrices, to within sensor rounding."""
+    finite = np.all(np.isfinite(matrices), axis=(-2, -1))
+    safe = np.where(finite[..., None, None], matrices, np.eye(3))
+    gram = np.swapaxes(safe, -1, -2) @ safe
+    tolerance = passthrough.ORTHONORMAL_TOLERANCE
+    orthonormal = np.all(np.abs(gram - np.eye(3)) < tolerance, axis=(-2, -1))
+    return finite & orthonormal & (np.linalg.det(safe) > 0)

@@ -360,9 +360,9 @@ def test_numba_and_numpy_backends_agree_on_every_variant(noiseless, variant) -> 
 
 def _compiled_modules():
     """Every module holding numba kernels the particle filter could call."""
-    from jointbench.models import fast
+    from jointbench.models.kernels import kinematics, likelihood, manifold, matrices, pose, scalar
 
-    return [fast]
+    return [kinematics, likelihood, manifold, matrices, pose, scalar]
 
 
 @pytest.mark.parametrize("variant", ["numpy-backend", "everything", "fit-geometric", "student-t"])
@@ -376,8 +376,9 @@ def test_the_numpy_backend_calls_nothing_compiled(noiseless, monkeypatch, varian
 
     for module in _compiled_modules():
         for name in dir(module):
-            if callable(getattr(module, name)) and not name.startswith("__"):
-                if getattr(getattr(module, name), "__module__", None) == module.__name__:
+            value = getattr(module, name)
+            if callable(value) and not name.startswith("__"):
+                if getattr(value, "__module__", "").startswith("jointbench.models.kernels"):
                     monkeypatch.setattr(module, name, trap)
     params = {**VARIANTS[variant], "particles": 32, "compiled": False}
     traj = _run(ParticleFilter(**params), obs, cal, seed=0)

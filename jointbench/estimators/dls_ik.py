@@ -33,7 +33,7 @@ ROM_SPACES = ("attitude", "anatomical")
 _BACKEND_DOC = """\
 ``"compiled"`` (default): the whole Levenberg–Marquardt loop compiled
 (:func:`jointbench.models.fitting.fit_pose_box` over the numba single-state
-kinematics of :mod:`jointbench.models.fast`), one call per frame; with
+kinematics of :mod:`jointbench.models.kernels`), one call per frame; with
 ``rom_space="anatomical"`` the compiled kinematics under the Python loop of
 :func:`~jointbench.models.fitting.fit_pose`. ``"pinocchio"``: the reference,
 :func:`~jointbench.models.fitting.fit_pose` over

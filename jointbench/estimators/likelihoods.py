@@ -26,7 +26,7 @@ Densities of one point's residual ``e_k = y_k - f_k(θ)`` (3,), whitened by the 
     (a Kinect foot jumping 30 cm) costs a particle a bounded log-weight instead of
     ``-|r|²/2``; as ``ν → ∞`` it tends to the Gaussian above.
 
-The forward kinematics is the compiled kernel of :mod:`jointbench.models.fast` (tested
+The forward kinematics is the compiled kernel of :mod:`jointbench.models.kernels.kinematics` (tested
 equal to :func:`jointbench.models.kinematics.forward_kinematics`) unless another is
 given (the particle filter's numpy backend gives the numpy one).
 """
@@ -112,7 +112,7 @@ class PointLikelihood:
         Degrees of freedom ``ν`` of the Student t, > 0 (ignored by the Gaussian).
     forward_kinematics : callable, optional
         ``(skeleton, thetas (N, 19)) -> (N, 36)``; default the compiled
-        :func:`jointbench.models.fast.forward_kinematics`.
+        :func:`jointbench.models.kernels.kinematics.forward_kinematics`.
     """
 
     def __init__(
@@ -128,9 +128,9 @@ class PointLikelihood:
         if not dof > 0:
             raise ValueError(f"dof must be > 0, got {dof!r}")
         if forward_kinematics is None:
-            from jointbench.models import fast  # late: numba compiles on first use
+            from jointbench.models.kernels import kinematics  # late: numba compiles
 
-            forward_kinematics = fast.forward_kinematics
+            forward_kinematics = kinematics.forward_kinematics
         self.forward_kinematics = forward_kinematics
         self.skeleton = skeleton
         self.density = density

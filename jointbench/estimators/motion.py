@@ -94,7 +94,7 @@ class MotionParams(NamedTuple):
         Constant-velocity model: fraction of the velocity kept from one frame to the
         next, in [0, 1).
     compiled : bool
-        Integrate with the compiled :func:`jointbench.models.fast.integrate` (equal to
+        Integrate with the compiled :func:`jointbench.models.kernels.manifold.integrate` (equal to
         :func:`jointbench.models.rotations.integrate` to rounding, about 25 times faster
         on 512 particles) instead of the numpy reference.
     """
@@ -105,9 +105,9 @@ class MotionParams(NamedTuple):
 
 def _integrate(params: MotionParams, thetas: np.ndarray, deltas: np.ndarray) -> np.ndarray:
     if params.compiled:
-        from jointbench.models import fast
+        from jointbench.models.kernels import manifold
 
-        return fast.integrate(thetas, deltas)
+        return manifold.integrate(thetas, deltas)
     return rotations.integrate(thetas, deltas)
 
 
@@ -141,9 +141,9 @@ def random_walk(
 ) -> ParticleState:
     """One random-walk step: ``θ_t = integrate(θ_{t-1}, N(0, diag(step_sd²)))``."""
     if params.compiled:  # the same draws, in the same order, fused with the integrate
-        from jointbench.models import fast
+        from jointbench.models.kernels import manifold
 
-        return ParticleState(fast.random_walk(state.thetas, noise_model.step_sd, rng))
+        return ParticleState(manifold.random_walk(state.thetas, noise_model.step_sd, rng))
     step = _tangent_noise(len(state), rng, noise_model)
     return ParticleState(_integrate(params, state.thetas, step))
 

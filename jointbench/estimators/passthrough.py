@@ -9,7 +9,8 @@ import numpy as np
 
 from jointbench.estimators.base import Estimate, Estimator, Frame
 from jointbench.estimators.params import AppliesWhen, Doc, Interval, check_params, documented
-from jointbench.models import fast, rotations
+from jointbench.estimators.passthrough_kernels import passthrough_kernel
+from jointbench.models import rotations
 from jointbench.models.kinematics import segment_rotations
 from jointbench.models.skeleton import (
     BONE_DIRECTIONS,
@@ -25,20 +26,20 @@ if TYPE_CHECKING:
     from jointbench.estimators.noise import NoiseModel
     from jointbench.models.calibration import Calibration
 
-_SEGMENT_INDEX = {name: i for i, name in enumerate(SEGMENT_NAMES)}
+SEGMENT_INDEX = {name: i for i, name in enumerate(SEGMENT_NAMES)}
 #: Indices (in SEGMENT_NAMES) of the limb segments, the ones whose flips are corrected.
-_LIMB_INDEX = np.array([_SEGMENT_INDEX[s] for s in SEGMENT_NAMES[1:]])
+LIMB_INDEX = np.array([SEGMENT_INDEX[s] for s in SEGMENT_NAMES[1:]])
 #: Half-turn about each limb segment's long axis, in its own frame (9, 3, 3); identity
 #: for the trunk, whose flips are not corrected.
-_HALF_TURNS = np.stack(
+HALF_TURNS = np.stack(
     [np.eye(3)]
     + [rotations.axis_angle(BONE_DIRECTIONS[s], np.array(np.pi)) for s in SEGMENT_NAMES[1:]]
 )
 #: How far from orthonormal a sensor matrix may be (float32 middleware output is ~1e-7);
 #: anything worse is not an orientation and counts as missing.
-_ORTHONORMAL_TOLERANCE = 1e-3
+ORTHONORMAL_TOLERANCE = 1e-3
 #: (joint, parent segment or None, child segment) for every joint, in state order.
-_JOINT_SEGMENTS: tuple[tuple[str, str | None, str], ...] = (
+JOINT_SEGMENTS: tuple[tuple[str, str | None, str], ...] = (
     ("trunk", None, "trunk"),
     *(
         pair
@@ -47,18 +48,18 @@ _JOINT_SEGMENTS: tuple[tuple[str, str | None, str], ...] = (
     ),
 )
 
-# The joint table of the compiled step (fast._passthrough_kernel), in _JOINT_SEGMENTS order:
+# The joint table of the compiled step (passthrough_kernel), in JOINT_SEGMENTS order:
 # parent segment (-1: none), child segment, first state index, 1-DOF axis (zero: 3-DOF).
-_JOINT_PARENT = np.array([-1 if p is None else _SEGMENT_INDEX[p] for _, p, _ in _JOINT_SEGMENTS])
-_JOINT_CHILD = np.array([_SEGMENT_INDEX[c] for _, _, c in _JOINT_SEGMENTS])
-_JOINT_START = np.array([JOINT_SLICES[j].start for j, _, _ in _JOINT_SEGMENTS])
+_JOINT_PARENT = np.array([-1 if p is None else SEGMENT_INDEX[p] for _, p, _ in JOINT_SEGMENTS])
+_JOINT_CHILD = np.array([SEGMENT_INDEX[c] for _, _, c in JOINT_SEGMENTS])
+_JOINT_START = np.array([JOINT_SLICES[j].start for j, _, _ in JOINT_SEGMENTS])
 _JOINT_AXIS = np.stack(
     [
         REVOLUTE_AXES[j] if JOINT_SLICES[j].stop - JOINT_SLICES[j].start == 1 else np.zeros(3)
-        for j, _, _ in _JOINT_SEGMENTS
+        for j, _, _ in JOINT_SEGMENTS
     ]
 ).astype(float)
-_HALF_TURNS_C = np.ascontiguousarray(_HALF_TURNS, dtype=float)
+_HALF_TURNS_C = np.ascontiguousarray(HALF_TURNS, dtype=float)
 
 
 @documented
@@ -98,10 +99,11 @@ class SensorPassthrough(Estimator):
     sensor's orientations of those joints rest on the same failed tracking. Positions
     are not used otherwise.
 
-    Speed: a frame is one compiled call (``jointbench.models.fast._passthrough_kernel``:
+    Speed: a frame is one compiled call
+    (``jointbench.estimators.passthrough_kernels.passthrough_kernel``:
     the orthonormality check, the flip correction and scipy's matrix-to-quaternion
     conversion reproduced, orthonormalisation included), tested equal, frame by frame,
-    to the numpy step it replaces (``_step_reference``, kept as the reference).
+    to the numpy step it replaces (``reference_step`` in ``tests/test_passthrough.py``).
 
     {parameters}
 
@@ -181,7 +183,7 @@ class SensorPassthrough(Estimator):
         self.previous_ = segment_rotations(model, theta0[None])[0]
         self.flipped_ = np.zeros(len(SEGMENT_NAMES), bool)
         self.state_ = np.full(N_DOF, np.nan)
-        self.seen_ = np.zeros(len(_JOINT_SEGMENTS), bool)
+        self.seen_ = np.zeros(len(JOINT_SEGMENTS), bool)
         self.threshold_ = float(np.deg2rad(self.flip_threshold_deg))
         self.present_ = np.zeros(len(SEGMENT_NAMES), bool)
 
@@ -192,15 +194,15 @@ class SensorPassthrough(Estimator):
         else:
             rots = np.array(frame.segment_rotations, dtype=float).reshape(n_seg, 3, 3)
         present = self.present_
-        flips, computed, n_present, n_flipped, all_seen = fast._passthrough_kernel(
+        flips, computed, n_present, n_flipped, all_seen = passthrough_kernel(
             rots,
             self.flipped_,
             self.previous_,
             _HALF_TURNS_C,
-            _LIMB_INDEX,
+            LIMB_INDEX,
             self.threshold_,
             bool(self.correct_flips),
-            _ORTHONORMAL_TOLERANCE,
+            ORTHONORMAL_TOLERANCE,
             _JOINT_PARENT,
             _JOINT_CHILD,
             _JOINT_START,
@@ -209,9 +211,9 @@ class SensorPassthrough(Estimator):
             self.seen_,
             present,
         )
-        return self._estimate(frame, flips, computed, n_present, n_flipped, all_seen)
+        return self.estimate_from(frame, flips, computed, n_present, n_flipped, all_seen)
 
-    def _estimate(
+    def estimate_from(
         self,
         frame: Frame,
         flips: int,
@@ -220,8 +222,9 @@ class SensorPassthrough(Estimator):
         n_flipped: int,
         all_seen: bool,
     ) -> Estimate:
+        """The frame's :class:`Estimate` from the compiled step's counts (run state read)."""
         untracked = not bool(np.asarray(frame.tracked).all())
-        partial = computed < len(_JOINT_SEGMENTS) or untracked
+        partial = computed < len(JOINT_SEGMENTS) or untracked
         diagnostics = {
             "flips": int(flips),
             "flipped_segments": int(n_flipped),
@@ -232,66 +235,3 @@ class SensorPassthrough(Estimator):
                 state=np.full(N_DOF, np.nan), valid=False, partial=True, diagnostics=diagnostics
             )
         return Estimate(state=self.state_.copy(), partial=partial, diagnostics=diagnostics)
-
-    def _step_reference(self, frame: Frame) -> Estimate:
-        """The numpy/scipy step that :meth:`step` compiles (tested equal to it)."""
-        n_seg = len(SEGMENT_NAMES)
-        if frame.segment_rotations is None:
-            rots = np.full((n_seg, 3, 3), np.nan)
-        else:
-            rots = np.array(frame.segment_rotations, dtype=float).reshape(n_seg, 3, 3)
-        present = _is_rotation(rots)
-        rots[self.flipped_ & present] = (
-            rots[self.flipped_ & present] @ _HALF_TURNS[self.flipped_ & present]
-        )
-        flips = 0
-        if self.correct_flips:
-            flips = self._correct_flips(rots, present)
-        self.previous_[present] = rots[present]
-
-        computed = 0
-        for k, (joint, parent, child) in enumerate(_JOINT_SEGMENTS):
-            c = _SEGMENT_INDEX[child]
-            p = None if parent is None else _SEGMENT_INDEX[parent]
-            if not present[c] or (p is not None and not present[p]):
-                continue
-            relative = rots[c] if p is None else rots[p].T @ rots[c]
-            s = JOINT_SLICES[joint]
-            if s.stop - s.start == 3:
-                self.state_[s] = rotations.log(relative)
-            else:
-                self.state_[s] = rotations.revolute_angle(joint, relative)
-            self.seen_[k] = True
-            computed += 1
-        return self._estimate(
-            frame,
-            flips,
-            computed,
-            int(present.sum()),
-            int(self.flipped_.sum()),
-            bool(self.seen_.all()),
-        )
-
-    def _correct_flips(self, rots: np.ndarray, present: np.ndarray) -> int:
-        """Toggle the half-turn of limb segments that jumped by one; returns how many."""
-        idx = _LIMB_INDEX[present[_LIMB_INDEX]]
-        if len(idx) == 0:
-            return 0
-        prev_t = np.swapaxes(self.previous_[idx], -1, -2)
-        jump = rotations.rotation_angle(prev_t @ rots[idx])
-        turned = rots[idx] @ _HALF_TURNS[idx]
-        jump_turned = rotations.rotation_angle(prev_t @ turned)
-        toggle = (jump > self.threshold_) & (jump_turned < np.pi - self.threshold_)
-        hit = idx[toggle]
-        rots[hit] = turned[toggle]
-        self.flipped_[hit] = ~self.flipped_[hit]
-        return int(toggle.sum())
-
-
-def _is_rotation(matrices: np.ndarray) -> np.ndarray:
-    """Which of (..., 3, 3) are finite rotation matrices, to within sensor rounding."""
-    finite = np.all(np.isfinite(matrices), axis=(-2, -1))
-    safe = np.where(finite[..., None, None], matrices, np.eye(3))
-    gram = np.swapaxes(safe, -1, -2) @ safe
-    orthonormal = np.all(np.abs(gram - np.eye(3)) < _ORTHONORMAL_TOLERANCE, axis=(-2, -1))
-    return finite & orthonormal & (np.linalg.det(safe) > 0)

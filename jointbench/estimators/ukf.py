@@ -34,7 +34,9 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from jointbench.estimators import motion as motion_models
 from jointbench.estimators.base import Estimate, Estimator, Frame
 from jointbench.estimators.params import AppliesWhen, Doc, Interval, check_params, documented
-from jointbench.models import fast, rotations
+from jointbench.models import rotations
+from jointbench.models.kernels import kinematics as fk_kernels
+from jointbench.models.kernels import manifold
 from jointbench.models.kinematics import forward_kinematics
 from jointbench.models.skeleton import N_DOF, N_OBS, Skeleton
 
@@ -140,14 +142,14 @@ def compiled_state_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     b = np.asarray(b, float)
     if b.ndim != 1:  # many origins: the reference handles every broadcast
         return state_residual(a, b)
-    return fast.difference(b, np.atleast_2d(a)).reshape(a.shape)
+    return manifold.difference(b, np.atleast_2d(a)).reshape(a.shape)
 
 
 def _compiled_integrate(theta: np.ndarray, delta: np.ndarray) -> np.ndarray:
     theta = np.asarray(theta, float)
     delta = np.asarray(delta, float)
     shape = np.broadcast_shapes(theta.shape, delta.shape)
-    return fast.integrate(theta, delta).reshape(shape)
+    return manifold.integrate(theta, delta).reshape(shape)
 
 
 def manifold_mean(
@@ -181,8 +183,8 @@ def manifold_mean(
     mean = np.array(sigmas[0] if reference is None else reference, dtype=float)
     for _ in range(max_iter):
         if compiled:
-            step = weights @ fast.difference(mean, np.atleast_2d(sigmas))
-            mean = fast.integrate(mean, step).reshape(mean.shape)
+            step = weights @ manifold.difference(mean, np.atleast_2d(sigmas))
+            mean = manifold.integrate(mean, step).reshape(mean.shape)
         else:
             step = weights @ rotations.difference(mean, sigmas)
             mean = rotations.integrate(mean, step)
@@ -210,9 +212,9 @@ def kinematic_model(
     rom_space : {"attitude", "anatomical"}
     compiled : bool
         Forward kinematics, ``⊕``, ``⊖`` and the mean on the compiled kernels of
-        :mod:`jointbench.models.fast` (equal to the numpy references to rounding).
+        :mod:`jointbench.models.kernels` (equal to the numpy references to rounding).
     """
-    fk = fast.forward_kinematics if compiled else forward_kinematics
+    fk = fk_kernels.forward_kinematics if compiled else forward_kinematics
 
     def observe(thetas: np.ndarray, mask: np.ndarray) -> np.ndarray:
         return fk(skeleton, np.atleast_2d(thetas))[:, mask]
@@ -612,7 +614,7 @@ class UnscentedKalman(Estimator):
     compiled: Annotated[
         bool,
         Doc(
-            "Run the model's kinematics and manifold steps on :mod:`jointbench.models.fast`\n"
+            "Run the model's kinematics and manifold steps on :mod:`jointbench.models.kernels`\n"
             "(default; equal to the numpy references to rounding, tested)."
         ),
     ] = True

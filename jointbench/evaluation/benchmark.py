@@ -18,7 +18,7 @@ Also, on request:
 ``--kernels``
     A particle-filter-like step loop (random walk, range-of-motion check, likelihood,
     normalisation, manifold mean, systematic resampling) with the compiled kernels of
-    :mod:`jointbench.models.fast` and with their numpy/scipy references, per particle
+    :mod:`jointbench.models.kernels` and with their numpy/scipy references, per particle
     count (``"estimator": "kernel-loop"``, ``"params": {"kernels": "fast", ...}``).
 ``--study [CONFIG]``
     A study config (default ``paper-synthetic``) end to end through the harness
@@ -359,27 +359,29 @@ def kernel_loop(
     out-of-range particles are counted, as a trimming step must), likelihood of the
     tracked points under the full Σy, log-weights normalised, the weighted mean on the
     manifold, systematic resampling. ``kernels`` is ``"fast"``
-    (:mod:`jointbench.models.fast`) or ``"numpy"`` (the references).
+    (:mod:`jointbench.models.kernels`) or ``"numpy"`` (the references).
     """
     import numpy as np
 
     from jointbench.estimators import resampling
-    from jointbench.models import fast, limits, rotations
+    from jointbench.models import limits, rotations
+    from jointbench.models.kernels import likelihood as fast_likelihood
+    from jointbench.models.kernels import manifold
 
     rng = np.random.default_rng(seed)
     skeleton = recording.calibration.skeleton
     noise = recording.noise_model
     rom = limits.RangeOfMotion.healthy_adult()
     if kernels == "fast":
-        likelihood = fast.Likelihood(skeleton, noise.obs_cov)
+        likelihood = fast_likelihood.Likelihood(skeleton, noise.obs_cov)
 
         def walk(thetas):
-            return fast.random_walk(thetas, noise.step_sd, rng)
+            return manifold.random_walk(thetas, noise.step_sd, rng)
 
         def within(thetas):
-            return fast.within_box(thetas, rom.lower, rom.upper)
+            return manifold.within_box(thetas, rom.lower, rom.upper)
 
-        mean_of = fast.weighted_mean
+        mean_of = manifold.weighted_mean
     elif kernels == "numpy":
         likelihood = _numpy_log_likelihood(skeleton, noise.obs_cov)
 

@@ -299,7 +299,7 @@ def fit_pose(
 
 
 class CompiledKinematics:
-    """Numba single-state kinematics (:mod:`jointbench.models.fast`) as a :class:`PoseKinematics`.
+    """Numba single-state kinematics (:mod:`jointbench.models.kernels.pose`), a PoseKinematics.
 
     Tested equal to :class:`NumpyKinematics` (1e-12). Besides serving :func:`fit_pose`, it
     is what :func:`fit_pose_box` compiles the whole solver around.
@@ -310,28 +310,28 @@ class CompiledKinematics:
     """
 
     def __init__(self, skeleton: Skeleton) -> None:
-        from jointbench.models import fast  # late: numba compiles on first use
+        from jointbench.models.kernels import pose  # late: numba compiles on first use
 
         self.skeleton = skeleton
-        self._fast = fast
-        self.chain = fast._chain_constants(skeleton)
+        self._kernels = pose
+        self.chain = pose.chain_constants(skeleton)
 
     def forward(self, theta: np.ndarray) -> np.ndarray:
         """Tracked points, (19,) -> (36,), metres, body frame."""
         points = np.empty(N_OBS)
-        self._fast._points_one(_one_state(theta), self.chain, points)
+        self._kernels.points_one(_one_state(theta), self.chain, points)
         return points
 
     def jacobian(self, theta: np.ndarray) -> np.ndarray:
         """Jacobian of :meth:`forward`, (19,) -> (36, 19)."""
         points, jac = np.empty(N_OBS), np.empty((N_OBS, N_DOF))
-        self._fast._pose_jacobian_kernel(_one_state(theta), self.chain, points, jac)
+        self._kernels.pose_jacobian_kernel(_one_state(theta), self.chain, points, jac)
         return jac
 
     def integrate(self, theta: np.ndarray, delta: np.ndarray) -> np.ndarray:
         """``rotations.integrate``, (19,), (19,) -> (19,)."""
         out = np.empty(N_DOF)
-        self._fast._integrate_one(_one_state(theta), _one_state(delta), out)
+        self._kernels.integrate_one(_one_state(theta), _one_state(delta), out)
         return out
 
 
@@ -358,7 +358,7 @@ def fit_pose_box(
 
     The same iteration as :func:`fit_pose` (same damping, acceptance and stopping rules)
     with ``project`` the attitude-space clamp of the ranges of motion
-    (``RangeOfMotion.clamp(θ, "attitude")``, reproduced by ``fast.clamp_box``) or none,
+    (``RangeOfMotion.clamp(θ, "attitude")``, reproduced by ``kernels.pose.clamp_box``) or none,
     and no prior. Tested to give the same states as :func:`fit_pose` (1e-6 rad or
     better) on noiseless and noisy frames.
 
@@ -377,7 +377,7 @@ def fit_pose_box(
     y, mask, theta = _checked_inputs(
         observation, observed, initial, damping, max_iterations, tolerance
     )
-    fast = kinematics._fast
+    kernels = kinematics._kernels
     if bounds is None:
         lower = upper = np.zeros(N_DOF)
     else:
@@ -386,11 +386,11 @@ def fit_pose_box(
     m = int(mask.sum())
     if m == 0:
         if bounds is not None:
-            theta = fast.clamp_box(theta, lower, upper)
+            theta = kernels.clamp_box(theta, lower, upper)
         return FitResult(theta, 0, 0.0, False, 0)
     index = np.flatnonzero(mask)
     out = np.empty(N_DOF)
-    iterations, residual_norm, converged = fast._fit_pose_kernel(
+    iterations, residual_norm, converged = kernels.fit_pose_kernel(
         theta,
         kinematics.chain,
         np.ascontiguousarray(y[index]),
@@ -422,9 +422,9 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _log_rows(matrices: np.ndarray) -> np.ndarray:
     """``rotations.log`` of (k, 3, 3) rotations: the compiled twin (tested equal)."""
-    from jointbench.models import fast  # late: numba compiles on first use
+    from jointbench.models.kernels import matrices as kernels  # late: numba compiles
 
-    return fast.log_matrices(matrices)
+    return kernels.log_matrices(matrices)
 
 
 _TRUNK_POINTS = [_POINT_INDEX[k] for k in ("r_shoulder", "l_shoulder", "r_hip", "l_hip")]
@@ -560,7 +560,7 @@ def geometric_pose(
     previous : dict[str, array (3, 3)], optional
         The limb rotations of an earlier frame (:attr:`GeometricPose.limb_rotations`).
     compiled : bool
-        Convert the rotations with the compiled ``fast.log_matrices`` (default) or
+        Convert the rotations with the compiled ``kernels.matrices.log_matrices`` (default) or
         with the numpy/scipy :func:`jointbench.models.rotations.log` (same to rounding).
 
     Returns

@@ -62,10 +62,10 @@ class CompiledBox:
     """A range of motion whose attitude-space ``within`` runs compiled (same answers)."""
 
     def __init__(self, rom: limits.RangeOfMotion) -> None:
-        from jointbench.models import fast  # only the numba backend gets here
+        from jointbench.models.kernels import manifold  # only the numba backend gets here
 
         self.rom = rom
-        self._within_box = fast.within_box
+        self._within_box = manifold.within_box
 
     def within(self, thetas: np.ndarray, space: str) -> np.ndarray:
         """``rom.within(thetas, space)``, shape (N,) bool."""
@@ -93,17 +93,18 @@ def numpy_backend() -> Backend:
 
 
 def numba_backend() -> Backend:
-    """The compiled kernels of :mod:`jointbench.models.fast`."""
-    from jointbench.models import fast  # late: numba compiles on first use
+    """The compiled kernels of :mod:`jointbench.models.kernels`."""
+    # late: numba compiles on first use
+    from jointbench.models.kernels import kinematics, likelihood, manifold
 
     return Backend(
         name="numba",
         compiled=True,
-        integrate=fast.integrate,
-        weighted_mean=fast.weighted_mean,
-        tangent_covariance=fast.tangent_covariance,
-        forward_kinematics=fast.forward_kinematics,
-        full_gaussian=fast.Likelihood,
+        integrate=manifold.integrate,
+        weighted_mean=manifold.weighted_mean,
+        tangent_covariance=manifold.tangent_covariance,
+        forward_kinematics=kinematics.forward_kinematics,
+        full_gaussian=likelihood.Likelihood,
         attitude_box=CompiledBox,
     )
 

@@ -353,7 +353,7 @@ class ParticleFilter(Estimator):
     compiled: Annotated[
         bool,
         Doc(
-            "The backend: the numba kernels of :mod:`jointbench.models.fast` (True) or\n"
+            "The backend: the numba kernels of :mod:`jointbench.models.kernels` (True) or\n"
             "plain numpy (False, nothing compiled called); the same math to rounding."
         ),
     ] = True

@@ -3,7 +3,7 @@
 ``"gaussian"``
     The paper's: one Gaussian around the forward kinematics with the full ``Σy``
     (:class:`jointbench.estimators.likelihoods.GaussianLikelihood`, or its compiled
-    twin ``models.fast.Likelihood``).
+    twin ``models.kernels.likelihood.Likelihood``).
     It does not factorise over body partitions, so it serves joint sampling only.
 ``"gaussian-blockdiag"``
     The Gaussian of each tracked point under its 3×3 block of ``Σy``: the covariances

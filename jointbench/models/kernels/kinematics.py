@@ -1,0 +1,157 @@
+"""Compiled forward kinematics of many states (:func:`forward_kinematics`).
+
+The numpy reference: :func:`jointbench.models.kinematics.forward_kinematics`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from jointbench.models.kernels.scalar import (
+    ATTACH_ORDER,
+    BLOCK,
+    CACHE,
+    REV_AXES,
+    as_states,
+    checked_out,
+    load_block,
+    mv,
+    rotate,
+    rotmat,
+    store_block,
+)
+from jointbench.models.skeleton import (
+    N_OBS,
+    Skeleton,
+)
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", forceinline=True)
+def limb_points(rt, c, p0: float, p1: float, p2: float, angle: float):
+    """Shoulder/hip, elbow/knee and hand/foot (9-tuple) of one limb.
+
+    ``rt`` is the trunk's rotation (9-tuple), ``c`` the limb's constants (attachment,
+    upper bone, lower bone, revolute axis: 12-tuple), ``p`` its 3-DOF joint's rotation
+    vector and ``angle`` its 1-DOF joint's. The chain of ``kinematics._chain`` associated
+    to the right, so only matrix-vector products remain:
+    ``p_dist = p_mid + R_trunk (R_prox (R_rev b_lower))``.
+    """
+    q0, q1, q2 = mv(rt, c[0], c[1], c[2])
+    rp = rotmat(p0, p1, p2)
+    u0, u1, u2 = mv(rp, c[3], c[4], c[5])
+    u0, u1, u2 = mv(rt, u0, u1, u2)
+    l0, l1, l2 = rotate(angle * c[9], angle * c[10], angle * c[11], c[6], c[7], c[8])
+    l0, l1, l2 = mv(rp, l0, l1, l2)
+    l0, l1, l2 = mv(rt, l0, l1, l2)
+    m0 = q0 + u0
+    m1 = q1 + u1
+    m2 = q2 + u2
+    return q0, q1, q2, m0, m1, m2, m0 + l0, m1 + l1, m2 + l2
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def limb_constants(chain: np.ndarray, k: int):
+    """Row ``k`` of the (4, 12) chain constants as a tuple (a value LLVM keeps in registers)."""
+    r = chain[k]
+    return (r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9], r[10], r[11])
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def _store9(pts: np.ndarray, o: int, i: int, p) -> None:
+    """``pts[(o + r) * B + i] = p[r]`` for r < 9, spelled out.
+
+    (A loop over a tuple indexed at run time becomes a switch, which stops the vectoriser.)
+    """
+    b = BLOCK
+    pts[o * b + i] = p[0]
+    pts[(o + 1) * b + i] = p[1]
+    pts[(o + 2) * b + i] = p[2]
+    pts[(o + 3) * b + i] = p[3]
+    pts[(o + 4) * b + i] = p[4]
+    pts[(o + 5) * b + i] = p[5]
+    pts[(o + 6) * b + i] = p[6]
+    pts[(o + 7) * b + i] = p[7]
+    pts[(o + 8) * b + i] = p[8]
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy")
+def fk_block(states: np.ndarray, count: int, chain: np.ndarray, pts: np.ndarray) -> None:
+    """Forward kinematics of a block: states (19 x B) to points (36 x B)."""
+    limb0 = limb_constants(chain, 0)
+    limb1 = limb_constants(chain, 1)
+    limb2 = limb_constants(chain, 2)
+    limb3 = limb_constants(chain, 3)
+    b = BLOCK
+    for i in range(count):
+        rt = rotmat(states[i], states[b + i], states[2 * b + i])
+        p = limb_points(
+            rt, limb0, states[3 * b + i], states[4 * b + i], states[5 * b + i], states[6 * b + i]
+        )
+        _store9(pts, 0, i, p)
+        p = limb_points(
+            rt, limb1, states[7 * b + i], states[8 * b + i], states[9 * b + i], states[10 * b + i]
+        )
+        _store9(pts, 9, i, p)
+        p = limb_points(
+            rt,
+            limb2,
+            states[11 * b + i],
+            states[12 * b + i],
+            states[13 * b + i],
+            states[14 * b + i],
+        )
+        _store9(pts, 18, i, p)
+        p = limb_points(
+            rt,
+            limb3,
+            states[15 * b + i],
+            states[16 * b + i],
+            states[17 * b + i],
+            states[18 * b + i],
+        )
+        _store9(pts, 27, i, p)
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _fk_kernel(thetas, chain, out):
+    states = np.empty(19 * BLOCK)
+    pts = np.empty(36 * BLOCK)
+    n = thetas.shape[0]
+    for start in range(0, n, BLOCK):
+        count = min(BLOCK, n - start)
+        load_block(thetas, start, count, states)
+        fk_block(states, count, chain, pts)
+        store_block(pts, start, count, out)
+
+
+def chain_constants(skeleton: Skeleton) -> np.ndarray:
+    """Per limb (``LIMBS`` order): attachment, upper bone, lower bone, revolute axis, (4, 12)."""
+    bones = skeleton.bone_vectors
+    attach = skeleton.attachment_array[ATTACH_ORDER]
+    chain = np.concatenate([attach, bones[0::2], bones[1::2], REV_AXES], axis=1)
+    return np.ascontiguousarray(chain, dtype=np.float64)
+
+
+def forward_kinematics(
+    skeleton: Skeleton, thetas: np.ndarray, out: np.ndarray | None = None
+) -> np.ndarray:
+    """Tracked points relative to the trunk joint: the compiled ``kinematics.forward_kinematics``.
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+    thetas : array, shape (N, 19)
+        States (radians).
+    out : array, shape (N, 36), optional
+        Where to write the result (C-contiguous float64).
+
+    Returns
+    -------
+    array, shape (N, 36)
+        Metres, body frame, ``skeleton.POINTS`` order, x/y/z per point.
+    """
+    thetas = as_states(thetas)
+    out = checked_out(out, (thetas.shape[0], N_OBS))
+    _fk_kernel(thetas, chain_constants(skeleton), out)
+    return out

@@ -1,0 +1,532 @@
+"""Compiled manifold steps on many states: integrate, random walk, weighted mean,
+difference, tangent covariance and the attitude-space range check.
+
+References: :mod:`jointbench.models.rotations` and ``RangeOfMotion.within(θ, "attitude")``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from jointbench.models.kernels.scalar import (
+    BLOCK,
+    CACHE,
+    CHUNK,
+    ONES,
+    REV,
+    SPH,
+    TWO_PI,
+    as_states,
+    checked_out,
+    compose_rotvec,
+    load_block,
+    quat_from_rotvec,
+    quat_product,
+    rotvec_from_quat,
+    select_float,
+    store_block,
+)
+from jointbench.models.skeleton import (
+    N_DOF,
+)
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def _compose_into(states, steps, result, i: int, s: int) -> None:
+    o = s * BLOCK + i
+    c0, c1, c2 = compose_rotvec(
+        states[o],
+        states[o + BLOCK],
+        states[o + 2 * BLOCK],
+        steps[o],
+        steps[o + BLOCK],
+        steps[o + 2 * BLOCK],
+    )
+    result[o] = c0
+    result[o + BLOCK] = c1
+    result[o + 2 * BLOCK] = c2
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy")
+def _integrate_block(states, steps, count, result) -> None:
+    """``result = states ⊕ steps`` on (19 x B) blocks."""
+    b = BLOCK
+    for i in range(count):
+        _compose_into(states, steps, result, i, 0)
+        _compose_into(states, steps, result, i, 3)
+        _compose_into(states, steps, result, i, 7)
+        _compose_into(states, steps, result, i, 11)
+        _compose_into(states, steps, result, i, 15)
+        result[6 * b + i] = states[6 * b + i] + steps[6 * b + i]
+        result[10 * b + i] = states[10 * b + i] + steps[10 * b + i]
+        result[14 * b + i] = states[14 * b + i] + steps[14 * b + i]
+        result[18 * b + i] = states[18 * b + i] + steps[18 * b + i]
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _integrate_kernel(thetas, deltas, scale, out):
+    """``out = thetas ⊕ (scale * deltas)``, scale per DOF (19,); ``out`` may be ``thetas``."""
+    states = np.empty(19 * BLOCK)
+    steps = np.empty(19 * BLOCK)
+    result = np.empty(19 * BLOCK)
+    n = thetas.shape[0]
+    for start in range(0, n, BLOCK):
+        count = min(BLOCK, n - start)
+        load_block(thetas, start, count, states)
+        load_block(deltas, start, count, steps)
+        for j in range(19):
+            scale_j = scale[j]
+            for i in range(count):
+                steps[j * BLOCK + i] *= scale_j
+        _integrate_block(states, steps, count, result)
+        store_block(result, start, count, out)
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def _accumulate_moments(work, i: int, w_i: float, j: int, s: int, p: int) -> None:
+    """Add ``w q q^T`` of joint j (state rows s..s+2) to its partial sums at row ``p``."""
+    o = s * BLOCK + i
+    q0, q1, q2, q3 = quat_from_rotvec(work[o], work[o + BLOCK], work[o + 2 * BLOCK])
+    b = BLOCK
+    e = p + 10 * j * b + i
+    work[e] += w_i * q0 * q0
+    work[e + b] += w_i * q0 * q1
+    work[e + 2 * b] += w_i * q0 * q2
+    work[e + 3 * b] += w_i * q0 * q3
+    work[e + 4 * b] += w_i * q1 * q1
+    work[e + 5 * b] += w_i * q1 * q2
+    work[e + 6 * b] += w_i * q1 * q3
+    work[e + 7 * b] += w_i * q2 * q2
+    work[e + 8 * b] += w_i * q2 * q3
+    work[e + 9 * b] += w_i * q3 * q3
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy")
+def _moments_block(work: np.ndarray, count: int) -> None:
+    """Add a block's ``w q q^T`` and ``w angle`` to the per-lane partial sums.
+
+    ``work`` holds the states (rows 0-18), the weights (row 19) and the partial sums
+    (rows 20-73: 10 upper-triangle entries per 3-DOF joint, then the 4 angles). One buffer,
+    so that LLVM sees every access at a constant distance and vectorises without checks.
+    """
+    b = BLOCK
+    p = 20 * b
+    for i in range(count):
+        w_i = work[19 * b + i]
+        _accumulate_moments(work, i, w_i, 0, 0, p)
+        _accumulate_moments(work, i, w_i, 1, 3, p)
+        _accumulate_moments(work, i, w_i, 2, 7, p)
+        _accumulate_moments(work, i, w_i, 3, 11, p)
+        _accumulate_moments(work, i, w_i, 4, 15, p)
+        work[p + 50 * b + i] += w_i * work[6 * b + i]
+        work[p + 51 * b + i] += w_i * work[10 * b + i]
+        work[p + 52 * b + i] += w_i * work[14 * b + i]
+        work[p + 53 * b + i] += w_i * work[18 * b + i]
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy")
+def _moments_kernel(thetas, weights, moments, rev_mean):
+    """Sums over particles of ``w q q^T`` per 3-DOF joint (5, 4, 4) and of ``w angle`` (4,)."""
+    b = BLOCK
+    # Per-lane partial sums, added across lanes only at the end: the block loop stays a
+    # SIMD loop without reassociating any sum.
+    work = np.zeros(74 * b)
+    p = 20 * b
+    n = thetas.shape[0]
+    for start in range(0, n, b):
+        count = min(b, n - start)
+        load_block(thetas, start, count, work)
+        for i in range(count):
+            work[19 * b + i] = weights[start + i]
+        _moments_block(work, count)
+    for j in range(5):
+        e = 10 * j
+        for a in range(4):
+            for c in range(a, 4):
+                value = 0.0
+                for i in range(b):
+                    value += work[p + e * b + i]
+                moments[j, a, c] = value
+                moments[j, c, a] = value
+                e += 1
+    for j in range(4):
+        value = 0.0
+        for i in range(b):
+            value += work[p + (50 + j) * b + i]
+        rev_mean[j] = value
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def _relative_into(states, result, i: int, s: int, q) -> None:
+    """``result[s:s+3] = log(exp(a)^T exp(θ_i[s:s+3]))`` with ``q`` the quaternion of a."""
+    o = s * BLOCK + i
+    bx, by, bz, bw = quat_from_rotvec(states[o], states[o + BLOCK], states[o + 2 * BLOCK])
+    x, y, z, w = quat_product(-q[0], -q[1], -q[2], q[3], bx, by, bz, bw)
+    c0, c1, c2 = rotvec_from_quat(x, y, z, w)
+    result[o] = c0
+    result[o + BLOCK] = c1
+    result[o + 2 * BLOCK] = c2
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def _quat4(quats: np.ndarray, j: int):
+    return quats[j, 0], quats[j, 1], quats[j, 2], quats[j, 3]
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy")
+def _difference_block(states, count, quats, origin, result) -> None:
+    """``result = difference(origin, states)`` on (19 x B) blocks; ``quats`` (5, 4) of origin."""
+    q0 = _quat4(quats, 0)
+    q1 = _quat4(quats, 1)
+    q2 = _quat4(quats, 2)
+    q3 = _quat4(quats, 3)
+    q4 = _quat4(quats, 4)
+    r6 = origin[6]
+    r10 = origin[10]
+    r14 = origin[14]
+    r18 = origin[18]
+    b = BLOCK
+    for i in range(count):
+        _relative_into(states, result, i, 0, q0)
+        _relative_into(states, result, i, 3, q1)
+        _relative_into(states, result, i, 7, q2)
+        _relative_into(states, result, i, 11, q3)
+        _relative_into(states, result, i, 15, q4)
+        result[6 * b + i] = states[6 * b + i] - r6
+        result[10 * b + i] = states[10 * b + i] - r10
+        result[14 * b + i] = states[14 * b + i] - r14
+        result[18 * b + i] = states[18 * b + i] - r18
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _difference_kernel(origin, thetas, out):
+    """``out = difference(origin, thetas)``: origin (19,), thetas and out (N, 19)."""
+    quats = np.empty((5, 4))
+    for j in range(5):
+        s = SPH[j]
+        q = quat_from_rotvec(origin[s], origin[s + 1], origin[s + 2])
+        for k in range(4):
+            quats[j, k] = q[k]
+    states = np.empty(19 * BLOCK)
+    result = np.empty(19 * BLOCK)
+    n = thetas.shape[0]
+    for start in range(0, n, BLOCK):
+        count = min(BLOCK, n - start)
+        load_block(thetas, start, count, states)
+        _difference_block(states, count, quats, origin, result)
+        store_block(result, start, count, out)
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _covariance_kernel(origin, thetas, weights, cov):
+    """``cov = sum_i w_i d_i d_i^T`` with ``d_i = difference(origin, thetas[i])`` (19, 19).
+
+    The tangent vectors of a chunk of particles are gathered as rows of a (19, chunk)
+    array (one DOF per row) and multiplied with their weighted copy by BLAS, chunk after
+    chunk: a few products, and no temporary growing with N.
+    """
+    quats = np.empty((5, 4))
+    for j in range(5):
+        s = SPH[j]
+        q = quat_from_rotvec(origin[s], origin[s + 1], origin[s + 2])
+        for k in range(4):
+            quats[j, k] = q[k]
+    n = thetas.shape[0]
+    d = np.zeros((19, CHUNK))
+    dw = np.zeros((19, CHUNK))
+    states = np.empty(19 * BLOCK)
+    result = np.empty(19 * BLOCK)
+    cov[:, :] = 0.0
+    for chunk in range(0, n, CHUNK):
+        used = min(CHUNK, n - chunk)
+        for start in range(chunk, chunk + used, BLOCK):
+            count = min(BLOCK, n - start)
+            load_block(thetas, start, count, states)
+            _difference_block(states, count, quats, origin, result)
+            o = start - chunk
+            for j in range(19):
+                for i in range(count):
+                    value = result[j * BLOCK + i]
+                    d[j, o + i] = value
+                    dw[j, o + i] = value * weights[start + i]
+        if used < CHUNK:  # the last chunk's unused columns count for nothing
+            d[:, used:] = 0.0
+            dw[:, used:] = 0.0
+        cov += np.dot(dw, d.T)
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def _in_box3(states, i: int, s: int, lower, upper) -> bool:
+    """Whether the canonical attitude vector of DOF s..s+2 lies in its box (``limits``).
+
+    As ``limits.canonical_attitude``: an angle beyond pi is wrapped into [-pi, pi), which
+    flips the axis when negative; then each component is compared with its bounds.
+    NaN is outside.
+    """
+    b = BLOCK
+    v0 = states[s * b + i]
+    v1 = states[(s + 1) * b + i]
+    v2 = states[(s + 2) * b + i]
+    angle = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    wrapped = angle - TWO_PI * math.floor((angle + math.pi) / TWO_PI)
+    scale = select_float(angle > math.pi, wrapped / angle, 1.0)
+    c0 = v0 * scale
+    c1 = v1 * scale
+    c2 = v2 * scale
+    return (
+        (c0 >= lower[s])
+        & (c0 <= upper[s])
+        & (c1 >= lower[s + 1])
+        & (c1 <= upper[s + 1])
+        & (c2 >= lower[s + 2])
+        & (c2 <= upper[s + 2])
+    )
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def _in_range1(states, i: int, r: int, lower, upper) -> bool:
+    a = states[r * BLOCK + i]
+    return (a >= lower[r]) & (a <= upper[r])
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def _tuple19(a: np.ndarray):
+    return (
+        a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9],
+        a[10], a[11], a[12], a[13], a[14], a[15], a[16], a[17], a[18],
+    )  # fmt: skip
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy")
+def _within_block(states, count: int, lower_array, upper_array, inside) -> None:
+    """``inside[i] = 1.0`` where state i of the block is inside the box, else 0.0."""
+    lower = _tuple19(lower_array)
+    upper = _tuple19(upper_array)
+    for i in range(count):
+        ok = (
+            _in_box3(states, i, 0, lower, upper)
+            & _in_box3(states, i, 3, lower, upper)
+            & _in_range1(states, i, 6, lower, upper)
+            & _in_box3(states, i, 7, lower, upper)
+            & _in_range1(states, i, 10, lower, upper)
+            & _in_box3(states, i, 11, lower, upper)
+            & _in_range1(states, i, 14, lower, upper)
+            & _in_box3(states, i, 15, lower, upper)
+            & _in_range1(states, i, 18, lower, upper)
+        )
+        inside[i] = select_float(ok, 1.0, 0.0)
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _within_kernel(thetas, lower, upper, out):
+    states = np.empty(19 * BLOCK)
+    inside = np.empty(BLOCK)
+    n = thetas.shape[0]
+    for start in range(0, n, BLOCK):
+        count = min(BLOCK, n - start)
+        load_block(thetas, start, count, states)
+        _within_block(states, count, lower, upper, inside)
+        for i in range(count):
+            out[start + i] = inside[i] != 0.0
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _mean_kernel(thetas, weights, out):
+    """``rotations.weighted_mean``: per 3-DOF joint the principal eigenvector of
+    ``sum w q q^T`` (scipy's ``Rotation.mean``: LAPACK's symmetric eigensolver), per
+    1-DOF joint the weighted mean angle. ``weights`` sum to 1."""
+    moments = np.empty((5, 4, 4))
+    rev_mean = np.empty(4)
+    _moments_kernel(thetas, weights, moments, rev_mean)
+    for j in range(5):
+        _, vectors = np.linalg.eigh(moments[j])  # ascending eigenvalues
+        s = SPH[j]
+        c0, c1, c2 = rotvec_from_quat(vectors[0, 3], vectors[1, 3], vectors[2, 3], vectors[3, 3])
+        out[s] = c0
+        out[s + 1] = c1
+        out[s + 2] = c2
+    for j in range(4):
+        out[REV[j]] = rev_mean[j]
+
+
+def integrate(thetas: np.ndarray, deltas: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """States moved by tangent vectors (local frame): the compiled ``rotations.integrate``.
+
+    Parameters
+    ----------
+    thetas, deltas : array, shape (N, 19) or (19,)
+        Broadcast against each other (one state moved by many steps, or many by one).
+    out : array, shape (N, 19), optional
+        May be ``thetas`` itself (each row is read before it is written).
+
+    Returns
+    -------
+    array, shape (N, 19), or (19,) when both inputs are single states
+        ``thetas ⊕ deltas``: rotation vectors composed ``exp(a) @ exp(d)`` (angle in
+        [0, pi]), revolute angles added.
+    """
+    single = np.ndim(thetas) == 1 and np.ndim(deltas) == 1
+    thetas = np.atleast_2d(np.asarray(thetas, dtype=np.float64))
+    deltas = np.atleast_2d(np.asarray(deltas, dtype=np.float64))
+    if thetas.shape != deltas.shape:
+        try:
+            thetas, deltas = np.broadcast_arrays(thetas, deltas)
+        except ValueError:
+            raise ValueError(
+                f"thetas {thetas.shape} and deltas {deltas.shape} do not broadcast"
+            ) from None
+    thetas = as_states(thetas)
+    deltas = as_states(deltas, "deltas")
+    out = checked_out(out, thetas.shape)
+    _integrate_kernel(thetas, deltas, ONES, out)
+    return out[0] if single else out
+
+
+def random_walk(
+    thetas: np.ndarray,
+    step_sd: np.ndarray,
+    rng: np.random.Generator,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """One step of the random walk in the tangent space, for every particle.
+
+    Equal to ``rotations.integrate(thetas, step_sd * rng.standard_normal(thetas.shape))``
+    with the same generator state (the same draws, in the same order).
+
+    Parameters
+    ----------
+    thetas : array, shape (N, 19)
+    step_sd : array, shape (19,)
+        Standard deviation of the step per DOF (radians).
+    rng : numpy.random.Generator
+    out : array, shape (N, 19), optional
+        May be ``thetas`` itself (in-place step).
+
+    Returns
+    -------
+    array, shape (N, 19)
+    """
+    thetas = as_states(thetas)
+    step_sd = np.ascontiguousarray(step_sd, dtype=np.float64)
+    if step_sd.shape != (N_DOF,):
+        raise ValueError(f"step_sd must have shape ({N_DOF},), got {step_sd.shape}")
+    out = checked_out(out, thetas.shape)
+    normals = rng.standard_normal(thetas.shape)
+    _integrate_kernel(thetas, normals, step_sd, out)
+    return out
+
+
+def weighted_mean(thetas: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Mean posture on the manifold: the compiled ``rotations.weighted_mean``.
+
+    The chordal L2 mean of each 3-DOF joint (the principal eigenvector of the weighted sum
+    of ``q q^T`` over the particles' quaternions, as ``scipy``'s ``Rotation.mean``) and the
+    weighted arithmetic mean of each 1-DOF angle.
+
+    Parameters
+    ----------
+    thetas : array, shape (N, 19)
+    weights : array, shape (N,), optional
+        Non-negative, summing to anything positive; uniform when None.
+
+    Returns
+    -------
+    array, shape (19,)
+    """
+    thetas = as_states(thetas)
+    n = thetas.shape[0]
+    if weights is None:
+        weights = np.full(n, 1.0 / n)
+    weights = np.ascontiguousarray(weights, dtype=np.float64)
+    if weights.shape != (n,):
+        raise ValueError(f"weights must have shape ({n},), got {weights.shape}")
+    weights = weights / weights.sum()
+    out = np.empty(N_DOF)
+    _mean_kernel(thetas, weights, out)
+    return out
+
+
+def difference(origin: np.ndarray, thetas: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Tangent vectors from one state to many: the compiled ``rotations.difference``.
+
+    Parameters
+    ----------
+    origin : array, shape (19,)
+    thetas : array, shape (N, 19)
+    out : array, shape (N, 19), optional
+
+    Returns
+    -------
+    array, shape (N, 19)
+        ``delta_i`` with ``integrate(origin, delta_i) == thetas[i]``: for the 3-DOF joints
+        the rotation vector of ``exp(a0).T @ exp(a_i)``, for the 1-DOF joints the difference.
+    """
+    origin = np.ascontiguousarray(origin, dtype=np.float64)
+    if origin.shape != (N_DOF,):
+        raise ValueError(f"origin must have shape ({N_DOF},), got {origin.shape}")
+    thetas = as_states(thetas)
+    out = checked_out(out, thetas.shape)
+    _difference_kernel(origin, thetas, out)
+    return out
+
+
+def tangent_covariance(
+    thetas: np.ndarray, mean: np.ndarray, weights: np.ndarray | None = None
+) -> np.ndarray:
+    """Weighted covariance of states around ``mean`` in its tangent space: the compiled
+    ``rotations.tangent_covariance``.
+
+    Parameters
+    ----------
+    thetas : array, shape (N, 19)
+    mean : array, shape (19,)
+    weights : array, shape (N,), optional
+        Non-negative, any positive total; uniform when None.
+
+    Returns
+    -------
+    array, shape (19, 19)
+        Radians squared.
+    """
+    thetas = as_states(thetas)
+    mean = np.ascontiguousarray(mean, dtype=np.float64)
+    if mean.shape != (N_DOF,):
+        raise ValueError(f"mean must have shape ({N_DOF},), got {mean.shape}")
+    n = thetas.shape[0]
+    w = np.full(n, 1.0 / n) if weights is None else np.asarray(weights, float) / np.sum(weights)
+    if w.shape != (n,):
+        raise ValueError(f"weights must have shape ({n},), got {w.shape}")
+    cov = np.empty((N_DOF, N_DOF))
+    _covariance_kernel(mean, thetas, np.ascontiguousarray(w), cov)
+    return cov
+
+
+def within_box(thetas: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Whether each state is inside a box on its canonical attitude components.
+
+    The compiled ``RangeOfMotion.within(thetas, "attitude")`` with
+    ``lower = rom.lower``, ``upper = rom.upper``: every 3-DOF attitude vector is first
+    brought to an angle in [0, pi] (``limits.canonical_attitude``), then all 19
+    components are compared with their bounds. NaN is outside.
+
+    Parameters
+    ----------
+    thetas : array, shape (N, 19)
+    lower, upper : array, shape (19,)
+        Radians.
+
+    Returns
+    -------
+    array of bool, shape (N,)
+    """
+    thetas = as_states(thetas)
+    lower = np.ascontiguousarray(lower, dtype=np.float64)
+    upper = np.ascontiguousarray(upper, dtype=np.float64)
+    if lower.shape != (N_DOF,) or upper.shape != (N_DOF,):
+        raise ValueError(f"lower and upper must have shape ({N_DOF},)")
+    out = np.empty(thetas.shape[0], dtype=np.bool_)
+    _within_kernel(thetas, lower, upper, out)
+    return out
