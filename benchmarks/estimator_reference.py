@@ -13,8 +13,9 @@ Usage::
     python benchmarks/estimator_reference.py --save /tmp/pf-ref
     python benchmarks/estimator_reference.py --check /tmp/pf-ref
 
-``tests/test_estimator_reference.py`` runs the check against the copy in
-``tests/data/estimator_reference.npz``.
+``tests/test_pf_variants.py`` checks the first frames of the first trial against
+``tests/data/estimator_reference_head.npz``, cut from the full reference recorded before
+issue 11's changes (:func:`head_of_reference`).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from jointbench.estimators import registry
-from jointbench.estimators.base import run
+from jointbench.estimators.base import Observations, run
 from jointbench.estimators.noise import NoiseModel
 from jointbench.evaluation.data import synthetic
 from jointbench.models.calibration import calibrate_stream, to_observations
@@ -85,19 +86,42 @@ def cases() -> list[tuple[str, str, dict, str]]:
     return out
 
 
-def compute() -> dict[str, np.ndarray]:
-    """Every case's states, covariances (when reported), valid flags and diagnostics."""
+def head(observations: Observations, frames: int | None) -> Observations:
+    """The first ``frames`` frames of ``observations`` (all of them when None)."""
+    if frames is None:
+        return observations
+    rots = observations.segment_rotations
+    return Observations(
+        observations.time[:frames],
+        observations.points[:frames],
+        observations.tracked[:frames],
+        None if rots is None else rots[:frames],
+    )
+
+
+def compute(
+    frames: int | None = None, trials: tuple[tuple[str, int], ...] = TRIALS
+) -> dict[str, np.ndarray]:
+    """Every case's states, covariances (when reported), valid flags and diagnostics.
+
+    Parameters
+    ----------
+    frames : int, optional
+        Run only the first ``frames`` frames of each trial (the estimators are causal, so
+        those equal the full run's first frames, but for the last ``smoothing_lag``
+        frames of a smoothed run).
+    trials : tuple of (exercise, seed)
+    """
     noises = {
         "synthetic": synthetic.default_noise_model(),
         "uiprmd-s01": NoiseModel.load(CONFIGS / "noise" / "uiprmd-s01.toml"),
     }
     recordings = []
-    for exercise, seed in TRIALS:
+    for exercise, seed in trials:
         trial = synthetic.make_trial(exercise, seed, duration=DURATION_S, hold=0.5)
         calibration = calibrate_stream(trial.sensor)
-        recordings.append(
-            (f"{exercise}-{seed}", to_observations(trial.sensor, calibration), calibration)
-        )
+        observations = head(to_observations(trial.sensor, calibration), frames)
+        recordings.append((f"{exercise}-{seed}", observations, calibration))
     out: dict[str, np.ndarray] = {}
     for case, name, params, noise in cases():
         for label, observations, calibration in recordings:
@@ -112,6 +136,25 @@ def compute() -> dict[str, np.ndarray]:
                 out[f"{key}/covariances"] = traj.covariances
             for diag, values in traj.diagnostics.items():
                 out[f"{key}/diag/{diag}"] = np.asarray(values)
+    return out
+
+
+#: Frames of the first trial kept in ``tests/data/estimator_reference_head.npz``.
+HEAD_FRAMES = 20
+
+
+def head_of_reference(reference: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The first trial's first :data:`HEAD_FRAMES` frames of a full reference, but for
+    the frames a smoother would still revise after them (``smoothing_lag`` before the
+    end), which are left out."""
+    label = f"{TRIALS[0][0]}-{TRIALS[0][1]}"
+    lags = {case: params.get("smoothing_lag", 0) for case, _n, params, _ in cases()}
+    out = {}
+    for key, value in reference.items():
+        case, trial, _rest = key.split("/", 2)
+        # The covariances are left out to keep the file small (they follow the states).
+        if trial == label and not key.endswith("/covariances"):
+            out[key] = value[: HEAD_FRAMES - lags.get(case, 0)]
     return out
 
 

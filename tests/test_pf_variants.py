@@ -519,3 +519,34 @@ def test_compiled_and_reference_paths_of_the_papers_filter_agree() -> None:
     np.testing.assert_allclose(
         runs[0].diagnostics["log_likelihood"], runs[1].diagnostics["log_likelihood"], rtol=1e-9
     )
+
+
+# --- issue 11: the same numbers as before the reorganisation ----------------------------
+
+
+def test_every_shipped_config_and_variant_gives_the_recorded_trajectories() -> None:
+    """The first frames of benchmarks/estimator_reference.py's first trial, against the
+    outputs recorded before issue 11 (tests/data/estimator_reference_head.npz, cut from
+    the full reference). Bit-identical but where the merged ESS formula or the numpy
+    backend's own kernels change the rounding: those agree to 1e-12 of the array's
+    largest value."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "estimator_reference", REPO / "benchmarks" / "estimator_reference.py"
+    )
+    reference = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(reference)
+    with np.load(REPO / "tests" / "data" / "estimator_reference_head.npz") as f:
+        want = dict(f)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # the partitioned configs' warning
+        got = reference.compute(frames=reference.HEAD_FRAMES, trials=reference.TRIALS[:1])
+    got = {k: v[: len(want[k])] for k, v in got.items() if k in want}
+    problems, _rounding = reference.compare(got, want)
+    assert problems == []
+    assert len(got) == len(want) > 100
+    # The compiled paths' states did not change by a bit.
+    for key in want:
+        if key.endswith("/states") and "numpy" not in key:
+            np.testing.assert_array_equal(got[key], want[key], err_msg=key)

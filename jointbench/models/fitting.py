@@ -122,6 +122,13 @@ class Whitener:
         except ValueError:
             raise FittingError("obs_cov is not positive definite on the observed block") from None
 
+    def factor_c(self, mask: np.ndarray) -> np.ndarray:
+        """:meth:`factor`'s values, C-contiguous (for the compiled solver)."""
+        try:
+            return self._cache.factor(mask).whiten_c
+        except ValueError:
+            raise FittingError("obs_cov is not positive definite on the observed block") from None
+
     def whiten(self, mask: np.ndarray, values: np.ndarray) -> np.ndarray:
         """``W @ values`` for values of shape (m,) or (m, k)."""
         return self.factor(mask) @ values
@@ -395,7 +402,7 @@ def fit_pose_box(
         kinematics.chain,
         np.ascontiguousarray(y[index]),
         index,
-        np.ascontiguousarray(whitener.factor(mask)),
+        whitener.factor_c(mask),
         float(damping),
         int(max_iterations),
         float(tolerance),

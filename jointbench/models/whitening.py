@@ -26,13 +26,17 @@ class BlockFactor(NamedTuple):
     index : array of int64, shape (m,)
         The observed coordinates.
     whiten : array, shape (m, m)
-        ``W = L⁻¹``, lower triangular, C-contiguous.
+        ``W = L⁻¹``, lower triangular, as the triangular solve returns it (Fortran
+        order: numpy products with it keep the summation order they always had).
+    whiten_c : array, shape (m, m)
+        The same values, C-contiguous, for the compiled kernels.
     log_norm : float
         ``-sum(log diag L) - m/2 log(2π)``: the Gaussian's log normaliser.
     """
 
     index: np.ndarray
     whiten: np.ndarray
+    whiten_c: np.ndarray
     log_norm: float
 
 
@@ -73,7 +77,7 @@ class BlockWhitening:
         index = np.flatnonzero(mask).astype(np.int64)
         m = len(index)
         if m == 0:
-            entry = BlockFactor(index, np.zeros((0, 0)), 0.0)
+            entry = BlockFactor(index, np.zeros((0, 0)), np.zeros((0, 0)), 0.0)
         else:
             try:
                 chol = np.linalg.cholesky(self.obs_cov[np.ix_(index, index)])
@@ -83,9 +87,10 @@ class BlockWhitening:
                 ) from None
             # Kept as an explicit inverse: one small product per use, where a triangular
             # solve per call costs far more in call overhead.
-            whiten = np.ascontiguousarray(np.tril(solve_triangular(chol, np.eye(m), lower=True)))
+            whiten = solve_triangular(chol, np.eye(m), lower=True)
+            whiten_c = np.ascontiguousarray(np.tril(whiten))
             log_norm = float(-np.sum(np.log(np.diag(chol))) - 0.5 * m * _LOG_2PI)
-            entry = BlockFactor(index, whiten, log_norm)
+            entry = BlockFactor(index, whiten, whiten_c, log_norm)
         self._factors[key] = entry
         if len(self._factors) > self.max_masks:
             self._factors.popitem(last=False)

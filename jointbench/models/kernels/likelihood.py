@@ -19,7 +19,7 @@ from jointbench.models.skeleton import (
     N_OBS,
     Skeleton,
 )
-from jointbench.models.whitening import BlockWhitening
+from jointbench.models.whitening import BlockFactor, BlockWhitening
 
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
@@ -104,11 +104,12 @@ class Likelihood:
         self._chain = chain_constants(skeleton)
         self._factors = BlockWhitening(cov, max_masks)
 
-    def factor(self, observed_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    def factor(self, observed_mask: np.ndarray) -> BlockFactor:
         """Observed indices (m,), whitening ``W = L^-1`` (m, m) and the log-normaliser.
 
         ``L`` is the lower Cholesky factor of ``obs_cov[o][:, o]``; the constant is
-        ``-sum(log diag L) - m/2 log(2 pi)`` (:class:`jointbench.models.whitening.BlockWhitening`).
+        ``-sum(log diag L) - m/2 log(2 pi)`` (from the one per-mask cache,
+        :class:`jointbench.models.whitening.BlockWhitening`).
         """
         mask = np.asarray(observed_mask, dtype=bool).reshape(-1)
         if mask.shape != (N_OBS,):
@@ -141,7 +142,8 @@ class Likelihood:
         y = np.asarray(y, dtype=np.float64)
         if y.size != N_OBS:
             raise ValueError(f"y must have {N_OBS} values, got shape {y.shape}")
-        index, whiten, constant = self.factor(observed_mask)
+        factor = self.factor(observed_mask)
+        index, whiten, constant = factor.index, factor.whiten_c, factor.log_norm
         y_obs = np.ascontiguousarray(y.reshape(N_OBS)[index])
         out = checked_out(out, (particles.shape[0],))
         _loglik_kernel(
