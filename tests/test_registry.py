@@ -133,3 +133,46 @@ def test_every_shipped_study_builds_its_estimators() -> None:
     for path in studies:
         for entry in load_study(path).estimators:
             registry.build(entry.name, entry.params, str(path))
+
+
+@pytest.mark.parametrize(
+    ("interval", "inside", "outside"),
+    [
+        ("(0, 1]", [1e-9, 1.0], [0.0, 1.5, float("nan"), float("inf"), True]),
+        ("[0, 1)", [0.0, 0.999], [1.0, -1e-9]),
+        ("int >= 1", [1, 7], [0, 1.0, True]),
+    ],
+)
+def test_interval_ends_and_kinds(interval, inside, outside) -> None:
+    from jointbench.estimators.params import Interval
+
+    declared = {
+        "(0, 1]": Interval(0.0, 1.0, closed="right"),
+        "[0, 1)": Interval(0.0, 1.0, closed="left"),
+        "int >= 1": Interval(1, None, integer=True),
+    }[interval]
+    assert all(declared.admits(v) for v in inside)
+    assert not any(declared.admits(v) for v in outside)
+
+
+def test_the_generic_check_passes_undeclared_and_unresolvable_fields() -> None:
+    """A stand-in estimator without declarations (or with a local annotation) is not
+    refused by the base class's generic check."""
+    import dataclasses
+
+    from jointbench.estimators.base import Estimator
+
+    class Local:
+        pass
+
+    @dataclasses.dataclass(kw_only=True)
+    class StandIn(Estimator):
+        name = "stand-in"
+        helper: Local | None = None
+        count: int = 3
+
+        def reset(self, model, calibration, noise_model, rng) -> None: ...
+
+        def step(self, frame): ...
+
+    StandIn().check_params()

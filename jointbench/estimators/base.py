@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from jointbench.estimators.noise import NoiseModel
+from jointbench.estimators.params import check_params
 from jointbench.models.calibration import Calibration
 from jointbench.models.skeleton import Skeleton
 from jointbench.types.contract import Estimate, Frame, Observations, Trajectory
@@ -50,8 +51,14 @@ class Estimator(ABC):
         """The hyperparameters, as given."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.init}
 
-    def check_params(self) -> None:  # noqa: B027 - optional hook, no-op by default
-        """Raise ``ValueError`` naming the hyperparameter when one is out of range."""
+    def check_params(self) -> None:
+        """Raise ``ValueError`` naming the hyperparameter when one is out of range.
+
+        The generic check of the fields' declarations (``Literal`` choices and
+        :mod:`jointbench.estimators.params` constraints in ``Annotated`` metadata);
+        subclasses add only constraints across fields.
+        """
+        check_params(self)
 
     @abstractmethod
     def reset(

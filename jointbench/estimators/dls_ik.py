@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Annotated, ClassVar, Literal, get_args
 import numpy as np
 
 from jointbench.estimators.base import Estimate, Estimator, Frame
-from jointbench.estimators.params import AppliesWhen, Doc, Interval, check_params, documented
+from jointbench.estimators.params import AppliesWhen, Doc, Interval, documented
 from jointbench.models.fitting import (
     CompiledKinematics,
     NumpyKinematics,
@@ -151,10 +151,6 @@ class DampedLeastSquaresIK(Estimator):
         BackendName,
         Doc(_BACKEND_DOC),
     ] = "compiled"
-
-    def check_params(self) -> None:
-        """Raise ``ValueError`` naming the first hyperparameter out of its declaration."""
-        check_params(self)
 
     def reset(
         self,

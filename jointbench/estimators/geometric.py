@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated, ClassVar, Literal, get_args
 import numpy as np
 
 from jointbench.estimators.base import Estimate, Estimator, Frame
-from jointbench.estimators.params import Doc, Interval, check_params, documented
+from jointbench.estimators.params import Doc, Interval, documented
 from jointbench.models.fitting import geometric_pose
 from jointbench.models.skeleton import JOINT_NAMES, JOINT_SLICES, N_DOF, Skeleton
 
@@ -114,10 +114,6 @@ class GeometricAngles(Estimator):
     straight_axial: Annotated[
         StraightAxial, Doc("The axial rotation of a straight limb: the previous one, or none.")
     ] = "previous"
-
-    def check_params(self) -> None:
-        """Raise ``ValueError`` naming the first hyperparameter out of its declaration."""
-        check_params(self)
 
     def reset(
         self,

@@ -119,8 +119,17 @@ class Doc:
 
 
 def declarations(cls: type) -> dict[str, tuple[Any, tuple[Any, ...]]]:
-    """``{field: (bare type, metadata)}`` of a dataclass's init fields."""
-    hints = typing.get_type_hints(cls, include_extras=True)
+    """``{field: (bare type, metadata)}`` of a dataclass's init fields (empty otherwise).
+
+    An annotation that cannot be resolved (a name local to where a stand-in class was
+    defined) is kept as written, with no constraints.
+    """
+    if not dataclasses.is_dataclass(cls):
+        return {}
+    try:
+        hints = typing.get_type_hints(cls, include_extras=True)
+    except (NameError, TypeError):
+        hints = {}
     out = {}
     for f in dataclasses.fields(cls):
         if not f.init:
@@ -150,6 +159,8 @@ def check_params(estimator: Any) -> None:
     """
     cls = type(estimator)
     decl = declarations(cls)
+    if not decl:
+        return
     defaults = {f.name: f.default for f in dataclasses.fields(cls) if f.init}
     for name, (hint, meta) in decl.items():
         value = getattr(estimator, name)

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated, ClassVar
 import numpy as np
 
 from jointbench.estimators.base import Estimate, Estimator, Frame
-from jointbench.estimators.params import AppliesWhen, Doc, Interval, check_params, documented
+from jointbench.estimators.params import AppliesWhen, Doc, Interval, documented
 from jointbench.estimators.passthrough_kernels import passthrough_kernel
 from jointbench.models import rotations
 from jointbench.models.kinematics import segment_rotations
@@ -166,10 +166,6 @@ class SensorPassthrough(Estimator):
             "discontinuity. At 30 Hz real segments turn a few degrees per frame."
         ),
     ] = 90.0
-
-    def check_params(self) -> None:
-        """Raise ``ValueError`` naming the first hyperparameter out of its declaration."""
-        check_params(self)
 
     def reset(
         self,
