@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from jointbench.estimators.noise import NoiseModel
+from jointbench.estimators.params import check_params
 from jointbench.models.calibration import Calibration
 from jointbench.models.skeleton import Skeleton
 from jointbench.types.contract import Estimate, Frame, Observations, Trajectory
@@ -50,8 +51,14 @@ class Estimator(ABC):
         """The hyperparameters, as given."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.init}
 
-    def check_params(self) -> None:  # noqa: B027 - optional hook, no-op by default
-        """Raise ``ValueError`` naming the hyperparameter when one is out of range."""
+    def check_params(self) -> None:
+        """Raise ``ValueError`` naming the hyperparameter when one is out of range.
+
+        The generic check of the fields' declarations (``Literal`` choices and
+        :mod:`jointbench.estimators.params` constraints in ``Annotated`` metadata);
+        subclasses add only constraints across fields.
+        """
+        check_params(self)
 
     @abstractmethod
     def reset(
@@ -66,6 +73,15 @@ class Estimator(ABC):
     @abstractmethod
     def step(self, frame: Frame) -> Estimate:
         """Consume one frame. Never raises on a bad frame: it says so in the estimate."""
+
+    def revisions(self) -> Mapping[int, Estimate]:
+        """Estimates of earlier frames revised by later ones, by frame index (offline use).
+
+        An offline estimator (the particle filter's fixed-lag smoother) returns new
+        :class:`Estimate` objects here instead of changing ones it has returned;
+        :func:`run` puts them in place of the streamed ones. Default: none.
+        """
+        return {}
 
 
 def stream(
@@ -89,6 +105,12 @@ def run(
     noise_model: NoiseModel,
     rng: np.random.Generator,
 ) -> Trajectory:
-    """Run ``estimator`` over a whole recording: the one generic batch loop."""
+    """Run ``estimator`` over a whole recording: the one generic batch loop.
+
+    The trajectory holds the streamed estimates with the estimator's
+    :meth:`Estimator.revisions` (e.g. fixed-lag smoothed states) in their place.
+    """
     estimates = list(stream(estimator, observations.frames(), calibration, noise_model, rng))
+    for index, revised in estimator.revisions().items():
+        estimates[index] = revised
     return Trajectory.from_estimates(observations.time, estimates)

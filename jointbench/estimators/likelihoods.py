@@ -1,6 +1,6 @@
 """Point-wise observation likelihoods and the partition of the body for partitioned sampling.
 
-The paper's likelihood (:class:`jointbench.estimators.pf.GaussianLikelihood`) is one
+The paper's likelihood (:class:`GaussianLikelihood`) is one
 Gaussian over the 36 coordinates with the full ``Σy``. The particle filter's variants
 need it split into terms: per tracked point (a heavy-tailed density per point), and per
 body partition (partitioned sampling weighs the trunk, then each limb, by its own
@@ -26,18 +26,20 @@ Densities of one point's residual ``e_k = y_k - f_k(θ)`` (3,), whitened by the 
     (a Kinect foot jumping 30 cm) costs a particle a bounded log-weight instead of
     ``-|r|²/2``; as ``ν → ∞`` it tends to the Gaussian above.
 
-The forward kinematics is the compiled kernel of :mod:`jointbench.models.fast` (tested
-equal to :func:`jointbench.models.kinematics.forward_kinematics`).
+The forward kinematics is the compiled kernel of :mod:`jointbench.models.kernels.kinematics` (tested
+equal to :func:`jointbench.models.kinematics.forward_kinematics`) unless another is
+given (the particle filter's numpy backend gives the numpy one).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import gammaln
 
-from jointbench.models import fast
+from jointbench.models.kinematics import forward_kinematics
 from jointbench.models.skeleton import (
     JOINT_SLICES,
     LIMBS,
@@ -47,6 +49,7 @@ from jointbench.models.skeleton import (
     SEGMENTS,
     Skeleton,
 )
+from jointbench.models.whitening import BlockWhitening
 
 #: Densities of one point's whitened residual.
 POINT_DENSITIES = ("gaussian", "student-t")
@@ -107,15 +110,28 @@ class PointLikelihood:
     density : {"gaussian", "student-t"}
     dof : float
         Degrees of freedom ``ν`` of the Student t, > 0 (ignored by the Gaussian).
+    forward_kinematics : callable, optional
+        ``(skeleton, thetas (N, 19)) -> (N, 36)``; default the compiled
+        :func:`jointbench.models.kernels.kinematics.forward_kinematics`.
     """
 
     def __init__(
-        self, skeleton: Skeleton, obs_cov: np.ndarray, density: str = "gaussian", dof: float = 4.0
+        self,
+        skeleton: Skeleton,
+        obs_cov: np.ndarray,
+        density: str = "gaussian",
+        dof: float = 4.0,
+        forward_kinematics: Callable[[Skeleton, np.ndarray], np.ndarray] | None = None,
     ) -> None:
         if density not in POINT_DENSITIES:
             raise ValueError(f"density must be one of {POINT_DENSITIES}, got {density!r}")
         if not dof > 0:
             raise ValueError(f"dof must be > 0, got {dof!r}")
+        if forward_kinematics is None:
+            from jointbench.models.kernels import kinematics  # late: numba compiles
+
+            forward_kinematics = kinematics.forward_kinematics
+        self.forward_kinematics = forward_kinematics
         self.skeleton = skeleton
         self.density = density
         self.dof = float(dof)
@@ -154,7 +170,7 @@ class PointLikelihood:
         out = np.zeros((n, N_POINTS))
         if not tracked.any():
             return out
-        fk = fast.forward_kinematics(self.skeleton, particles).reshape(n, N_POINTS, 3)
+        fk = self.forward_kinematics(self.skeleton, particles).reshape(n, N_POINTS, 3)
         idx = np.flatnonzero(tracked)
         residual = np.asarray(y, float).reshape(N_POINTS, 3)[idx] - fk[:, idx]  # (N, m, 3)
         # (m, N, 3) @ (m, 3, 3): one small matmul per point, far cheaper than an einsum.
@@ -172,3 +188,56 @@ class PointLikelihood:
     ) -> np.ndarray:
         """``Σ_k log g_k``, shape (N,): the likelihood of every tracked point."""
         return self.point_terms(particles, y, observed_mask).sum(axis=1)
+
+
+class GaussianLikelihood:
+    """``log g(y | θ)``: Gaussian around the forward kinematics with the full ``Σy``.
+
+    Missing coordinates are marginalised out: the density is that of the observed
+    sub-vector under the observed sub-block of ``Σy`` (exact for a Gaussian). The
+    whitening factor ``L⁻¹`` of each sub-block's Cholesky factor and its log
+    normaliser are cached by mask, so a recording with a few tracking patterns
+    factorises a few matrices.
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+    obs_cov : array, shape (36, 36)
+        ``Σy`` in square metres.
+    """
+
+    def __init__(self, skeleton: Skeleton, obs_cov: np.ndarray) -> None:
+        self.skeleton = skeleton
+        self.obs_cov = np.asarray(obs_cov, dtype=float)
+        self.factors = BlockWhitening(self.obs_cov)
+
+    def whitening(self, observed_mask: np.ndarray) -> tuple[np.ndarray, float]:
+        """(``L⁻¹`` of the observed block, shape (m, m); its log normalising constant)."""
+        factor = self.factors.factor(observed_mask)
+        return factor.whiten, factor.log_norm
+
+    def __call__(
+        self, particles: np.ndarray, y: np.ndarray, observed_mask: np.ndarray
+    ) -> np.ndarray:
+        """Log-density of ``y`` for every particle.
+
+        Parameters
+        ----------
+        particles : array, shape (N, 19)
+        y : array, shape (36,)
+            Observation, metres; only ``y[observed_mask]`` is read.
+        observed_mask : array of bool, shape (36,)
+
+        Returns
+        -------
+        array, shape (N,)
+            ``log g(y_obs | θ_i)``; zeros when nothing is observed.
+        """
+        if not observed_mask.any():
+            return np.zeros(len(particles))
+        inv_chol, log_norm = self.whitening(observed_mask)
+        residuals = (
+            y[observed_mask] - forward_kinematics(self.skeleton, particles)[:, observed_mask]
+        )
+        white = residuals @ inv_chol.T
+        return log_norm - 0.5 * np.einsum("ij,ij->i", white, white)

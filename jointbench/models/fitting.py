@@ -35,7 +35,6 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from scipy.linalg import solve_triangular
 
 from jointbench.models import rotations
 from jointbench.models.kinematics import forward_kinematics, jacobian
@@ -50,6 +49,7 @@ from jointbench.models.skeleton import (
     SEGMENTS,
     Skeleton,
 )
+from jointbench.models.whitening import BlockWhitening
 from jointbench.types.errors import FittingError
 
 #: Damping beyond which a step is numerically zero: the solver stops there.
@@ -110,27 +110,21 @@ class Whitener:
         if cov.shape != (N_OBS, N_OBS) or not np.all(np.isfinite(cov)):
             raise FittingError(f"obs_cov must be a finite ({N_OBS}, {N_OBS}) matrix")
         self.obs_cov = cov
-        self._cache: dict[bytes, np.ndarray] = {}
+        self._cache = BlockWhitening(cov, max_masks=256)
 
     def factor(self, mask: np.ndarray) -> np.ndarray:
         """``W = L⁻¹`` for the lower Cholesky factor ``L`` of ``Σy[mask, mask]``, (m, m)."""
-        key = np.packbits(mask).tobytes()
-        inverse = self._cache.get(key)
-        if inverse is None:
-            sub = self.obs_cov[np.ix_(mask, mask)]
-            try:
-                chol = np.linalg.cholesky(sub)
-            except np.linalg.LinAlgError:
-                raise FittingError(
-                    "obs_cov is not positive definite on the observed block"
-                ) from None
-            # Kept as an explicit inverse: one small product per use, where a triangular
-            # solve per call costs far more in call overhead (and BLAS threading).
-            inverse = solve_triangular(chol, np.eye(len(chol)), lower=True)
-            if len(self._cache) > 256:  # tracking patterns are few; stay bounded anyway
-                self._cache.clear()
-            self._cache[key] = inverse
-        return inverse
+        try:
+            return self._cache.factor(mask).whiten
+        except ValueError:
+            raise FittingError("obs_cov is not positive definite on the observed block") from None
+
+    def factor_c(self, mask: np.ndarray) -> np.ndarray:
+        """:meth:`factor`'s values, C-contiguous (for the compiled solver)."""
+        try:
+            return self._cache.factor(mask).whiten_c
+        except ValueError:
+            raise FittingError("obs_cov is not positive definite on the observed block") from None
 
     def whiten(self, mask: np.ndarray, values: np.ndarray) -> np.ndarray:
         """``W @ values`` for values of shape (m,) or (m, k)."""
@@ -309,7 +303,7 @@ def fit_pose(
 
 
 class CompiledKinematics:
-    """Numba single-state kinematics (:mod:`jointbench.models.fast`) as a :class:`PoseKinematics`.
+    """Numba single-state kinematics (:mod:`jointbench.models.kernels.pose`), a PoseKinematics.
 
     Tested equal to :class:`NumpyKinematics` (1e-12). Besides serving :func:`fit_pose`, it
     is what :func:`fit_pose_box` compiles the whole solver around.
@@ -320,28 +314,28 @@ class CompiledKinematics:
     """
 
     def __init__(self, skeleton: Skeleton) -> None:
-        from jointbench.models import fast  # late: numba compiles on first use
+        from jointbench.models.kernels import pose  # late: numba compiles on first use
 
         self.skeleton = skeleton
-        self._fast = fast
-        self.chain = fast._chain_constants(skeleton)
+        self._kernels = pose
+        self.chain = pose.chain_constants(skeleton)
 
     def forward(self, theta: np.ndarray) -> np.ndarray:
         """Tracked points, (19,) -> (36,), metres, body frame."""
         points = np.empty(N_OBS)
-        self._fast._points_one(_one_state(theta), self.chain, points)
+        self._kernels.points_one(_one_state(theta), self.chain, points)
         return points
 
     def jacobian(self, theta: np.ndarray) -> np.ndarray:
         """Jacobian of :meth:`forward`, (19,) -> (36, 19)."""
         points, jac = np.empty(N_OBS), np.empty((N_OBS, N_DOF))
-        self._fast._pose_jacobian_kernel(_one_state(theta), self.chain, points, jac)
+        self._kernels.pose_jacobian_kernel(_one_state(theta), self.chain, points, jac)
         return jac
 
     def integrate(self, theta: np.ndarray, delta: np.ndarray) -> np.ndarray:
         """``rotations.integrate``, (19,), (19,) -> (19,)."""
         out = np.empty(N_DOF)
-        self._fast._integrate_one(_one_state(theta), _one_state(delta), out)
+        self._kernels.integrate_one(_one_state(theta), _one_state(delta), out)
         return out
 
 
@@ -368,7 +362,7 @@ def fit_pose_box(
 
     The same iteration as :func:`fit_pose` (same damping, acceptance and stopping rules)
     with ``project`` the attitude-space clamp of the ranges of motion
-    (``RangeOfMotion.clamp(θ, "attitude")``, reproduced by ``fast.clamp_box``) or none,
+    (``RangeOfMotion.clamp(θ, "attitude")``, reproduced by ``kernels.pose.clamp_box``) or none,
     and no prior. Tested to give the same states as :func:`fit_pose` (1e-6 rad or
     better) on noiseless and noisy frames.
 
@@ -387,7 +381,7 @@ def fit_pose_box(
     y, mask, theta = _checked_inputs(
         observation, observed, initial, damping, max_iterations, tolerance
     )
-    fast = kinematics._fast
+    kernels = kinematics._kernels
     if bounds is None:
         lower = upper = np.zeros(N_DOF)
     else:
@@ -396,16 +390,16 @@ def fit_pose_box(
     m = int(mask.sum())
     if m == 0:
         if bounds is not None:
-            theta = fast.clamp_box(theta, lower, upper)
+            theta = kernels.clamp_box(theta, lower, upper)
         return FitResult(theta, 0, 0.0, False, 0)
     index = np.flatnonzero(mask)
     out = np.empty(N_DOF)
-    iterations, residual_norm, converged = fast._fit_pose_kernel(
+    iterations, residual_norm, converged = kernels.fit_pose_kernel(
         theta,
         kinematics.chain,
         np.ascontiguousarray(y[index]),
         index,
-        np.ascontiguousarray(whitener.factor(mask)),
+        whitener.factor_c(mask),
         float(damping),
         int(max_iterations),
         float(tolerance),
@@ -432,9 +426,9 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _log_rows(matrices: np.ndarray) -> np.ndarray:
     """``rotations.log`` of (k, 3, 3) rotations: the compiled twin (tested equal)."""
-    from jointbench.models import fast  # late: numba compiles on first use
+    from jointbench.models.kernels import matrices as kernels  # late: numba compiles
 
-    return fast.log_matrices(matrices)
+    return kernels.log_matrices(matrices)
 
 
 _TRUNK_POINTS = [_POINT_INDEX[k] for k in ("r_shoulder", "l_shoulder", "r_hip", "l_hip")]
@@ -545,6 +539,7 @@ def geometric_pose(
     *,
     straight_threshold: float = np.deg2rad(10.0),
     previous: dict[str, np.ndarray] | None = None,
+    compiled: bool = True,
 ) -> GeometricPose:
     """Joint angles computed directly from the points: segment frames, no fit.
 
@@ -568,6 +563,9 @@ def geometric_pose(
         Radians.
     previous : dict[str, array (3, 3)], optional
         The limb rotations of an earlier frame (:attr:`GeometricPose.limb_rotations`).
+    compiled : bool
+        Convert the rotations with the compiled ``kernels.matrices.log_matrices`` (default) or
+        with the numpy/scipy :func:`jointbench.models.rotations.log` (same to rounding).
 
     Returns
     -------
@@ -612,6 +610,8 @@ def geometric_pose(
         limbs[prox] = joint
         slices.append(JOINT_SLICES[prox])
         matrices.append(joint)
-    for s, rotvec in zip(slices, _log_rows(np.stack(matrices)), strict=True):
+    for s, rotvec in zip(
+        slices, (_log_rows if compiled else rotations.log)(np.stack(matrices)), strict=True
+    ):
         state[s] = rotvec
     return GeometricPose(state, limbs, tuple(straight))

@@ -86,6 +86,7 @@ from scipy.interpolate import PchipInterpolator
 
 from jointbench.models import rotations
 from jointbench.models.skeleton import BONE_DIRECTIONS
+from jointbench.types.errors import RecordingError
 
 #: Markers the model needs (without side prefix for the bilateral ones).
 BILATERAL_MARKERS = ("ASI", "PSI", "THI", "KNE", "TIB", "ANK", "SHO", "ELB", "WRA", "WRB")
@@ -114,7 +115,7 @@ _DAVIS_BETA = np.deg2rad(18.0)
 _RAB_SHOULDER = 0.17
 
 
-class MarkerError(ValueError):
+class MarkerError(RecordingError):
     """A marker set cannot give the gold standard (a marker is absent)."""
 
 

@@ -21,7 +21,7 @@ class Columns:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self.table = nite_csv._read_csv(path)
+        self.table = nite_csv.read_csv_table(path)
         self.index = {}
         for k, name in enumerate(self.table.header):
             if name in self.index:

@@ -72,7 +72,7 @@ def read_nite_csv(
         (T, 15, 3, 3) or None when the file has no orientation columns.
     """
     path = Path(path)
-    table = _read_csv(path)
+    table = read_csv_table(path)
     columns = _index_columns(path, table.header, _stream_columns())
     missing = [
         f"{joint}_{f}"
@@ -180,7 +180,7 @@ def read_gold_csv(path: str | Path) -> GoldStandard:
         vector columns; ``convention`` from the ``# convention:`` line.
     """
     path = Path(path)
-    table = _read_csv(path)
+    table = read_csv_table(path)
     convention = table.meta.get("convention", "jointbench")
     if convention not in GOLD_CONVENTIONS:
         raise RecordingError(
@@ -255,7 +255,7 @@ def write_gold_csv(path: str | Path, gold: GoldStandard) -> None:
 # --- shared parsing ---------------------------------------------------------------
 
 
-class _Table:
+class CsvTable:
     """A parsed CSV: header, numeric values (NaN for missing), line numbers, metadata."""
 
     def __init__(
@@ -273,7 +273,7 @@ class _Table:
         self.meta_lines = meta_lines
 
 
-def _read_csv(path: Path) -> _Table:
+def read_csv_table(path: Path) -> CsvTable:
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -316,7 +316,7 @@ def _read_csv(path: Path) -> _Table:
         raise RecordingError(f"{path}: no header line")
     if not rows:
         raise RecordingError(f"{path}: no data rows after the header")
-    return _Table(header, np.stack(rows), line_numbers, meta, meta_lines)
+    return CsvTable(header, np.stack(rows), line_numbers, meta, meta_lines)
 
 
 def _all_numbers(cells: list[str]) -> bool:
@@ -398,7 +398,7 @@ def _index_columns(
     return out
 
 
-def _check_time(path: Path, table: _Table, time: np.ndarray) -> np.ndarray:
+def _check_time(path: Path, table: CsvTable, time: np.ndarray) -> np.ndarray:
     bad = np.flatnonzero(~np.isfinite(time))
     if len(bad):
         raise RecordingError(f"{path}, line {table.line_numbers[bad[0]]}: time is missing")
@@ -413,7 +413,7 @@ def _check_time(path: Path, table: _Table, time: np.ndarray) -> np.ndarray:
 
 
 def _check_rotations(
-    path: Path, table: _Table, joint: str, mats: np.ndarray, ok: np.ndarray
+    path: Path, table: CsvTable, joint: str, mats: np.ndarray, ok: np.ndarray
 ) -> None:
     rows = np.flatnonzero(ok)
     used = mats[rows]

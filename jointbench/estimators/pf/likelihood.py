@@ -1,0 +1,128 @@
+"""The particle filter's observation likelihoods, by name, as components that weigh a stage.
+
+``"gaussian"``
+    The paper's: one Gaussian around the forward kinematics with the full ``Σy``
+    (:class:`jointbench.estimators.likelihoods.GaussianLikelihood`, or its compiled
+    twin ``models.kernels.likelihood.Likelihood``).
+    It does not factorise over body partitions, so it serves joint sampling only.
+``"gaussian-blockdiag"``
+    The Gaussian of each tracked point under its 3×3 block of ``Σy``: the covariances
+    between points are dropped (:class:`jointbench.estimators.likelihoods.PointLikelihood`).
+    It factorises over partitions, so partitioned sampling can weigh each stage by its
+    own points; with a ``Σy`` block-diagonal by point (Table 1 is diagonal) it equals
+    ``"gaussian"``.
+``"student-t"``
+    A 3-variate Student t per tracked point on the same blocks (Lange, Little & Taylor
+    1989).
+
+A component's :meth:`~StageLikelihood.stage_log_g` gives ``log g`` of one stage's
+points for every particle, ``-inf`` where the density is NaN (a numerical accident must
+not poison the whole cloud).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+from jointbench.estimators.likelihoods import GaussianLikelihood, Partition, PointLikelihood
+from jointbench.models.skeleton import Skeleton
+
+if TYPE_CHECKING:
+    from jointbench.estimators.noise import NoiseModel
+    from jointbench.estimators.pf.backend import Backend, LogLikelihood
+
+__all__ = ["LIKELIHOODS", "GaussianLikelihood", "Pointwise", "WholeBodyGaussian"]
+
+#: Likelihood names (the ``likelihood`` hyperparameter).
+LIKELIHOODS = ("gaussian", "gaussian-blockdiag", "student-t")
+
+
+class StageLikelihood(Protocol):
+    """What the weighting needs of a likelihood."""
+
+    name: str
+
+    def stage_log_g(
+        self, partition: Partition, whole_body: bool, thetas: np.ndarray, y, mask
+    ) -> np.ndarray:
+        """``log g`` of ``partition``'s points (all points when ``whole_body``), (N,)."""
+        ...
+
+
+def _no_nan(log_g: np.ndarray) -> np.ndarray:
+    return np.where(np.isnan(log_g), -np.inf, log_g)
+
+
+class WholeBodyGaussian:
+    """``"gaussian"``: the full-``Σy`` Gaussian, for joint sampling only.
+
+    Parameters
+    ----------
+    log_likelihood : callable
+        ``(thetas (N, 19), y (36,), mask (36,)) -> (N,)``, from the backend.
+    """
+
+    name = "gaussian"
+
+    def __init__(self, log_likelihood: LogLikelihood) -> None:
+        self.log_likelihood = log_likelihood
+
+    def stage_log_g(
+        self, partition: Partition, whole_body: bool, thetas: np.ndarray, y, mask
+    ) -> np.ndarray:
+        """``log g`` of every point; ``whole_body`` must be True (one stage)."""
+        if not whole_body:  # the facade never builds this; a guard against misuse
+            raise ValueError("the full-Σy Gaussian does not factorise over partitions")
+        return _no_nan(self.log_likelihood(thetas, y, mask))
+
+
+class Pointwise:
+    """``"gaussian-blockdiag"`` or ``"student-t"``: a sum of per-point terms.
+
+    Parameters
+    ----------
+    name : {"gaussian-blockdiag", "student-t"}
+    point_likelihood : PointLikelihood
+    """
+
+    def __init__(self, name: str, point_likelihood: PointLikelihood) -> None:
+        self.name = name
+        self.point_likelihood = point_likelihood
+
+    def stage_log_g(
+        self, partition: Partition, whole_body: bool, thetas: np.ndarray, y, mask
+    ) -> np.ndarray:
+        """Sum of the terms of ``partition``'s points (of every point when ``whole_body``)."""
+        if whole_body:
+            return _no_nan(self.point_likelihood(thetas, y, mask))
+        terms = self.point_likelihood.point_terms(thetas, y, mask)
+        return _no_nan(terms[:, partition.points].sum(axis=1))
+
+
+def build_likelihood(
+    name: str, skeleton: Skeleton, noise_model: NoiseModel, backend: Backend, dof: float
+) -> StageLikelihood:
+    """The likelihood component called ``name`` (see the module docstring).
+
+    Parameters
+    ----------
+    name : {"gaussian", "gaussian-blockdiag", "student-t"}
+    skeleton : Skeleton
+    noise_model : NoiseModel
+        Its ``obs_cov`` (36, 36), m².
+    backend : Backend
+        Supplies the forward kinematics (and the compiled full Gaussian).
+    dof : float
+        Student t degrees of freedom (read by ``"student-t"`` only).
+    """
+    if name == "gaussian":
+        return WholeBodyGaussian(backend.full_gaussian(skeleton, noise_model.obs_cov))
+    if name not in LIKELIHOODS:
+        raise ValueError(f"likelihood: unknown likelihood {name!r}; valid: {LIKELIHOODS}")
+    density = "gaussian" if name == "gaussian-blockdiag" else "student-t"
+    point = PointLikelihood(
+        skeleton, noise_model.obs_cov, density, dof, forward_kinematics=backend.forward_kinematics
+    )
+    return Pointwise(name, point)
