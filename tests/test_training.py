@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from jointbench import cli
 from jointbench.estimators.noise import NoiseModel
 from jointbench.evaluation.data import synthetic
 from jointbench.evaluation.training import noise_model as training
@@ -224,17 +225,35 @@ def test_table1_layout_and_comparison_text() -> None:
 # --- UI-PRMD ---------------------------------------------------------------------------
 
 
+def _training_file(tmp_path: Path, root: Path) -> Path:
+    """A training config: s01, static from m01 and m07, cyclic from m02 and m05."""
+    path = tmp_path / "train.toml"
+    path.write_text(
+        f"""
+[static]
+source = "ui-prmd"
+root = "{root}"
+subjects = [1]
+movements = [1, 7]
+
+[cyclic]
+source = "ui-prmd"
+root = "{root}"
+subjects = [1]
+movements = [2, 5]
+
+[training]
+n_static = 8
+prior = "paper"
+"""
+    )
+    return path
+
+
 @needs_sample
 def test_trains_on_the_uiprmd_sample(tmp_path: Path, capsys) -> None:
     out = tmp_path / "uiprmd.toml"
-    code = training.main(
-        [
-            "--uiprmd", str(SAMPLE), "--subjects", "s01",
-            "--static-movements", "m01", "m07",
-            "--cyclic-movements", "m02", "m05",
-            "--out", str(out),
-        ]
-    )  # fmt: skip
+    code = cli.main(["train", str(_training_file(tmp_path, SAMPLE)), "--out", str(out)])
     assert code == 0
     model = NoiseModel.load(out)
     paper = NoiseModel.paper()
@@ -250,8 +269,10 @@ def test_trains_on_the_uiprmd_sample(tmp_path: Path, capsys) -> None:
 
 @needs_sample
 def test_cli_reports_bad_input_without_a_traceback(tmp_path: Path, capsys) -> None:
-    code = training.main(["--uiprmd", str(tmp_path / "none"), "--out", str(tmp_path / "x.toml")])
+    config = _training_file(tmp_path, tmp_path / "none")
+    code = cli.main(["train", str(config), "--out", str(tmp_path / "x.toml")])
     assert code == 2
     err = capsys.readouterr().err
-    assert "jointbench train:" in err and "no such UI-PRMD folder" in err
+    assert err.startswith("jointbench: error:") and "no such folder" in err, err
+    assert "Traceback" not in err
     assert not (tmp_path / "x.toml").exists()

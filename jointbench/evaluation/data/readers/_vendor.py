@@ -40,10 +40,10 @@ class Columns:
     def require(self, names: list[str]) -> None:
         missing = [n for n in names if n not in self.index]
         if missing:
-            raise RecordingError(f"{self.path}: missing column(s) {nite_csv._short(missing)}")
+            raise RecordingError(f"{self.path}: missing column(s) {nite_csv.short_list(missing)}")
 
     def time(self, name: str = nite_csv.TIME_COLUMN) -> np.ndarray:
-        return nite_csv._check_time(self.path, self.table, self.get(name))
+        return nite_csv.check_time(self.path, self.table, self.get(name))
 
 
 def quaternions_to_matrices(wxyz: np.ndarray) -> np.ndarray:

@@ -81,7 +81,7 @@ def read_nite_csv(
         if (joint, f) not in columns
     ]
     if missing:
-        raise RecordingError(f"{path}: missing column(s) {_short(missing)}")
+        raise RecordingError(f"{path}: missing column(s) {short_list(missing)}")
     with_orient = [j for j in NITE.joints if any((j, f) in columns for f in ORIENTATION_FIELDS)]
     if with_orient:
         missing = [
@@ -93,10 +93,10 @@ def read_nite_csv(
         if missing:
             raise RecordingError(
                 f"{path}: orientation columns must be given for every joint or none; "
-                f"missing {_short(missing)}"
+                f"missing {short_list(missing)}"
             )
     data = table.values
-    time = _check_time(path, table, data[:, columns[(TIME_COLUMN, "")]])
+    time = check_time(path, table, data[:, columns[(TIME_COLUMN, "")]])
     n, nj = len(time), len(NITE.joints)
 
     def col(joint: str, field: str) -> np.ndarray:
@@ -188,7 +188,7 @@ def read_gold_csv(path: str | Path) -> GoldStandard:
             f"{convention!r}; known: {', '.join(GOLD_CONVENTIONS)}"
         )
     columns = _index_columns(path, table.header, _gold_columns())
-    time = _check_time(path, table, table.values[:, columns[(TIME_COLUMN, "")]])
+    time = check_time(path, table, table.values[:, columns[(TIME_COLUMN, "")]])
     sanity.check_frame_rate(time, str(path), "gold")
     n = len(time)
     angles, rots = {}, {}
@@ -398,7 +398,7 @@ def _index_columns(
     return out
 
 
-def _check_time(path: Path, table: CsvTable, time: np.ndarray) -> np.ndarray:
+def check_time(path: Path, table: CsvTable, time: np.ndarray) -> np.ndarray:
     bad = np.flatnonzero(~np.isfinite(time))
     if len(bad):
         raise RecordingError(f"{path}, line {table.line_numbers[bad[0]]}: time is missing")
@@ -433,7 +433,7 @@ def _num(value: float, spec: str) -> str:
     return format(float(value), spec) if np.isfinite(value) else ""
 
 
-def _short(names: list[str], limit: int = 6) -> str:
+def short_list(names: list[str], limit: int = 6) -> str:
     more = f" and {len(names) - limit} more" if len(names) > limit else ""
     return ", ".join(names[:limit]) + more
 
