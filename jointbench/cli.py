@@ -121,6 +121,12 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="keep the units already saved in DIR/units and run only the rest",
     )
+    p.add_argument(  # issue 17
+        "--force",
+        action="store_true",
+        help="write in DIR even if it holds another study or files jointbench did not "
+        "write (removes jointbench's outputs there first: tables, report, units, figures)",
+    )
     p.add_argument(
         "--executor",
         metavar="NAME",
@@ -302,7 +308,9 @@ def _study(args: argparse.Namespace) -> int:
     bar = None if args.quiet else ProgressBar(label=f"{config.name} ")
     resume_hint = _resume_hint(args, config)
     try:
-        outcome = run_study(config, resume=args.resume, executor=executor, progress=bar)
+        outcome = run_study(
+            config, resume=args.resume, executor=executor, progress=bar, force=args.force
+        )
     except KeyboardInterrupt:
         _error(
             f"interrupted; finished units are saved in {config.output.dir}/units. "
@@ -431,8 +439,10 @@ def _run(args: argparse.Namespace) -> int:
     from jointbench.evaluation.scoring import metrics
     from jointbench.evaluation.scoring.alignment import AlignmentSettings
     from jointbench.evaluation.scoring.score import score_trajectory
+    from jointbench.evaluation.studies import outdir
     from jointbench.models.calibration import DEFAULT_N_STATIC, calibrate_stream, to_observations
 
+    out = outdir.check_output_dir(args.out)  # issue 17: before any work
     name, label, params = _estimator_from_arg(args.estimator, args.params)
     estimator = registry.build(name, params, where=args.estimator)
     noise = NoiseModel.load(args.noise) if args.noise else NoiseModel.paper()
@@ -448,7 +458,6 @@ def _run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     trajectory = base.run(estimator, observations, calibration, noise, rng)
     seconds = time.perf_counter() - started
-    out = Path(args.out)
     stem = f"{slug(trial.id)}__{slug(label)}"
     csv_path = export.write_angles_csv(
         out / f"{stem}.angles.csv",
@@ -495,14 +504,16 @@ def _run(args: argparse.Namespace) -> int:
 
 def _report(args: argparse.Namespace) -> int:
     from jointbench.evaluation.reporting.report import render
+    from jointbench.evaluation.studies import outdir
 
-    path = render(Path(args.dir))
+    with outdir.locked(args.dir, create=False):  # issue 17: no study writing it meanwhile
+        path = render(Path(args.dir))
     print(f"wrote {path}")
     return EXIT_OK
 
 
 def _train(args: argparse.Namespace) -> int:
-    from jointbench.evaluation.studies import sources
+    from jointbench.evaluation.studies import outdir, sources
     from jointbench.evaluation.studies.config import load_training
     from jointbench.evaluation.training.noise_model import (
         TrainingError,
@@ -510,6 +521,7 @@ def _train(args: argparse.Namespace) -> int:
         train_noise_model,
     )
 
+    out = outdir.check_output_file(args.out)  # issue 17: before seconds of training
     config = load_training(args.config, args.overrides)
 
     def trials(data, require_gold: bool):
@@ -531,8 +543,6 @@ def _train(args: argparse.Namespace) -> int:
     except TrainingError as e:
         _error(str(e))
         return EXIT_BAD_INPUT
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     model.save(out)
     print(format_comparison(model))
     print(f"\n{model.source}\nwritten to {out}")

@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from jointbench.evaluation.reporting import report
-from jointbench.evaluation.studies import runner
+from jointbench.evaluation.studies import outdir, runner
 from jointbench.evaluation.studies.config import StudyConfig
 from jointbench.evaluation.studies.executors import ExecutorSettings
 from jointbench.evaluation.studies.runner import Progress, StudyOutcome
@@ -21,6 +21,7 @@ def run_study(
     executor: ExecutorSettings | None = None,
     progress: Callable[[Progress], None] | None = None,
     render: bool = True,
+    force: bool = False,
 ) -> StudyOutcome:
     """Run a study end to end: plan, units, tables, figures and report.
 
@@ -35,8 +36,15 @@ def run_study(
         Called with a :class:`~.studies.runner.Progress` after each unit.
     render : bool
         Write the tables, figures and report (False: only the unit files).
+    force : bool
+        Take the output folder whatever it holds (see :mod:`.studies.outdir`).
     """
-    outcome = runner.run_study(config, resume=resume, executor=executor, progress=progress)
-    if render:
-        report.write_study(outcome.out_dir, config, outcome.tables, outcome.specs)
+    # issue 17: one lock over running and rendering, so no other process writes between.
+    with outdir.locked(config.output.dir):
+        outcome = runner.run_study(
+            config, resume=resume, executor=executor, progress=progress, force=force
+        )
+        if render:
+            report.write_study(outcome.out_dir, config, outcome.tables, outcome.specs)
+            outdir.record_tables(outcome.out_dir, report.STUDY_TABLE_FILES)
     return outcome

@@ -39,7 +39,7 @@ from jointbench.evaluation.reporting import figures as plots
 from jointbench.evaluation.reporting import provenance
 from jointbench.evaluation.scoring import metrics
 from jointbench.evaluation.scoring.stats import pair_errors
-from jointbench.evaluation.studies import results
+from jointbench.evaluation.studies import outdir, results
 from jointbench.evaluation.tables import Table
 
 if TYPE_CHECKING:
@@ -158,11 +158,32 @@ def _gold_kinds(trials: Table) -> list[str]:
 # --- reading back -----------------------------------------------------------------
 
 
+#: Issue 17: the columns each saved table must have for the report to read it, and every
+#: table whose completeness the study records (``outdir.record_tables``).
+REQUIRED_COLUMNS: dict[str, tuple[str, ...]] = {
+    "frames.csv": ("estimator", "side", "joint", "component", "error"),
+    "summary.csv": ("estimator", "side", "joint", "component"),
+    "comparisons.csv": ("baseline", "estimator", "side", "joint", "component"),
+    "trials.csv": ("unit", "estimator", "status", "error"),
+    DIAGNOSTICS_FILE: ("estimator", "key", "value"),
+}
+STUDY_TABLE_FILES = tuple(REQUIRED_COLUMNS)
+
+
 def read_tables(out_dir: Path) -> dict[str, Table | None]:
-    """The saved tables of a study folder (``frames`` None if it was not written)."""
+    """The saved tables of a study folder (``frames`` None if it was not written).
+
+    Raises
+    ------
+    ReportError
+        No such folder, a required table missing or unreadable.
+    OutputFolderError
+        A table is incomplete (truncated, rows missing; :func:`.outdir.check_tables`).
+    """
     out_dir = Path(out_dir)
     if not out_dir.is_dir():
         raise ReportError(f"{out_dir}: no such folder")
+    outdir.check_tables(out_dir, REQUIRED_COLUMNS)  # issue 17: complete tables only
     found: dict[str, Table | None] = {}
     for name, file in TABLE_FILES.items():
         path = out_dir / file

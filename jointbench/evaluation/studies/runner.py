@@ -31,7 +31,7 @@ import numpy as np
 from jointbench.estimators import base, registry
 from jointbench.evaluation.scoring.score import score_trajectory
 from jointbench.evaluation.scoring.stats import comparison_table, summary_table
-from jointbench.evaluation.studies import sources
+from jointbench.evaluation.studies import outdir, sources
 from jointbench.evaluation.studies.config import DataSettings, StudyConfig
 from jointbench.evaluation.studies.executors import (
     Executor,
@@ -326,6 +326,7 @@ def run_study(
     resume: bool = False,
     executor: ExecutorSettings | None = None,
     progress: Callable[[Progress], None] | None = None,
+    force: bool = False,
 ) -> StudyOutcome:
     """Run a study's units and build its tables (plan, units, tables; nothing rendered).
 
@@ -341,14 +342,32 @@ def run_study(
         Overrides the config's.
     progress : callable, optional
         Called with a :class:`Progress` after each unit.
+    force : bool
+        Take the output folder even if it holds something else (its jointbench outputs
+        are removed first); see :mod:`.outdir`.
+
+    Raises
+    ------
+    OutputFolderError
+        The output folder is in use, or holds something else (:func:`.outdir.claim`).
     """
 
     out_dir = Path(config.output.dir)
     specs = plan(config)
-    ex = make_executor(executor or config.executor)  # fails before anything is written
-    write_plan(specs, out_dir)
-    ran, skipped = run_units(specs, out_dir, ex, resume, progress)
-    tables = build_tables(specs, out_dir, config)
+    # --- issue 17: the folder is this study's (lock + marker) while it is written ---
+    with outdir.study_folder(
+        out_dir,
+        [s.unit_id for s in specs],
+        config.name,
+        resume=resume,
+        force=force,
+        own=[config.path] if config.path else [],
+    ):
+        ex = make_executor(executor or config.executor)  # fails before anything is written
+        write_plan(specs, out_dir)
+        ran, skipped = run_units(specs, out_dir, ex, resume, progress)
+        tables = build_tables(specs, out_dir, config)
+    # --- end issue 17 ---
     failed = int(np.sum(tables.trials["status"] != "ok")) if len(tables.trials) else 0
     return StudyOutcome(
         total=len(specs),
