@@ -15,6 +15,17 @@ Built in:
 ``dask``
     A Dask distributed cluster (:mod:`jointbench.evaluation.studies.dask_executor`; optional).
 
+Stopping (issue 17). While an executor is entered (``with``), SIGTERM (what ``timeout``
+and job schedulers send) raises :class:`Terminated`, a :class:`KeyboardInterrupt`, in the
+main thread, so a study stops as on Ctrl-C: finished units stay saved, the command exits
+130 with its resume hint. On any exception out of the ``with`` block (Ctrl-C once or
+twice, SIGTERM, an error) the executor aborts instead of waiting: the local pool's
+workers are killed at once, and further Ctrl-C during that bounded clean-up are ignored,
+so it cannot hang. The local pool's workers also die with their parent when it is killed
+outright (SIGKILL, a crash): each watches it (:func:`watch_parent`), and ignores SIGINT,
+which the terminal sends to the whole process group, so that only the parent decides what
+an interrupt means.
+
 Another executor is one factory ``(settings) -> Executor`` registered with
 :func:`register_executor`, or named in ``_LAZY`` (``"name": "module:factory"``) when it
 lives in a module with optional dependencies (Dask).
@@ -22,7 +33,13 @@ lives in a module with optional dependencies (Dask).
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import importlib
+import os
+import signal
+import sys
+import threading
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -31,6 +48,53 @@ from dataclasses import dataclass
 from typing import Any
 
 from jointbench.estimators.registry import ConfigError
+from jointbench.evaluation.studies import outdir
+
+#: Seconds between a worker's checks that its parent is alive (the fallback where
+#: ``PR_SET_PDEATHSIG`` is not available).
+PARENT_POLL_S = 0.5
+#: Seconds the abort waits for each killed worker to be reaped.
+ABORT_JOIN_S = 2.0
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM arrived while an executor was running: stop as on Ctrl-C."""
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise Terminated(f"signal {signum}")
+
+
+def watch_parent(parent_pid: int) -> None:
+    """Make this process exit when ``parent_pid`` (its parent) dies, however it dies.
+
+    On Linux the kernel sends SIGKILL at the parent's death (``prctl(PR_SET_PDEATHSIG)``);
+    everywhere, a daemon thread also checks ``os.getppid()`` every :data:`PARENT_POLL_S`
+    seconds (an orphan is re-parented) and exits at once if it changed.
+    """
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != parent_pid:  # died before the watch was set
+        os._exit(1)
+
+    def poll() -> None:
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            threading.Event().wait(PARENT_POLL_S)
+
+    threading.Thread(target=poll, name="jointbench-parent-watch", daemon=True).start()
+
+
+def _worker_init(parent_pid: int) -> None:
+    """Initializer of every local pool worker (see the module docstring)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's Terminated handler
+    outdir.close_inherited()  # a fork copies the output folder's lock
+    watch_parent(parent_pid)
 
 
 @dataclass(frozen=True)
@@ -54,16 +118,43 @@ class UnitLost:
 
 
 class Executor(ABC):
-    """Runs a function over items; a context manager owning its workers."""
+    """Runs a function over items; a context manager owning its workers.
+
+    Entering it turns SIGTERM into :class:`Terminated` (main thread only; the previous
+    handler is restored on exit). Leaving it normally calls :meth:`close`; leaving it on
+    an exception calls :meth:`abort`, with SIGINT ignored meanwhile.
+    """
+
+    _old_sigterm: Any = None
 
     def __enter__(self) -> Executor:
+        if threading.current_thread() is threading.main_thread():
+            self._old_sigterm = signal.signal(signal.SIGTERM, _raise_terminated)
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        main = threading.current_thread() is threading.main_thread()
+        try:
+            if exc_type is None:
+                self.close()
+            else:
+                old_sigint = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+                try:
+                    self.abort()
+                finally:
+                    if old_sigint is not None:
+                        signal.signal(signal.SIGINT, old_sigint)
+        finally:
+            if main and self._old_sigterm is not None:
+                signal.signal(signal.SIGTERM, self._old_sigterm)
+                self._old_sigterm = None
 
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release workers (and cancel what has not started)."""
+
+    def abort(self) -> None:
+        """Stop now, without waiting for units in flight (default: :meth:`close`)."""
+        self.close()
 
     @abstractmethod
     def imap_unordered(
@@ -99,6 +190,13 @@ class LocalProcessExecutor(Executor):
         self.workers = workers
         self._pool: ProcessPoolExecutor | None = None
 
+    def _new_pool(self, workers: int) -> ProcessPoolExecutor:
+        """A pool whose workers die with this process (:func:`_worker_init`)."""
+        self._pool = ProcessPoolExecutor(
+            max_workers=workers, initializer=_worker_init, initargs=(os.getpid(),)
+        )
+        return self._pool
+
     def imap_unordered(self, fn, items):
         todo = iter(enumerate(items))
         limit = 2 * self.workers
@@ -113,7 +211,7 @@ class LocalProcessExecutor(Executor):
     def _run_pool(self, fn, items, todo, limit, suspects):
         """Run items from ``todo`` until it is exhausted or the pool breaks; on a break,
         put the indices in flight into ``suspects``."""
-        self._pool = ProcessPoolExecutor(max_workers=self.workers)
+        self._new_pool(self.workers)
         pending: dict = {}
 
         def fill() -> bool:
@@ -154,22 +252,39 @@ class LocalProcessExecutor(Executor):
             broken = not fill()
         self.close()
 
-    @staticmethod
-    def _run_alone(fn, item):
+    def _run_alone(self, fn, item):
         """``fn(item)`` in a fresh one-process pool, or :class:`UnitLost` if it dies."""
-        with ProcessPoolExecutor(max_workers=1) as pool:
-            try:
-                return pool.submit(fn, item).result()
-            except BrokenProcessPool:
-                return UnitLost(
-                    "its worker process died (killed, os._exit or a crash), twice: on the "
-                    "first run and on a retry alone"
-                )
+        pool = self._new_pool(1)
+        try:
+            return pool.submit(fn, item).result()
+        except BrokenProcessPool:
+            return UnitLost(
+                "its worker process died (killed, os._exit or a crash), twice: on the "
+                "first run and on a retry alone"
+            )
+        finally:
+            self.close()
 
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+
+    def abort(self) -> None:
+        """Kill the workers now (their units in flight are lost, to be redone on resume)."""
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        # The pool has no public way to stop running work: kill its processes (they hold
+        # nothing worth saving: the parent writes every result), then shut it down.
+        processes = list((getattr(pool, "_processes", None) or {}).values())
+        for process in processes:
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                process.kill()
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            with contextlib.suppress(OSError, ValueError, AttributeError, AssertionError):
+                process.join(ABORT_JOIN_S)
 
 
 def _serial(settings: ExecutorSettings) -> Executor:

@@ -19,11 +19,13 @@ Two files in the folder, both written by jointbench:
 
 :func:`study_folder` is what a study calls before it writes anything: take the lock, then
 :func:`claim` the folder. A folder is accepted when it is new or empty, or holds this
-study's marker and ``resume`` is asked; otherwise it is refused (a folder jointbench did
-not create, one holding another study's plan, or the same study's results without
-``--resume``) unless ``force``, which first removes what jointbench writes there
-(:data:`OUTPUT_NAMES`) and nothing else, so the report's every table comes from the run it
-describes.
+study's marker and ``resume`` is asked (a folder without a marker holding only a study's
+outputs, ``units/`` or ``plan.json`` among them, is one written before markers existed:
+accepted with ``resume`` unless its ``plan.json`` is another plan's); otherwise it is
+refused (a folder jointbench did not create, one holding another study's plan, or the
+same study's results without ``--resume``) unless ``force``, which first removes what
+jointbench writes there (:data:`OUTPUT_NAMES`) and nothing else, so the report's every
+table comes from the run it describes.
 
 Every refusal is an :class:`OutputFolderError`, a
 :class:`~jointbench.estimators.registry.ConfigError`: one line naming the folder, exit 2.
@@ -351,6 +353,12 @@ def _contents(out_dir: Path, own: Sequence[str | Path] = ()) -> list[str]:
     )
 
 
+def _legacy(contents: Sequence[str]) -> bool:
+    """Whether a folder without a marker holds only what a study writes, including its
+    ``units`` or ``plan.json`` (a user's own ``report.md`` alone is not a study's)."""
+    return set(contents) <= set(OUTPUT_NAMES) and bool({"units", "plan.json"} & set(contents))
+
+
 def _saved_plan_hash(out_dir: Path) -> str | None:
     """The plan hash of a folder written before markers existed (its ``plan.json``)."""
     try:
@@ -430,14 +438,27 @@ def claim(
                 f"{out_dir}: already holds the results of this study; add --resume to "
                 f"continue it, or --force to start it again"
             )
-    elif contents:
-        if not (resume and _saved_plan_hash(out_dir) == plan):
-            shown = ", ".join(contents[:3]) + (", ..." if len(contents) > 3 else "")
+    elif contents and _legacy(contents):
+        # Written by jointbench before markers existed (or a copy of its units).
+        saved = _saved_plan_hash(out_dir)
+        if saved is not None and saved != plan:
             raise OutputFolderError(
-                f"{out_dir}: not empty ({shown}) and not a jointbench study folder; "
-                f"choose another --out, or --force to write there (replacing any of "
-                f"{', '.join(n for n in OUTPUT_NAMES if not n.startswith('.'))})"
+                f"{out_dir}: its plan.json is another study plan's (different trials, "
+                f"estimators, parameters or seeds); choose another --out, or --force to "
+                f"replace it"
             )
+        if not resume and _has_results(out_dir):
+            raise OutputFolderError(
+                f"{out_dir}: already holds study results; add --resume to continue the "
+                f"study, or --force to start it again"
+            )
+    elif contents:
+        shown = ", ".join(contents[:3]) + (", ..." if len(contents) > 3 else "")
+        raise OutputFolderError(
+            f"{out_dir}: not empty ({shown}) and not a jointbench study folder; choose "
+            f"another --out, or --force to write there (replacing any of "
+            f"{', '.join(n for n in OUTPUT_NAMES if not n.startswith('.'))})"
+        )
     if marker is None or force:
         marker = {}
     _write_marker(
