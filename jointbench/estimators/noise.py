@@ -27,6 +27,10 @@ import numpy as np
 
 from jointbench.models.skeleton import DOF_NAMES, JOINTS, N_DOF, N_OBS, POINTS
 
+#: Issue 17: smallest eigenvalue of ``obs_corr`` taken as positive definite. Cholesky
+#: alone accepts a correlation of exactly 1 (rounding leaves a pivot of ~1e-16).
+MIN_CORR_EIGENVALUE = 1e-9
+
 
 class NoiseModelError(ValueError):
     """A noise model or its file is not valid; the message says where and why."""
@@ -155,6 +159,25 @@ class NoiseModel:
             # A correlation matrix has a unit diagonal; anything else would silently
             # rescale obs_sd_mm.
             raise NoiseModelError(f"{where}: obs_corr must have ones on its diagonal")
+        # --- issue 17: what docs/formats.md promises is rejected, in the file's terms ---
+        if step.shape == (N_DOF,) and not np.all(step > 0):
+            bad = int(np.flatnonzero(~(step > 0))[0])
+            raise NoiseModelError(
+                f"{where}: step_sd_deg must be positive, got {table['step_sd_deg'][bad]!r} "
+                f"for {DOF_NAMES[bad]} (a zero step freezes the filters at their start)"
+            )
+        if not np.all(np.isfinite(corr)) or np.any(np.abs(corr) > 1.0):
+            raise NoiseModelError(f"{where}: obs_corr values must be finite, within [-1, 1]")
+        if not np.allclose(corr, corr.T, atol=1e-12):
+            raise NoiseModelError(f"{where}: obs_corr must be symmetric")
+        smallest = float(np.linalg.eigvalsh(corr)[0])
+        if smallest <= MIN_CORR_EIGENVALUE:
+            raise NoiseModelError(
+                f"{where}: obs_corr is singular or not positive definite (smallest "
+                f"eigenvalue {smallest:.3g}; e.g. a correlation of exactly +-1): Sigma_y "
+                f"must be positive definite"
+            )
+        # --- end issue 17 ---
         try:
             return cls(step, corr * np.outer(sd, sd), str(table.get("source", "")))
         except NoiseModelError as e:

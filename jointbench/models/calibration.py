@@ -264,14 +264,30 @@ def calibrate_stream(
 ) -> Calibration:
     """:func:`calibrate` on a sensor stream's first ``n_static`` frames.
 
+    Unlike :func:`calibrate` on arrays, which uses all frames when there are fewer than
+    ``n_static``, a recording shorter than ``n_static`` is an error here (issue 17): a
+    recording's frames beyond its static start are movement, and a calibration over its
+    whole length would take the movement's median posture for the static one, silently.
+
     Parameters
     ----------
     stream : SensorStream
         Its layout maps its joints to the model's points and segments.
     n_static, theta0, **kwargs
         As :func:`calibrate`.
-    """
 
+    Raises
+    ------
+    CalibrationError
+        As :func:`calibrate`, and ``n_static`` larger than the recording.
+    """
+    n_frames = len(stream.time)
+    if isinstance(n_static, int | np.integer) and n_static > n_frames:
+        raise CalibrationError(
+            f"calibration.n_static = {n_static} static frames, but the recording has only "
+            f"{n_frames} frames (it would calibrate on its movement); use at most "
+            f"{n_frames}, e.g. the default {DEFAULT_N_STATIC}"
+        )
     points, tracked = model_points(stream)
     return calibrate(
         points,
