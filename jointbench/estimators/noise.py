@@ -166,7 +166,7 @@ class NoiseModel:
                 f"{where}: step_sd_deg must be positive, got {table['step_sd_deg'][bad]!r} "
                 f"for {DOF_NAMES[bad]} (a zero step freezes the filters at their start)"
             )
-        if not np.all(np.isfinite(corr)) or np.any(np.abs(corr) > 1.0):
+        if not np.all(np.isfinite(corr)) or np.any(np.abs(corr) > 1.0 + 1e-9):
             raise NoiseModelError(f"{where}: obs_corr values must be finite, within [-1, 1]")
         if not np.allclose(corr, corr.T, atol=1e-12):
             raise NoiseModelError(f"{where}: obs_corr must be symmetric")
