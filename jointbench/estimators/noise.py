@@ -167,7 +167,10 @@ class NoiseModel:
                 f"for {DOF_NAMES[bad]} (a zero step freezes the filters at their start)"
             )
         if not np.all(np.isfinite(corr)) or np.any(np.abs(corr) > 1.0 + 1e-9):
-            raise NoiseModelError(f"{where}: obs_corr values must be finite, within [-1, 1]")
+            raise NoiseModelError(
+                f"{where}: obs_corr values must be finite, within [-1, 1] (a correlation "
+                f"matrix; Sigma_y must be positive definite)"
+            )
         if not np.allclose(corr, corr.T, atol=1e-12):
             raise NoiseModelError(f"{where}: obs_corr must be symmetric")
         smallest = float(np.linalg.eigvalsh(corr)[0])
