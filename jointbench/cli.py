@@ -228,6 +228,17 @@ def _bad_input_errors() -> tuple[type[BaseException], ...]:
     return tuple(errors)
 
 
+def _stopping() -> None:
+    """Issue 17: once an interrupt (Ctrl-C, SIGTERM) is being handled, the process is
+    stopping: a second Ctrl-C must not interrupt its clean-up or exit (a traceback, or a
+    hang in the interpreter's exit), so further ones are ignored."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _error(message: str) -> None:
     print(f"jointbench: error: {message}", file=sys.stderr)
 
@@ -254,6 +265,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return commands[args.command](args)
     except KeyboardInterrupt:
+        _stopping()  # issue 17
         _error("interrupted")
         return EXIT_INTERRUPTED
     except _bad_input_errors() as e:
@@ -312,6 +324,7 @@ def _study(args: argparse.Namespace) -> int:
             config, resume=args.resume, executor=executor, progress=bar, force=args.force
         )
     except KeyboardInterrupt:
+        _stopping()  # issue 17
         _error(
             f"interrupted; finished units are saved in {config.output.dir}/units. "
             f"Continue with: {resume_hint}"

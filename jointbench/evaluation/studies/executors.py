@@ -285,6 +285,11 @@ class LocalProcessExecutor(Executor):
         for process in processes:
             with contextlib.suppress(OSError, ValueError, AttributeError, AssertionError):
                 process.join(ABORT_JOIN_S)
+        # The pool's manager thread notices the dead workers and ends; wait for it here,
+        # bounded, rather than in the interpreter's exit (unbounded, interruptible).
+        manager = getattr(pool, "_executor_manager_thread", None)
+        if manager is not None and manager is not threading.current_thread():
+            manager.join(ABORT_JOIN_S)
 
 
 def _serial(settings: ExecutorSettings) -> Executor:
