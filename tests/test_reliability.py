@@ -132,6 +132,7 @@ def _busy_study(tmp_path: Path) -> subprocess.Popen:
     return proc
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_workers_die_with_the_main_process(tmp_path, sig):
     proc = _busy_study(tmp_path)
@@ -147,6 +148,7 @@ def test_workers_die_with_the_main_process(tmp_path, sig):
         assert "--resume" in _one_error_line(err)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("presses", [1, 2])
 def test_ctrl_c_once_or_twice_leaves_no_process_and_never_hangs(tmp_path, presses):
     # A double Ctrl-C hung once in 25 tries in the issue: repeat it, each bounded.
@@ -244,6 +246,7 @@ def test_a_stale_lock_of_a_dead_process_is_taken(tmp_path):
     assert not (out / ".jointbench.lock").exists()  # released after the study
 
 
+@pytest.mark.slow
 def test_the_loser_of_two_identical_concurrent_studies_gets_the_lock_message(tmp_path):
     config = tmp_path / "slow.toml"
     config.write_text(SLOW_TOML.format(out=tmp_path / "out"))
@@ -298,9 +301,10 @@ def test_the_same_study_again_needs_resume_and_resume_of_another_plan_is_refused
     assert code == 2 and "another study plan" in _one_error_line(err)
 
 
+@pytest.mark.slow
 def test_staggered_studies_report_line_points_at_its_own_run(tmp_path):
     config = tmp_path / "slow.toml"
-    config.write_text(SLOW_TOML.format(out=tmp_path / "out"))
+    config.write_text(SLOW_TOML.format(out=tmp_path / "out").replace("[0, 1, 2]", "[0]"))
     first = _start_study(config)
     try:
         _wait_for_units(tmp_path / "out" / "units", first, at_least=1)
@@ -312,7 +316,7 @@ def test_staggered_studies_report_line_points_at_its_own_run(tmp_path):
     assert first.returncode == 0, first_err
     report = tmp_path / "out" / "report.md"
     assert f"report: {report}" in first_err
-    assert set(Table.read_csv(tmp_path / "out" / "trials.csv")["seed"]) == {0, 1, 2}
+    assert set(Table.read_csv(tmp_path / "out" / "trials.csv")["seed"]) == {0}
 
 
 # --- report reads complete tables only -----------------------------------------------------

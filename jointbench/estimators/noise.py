@@ -166,6 +166,10 @@ class NoiseModel:
                 f"{where}: step_sd_deg must be positive, got {table['step_sd_deg'][bad]!r} "
                 f"for {DOF_NAMES[bad]} (a zero step freezes the filters at their start)"
             )
+        with np.errstate(over="ignore"):
+            variance_finite = np.all(np.isfinite(np.outer(sd, sd)))
+        if not variance_finite:  # found by hypothesis: 1e300 mm overflowed, with a warning
+            raise NoiseModelError(f"{where}: obs_sd_mm too large: its variances overflow")
         if not np.all(np.isfinite(corr)) or np.any(np.abs(corr) > 1.0 + 1e-9):
             raise NoiseModelError(
                 f"{where}: obs_corr values must be finite, within [-1, 1] (a correlation "
