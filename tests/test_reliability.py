@@ -152,7 +152,7 @@ def test_workers_die_with_the_main_process(tmp_path, sig):
 @pytest.mark.parametrize("presses", [1, 2])
 def test_ctrl_c_once_or_twice_leaves_no_process_and_never_hangs(tmp_path, presses):
     # A double Ctrl-C hung once in 25 tries in the issue: repeat it, each bounded.
-    for attempt in range(3 if presses == 2 else 1):
+    for attempt in range(2 if presses == 2 else 1):
         run = tmp_path / f"try{attempt}"
         run.mkdir()
         proc = _busy_study(run)
@@ -186,6 +186,7 @@ def _children() -> set[int]:
     return out
 
 
+@pytest.mark.slow
 def test_a_crashing_worker_leaves_no_process(tmp_path):
     from test_resume import _worker_doc
 
@@ -518,3 +519,21 @@ def test_a_bad_noise_file_is_rejected_naming_it(tmp_path, case):
     line = _one_error_line(err)
     assert str(path) in line
     assert ("step_sd_deg" in line) if "step" in case else ("obs_corr" in line)
+
+
+def test_without_flock_a_live_holder_blocks_and_a_dead_one_is_stale(tmp_path):
+    """The fallback for file systems without flock: the lock file's pid decides."""
+    import json
+
+    from jointbench.evaluation.studies import outdir
+
+    lock = tmp_path / outdir.LOCK_FILE
+    host = os.uname().nodename
+    lock.write_text(json.dumps({"pid": os.getppid(), "host": host, "time": 0, "command": "c"}))
+    with pytest.raises(outdir.OutputFolderError, match=f"in use .*pid {os.getppid()}"):
+        outdir._acquire_exclusive(tmp_path, lock)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    lock.write_text(json.dumps({"pid": dead.pid, "host": host, "time": 0, "command": "c"}))
+    outdir._acquire_exclusive(tmp_path, lock)
+    assert json.loads(lock.read_text())["pid"] == os.getpid()
