@@ -26,7 +26,6 @@ import numpy as np
 import pytest
 from test_resume import (  # noqa: F401 - the fixture registers the self-killing stand-in
     STUDY_TOML,
-    _start_study,
     _wait_for_units,
     self_killing_estimator,
 )
@@ -120,6 +119,19 @@ def _kill_group(pgid: int) -> None:
         os.killpg(pgid, signal.SIGKILL)
     except ProcessLookupError:
         pass
+
+
+def _start_study(config: Path, *extra: str) -> subprocess.Popen:
+    """``jointbench study`` in a new session (its group: it and its workers), with Ctrl-C
+    live: a shell's background job ignores SIGINT, and Python keeps an inherited SIG_IGN."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "jointbench.cli", "study", str(config), "--quiet", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
 
 
 def _busy_study(tmp_path: Path) -> subprocess.Popen:

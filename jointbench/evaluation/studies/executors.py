@@ -138,16 +138,27 @@ class Executor(ABC):
             if exc_type is None:
                 self.close()
             else:
-                old_sigint = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
-                try:
-                    self.abort()
-                finally:
-                    if old_sigint is not None:
-                        signal.signal(signal.SIGINT, old_sigint)
+                # A second Ctrl-C may land before SIGINT is ignored, or just after it is
+                # restored: abort again (a no-op once done) rather than let it cut the
+                # clean-up short.
+                for _ in range(10):
+                    try:
+                        self._abort_ignoring_sigint(main)
+                        break
+                    except KeyboardInterrupt:
+                        continue
         finally:
             if main and self._old_sigterm is not None:
                 signal.signal(signal.SIGTERM, self._old_sigterm)
                 self._old_sigterm = None
+
+    def _abort_ignoring_sigint(self, main: bool) -> None:
+        old_sigint = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        try:
+            self.abort()
+        finally:
+            if old_sigint is not None:
+                signal.signal(signal.SIGINT, old_sigint)
 
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release workers (and cancel what has not started)."""
@@ -278,6 +289,9 @@ class LocalProcessExecutor(Executor):
         # The pool has no public way to stop running work: kill its processes (they hold
         # nothing worth saving: the parent writes every result), then shut it down.
         processes = list((getattr(pool, "_processes", None) or {}).values())
+        # (Taken before shutdown(), which forgets them.)
+        manager = getattr(pool, "_executor_manager_thread", None)
+        writer = getattr(getattr(pool, "_result_queue", None), "_writer", None)
         for process in processes:
             with contextlib.suppress(OSError, ValueError, AttributeError):
                 process.kill()
@@ -287,9 +301,34 @@ class LocalProcessExecutor(Executor):
                 process.join(ABORT_JOIN_S)
         # The pool's manager thread notices the dead workers and ends; wait for it here,
         # bounded, rather than in the interpreter's exit (unbounded, interruptible).
-        manager = getattr(pool, "_executor_manager_thread", None)
         if manager is not None and manager is not threading.current_thread():
             manager.join(ABORT_JOIN_S)
+            if manager.is_alive() and writer is not None:
+                _unblock_result_reader(writer, manager)
+
+
+def _unblock_result_reader(writer: Any, manager: threading.Thread) -> None:
+    """Let a pool's manager thread end after its workers were killed.
+
+    A worker killed while writing its result leaves part of a message in the result pipe,
+    and the manager thread then waits forever for the rest; so does the interpreter's exit,
+    which joins that thread (the double Ctrl-C hang of issue 17, about 1 in 10 here). The
+    parent holds the pipe's write end (``writer``) too: fill in zeros until the thread ends
+    (bounded).
+    The message then fails to unpickle and the thread takes the pool as broken and ends.
+    """
+    try:
+        fd = writer.fileno()
+        os.set_blocking(fd, False)
+    except (OSError, ValueError):
+        return
+    chunk = bytes(1 << 16)
+    for _ in range(int(ABORT_JOIN_S / 0.05)):
+        with contextlib.suppress(OSError):  # a full pipe: the reader takes what it needs
+            os.write(fd, chunk)
+        manager.join(0.05)
+        if not manager.is_alive():
+            return
 
 
 def _serial(settings: ExecutorSettings) -> Executor:
