@@ -128,6 +128,12 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="keep the units already saved in DIR/units and run only the rest",
     )
+    p.add_argument(  # issue 17
+        "--force",
+        action="store_true",
+        help="write in DIR even if it holds another study or files jointbench did not "
+        "write (removes jointbench's outputs there first: tables, report, units, figures)",
+    )
     p.add_argument(
         "--executor",
         metavar="NAME",
@@ -253,6 +259,17 @@ def _bad_input_message(error: BaseException) -> str:
     return str(error)
 
 
+def _stopping() -> None:
+    """Issue 17: once an interrupt (Ctrl-C, SIGTERM) is being handled, the process is
+    stopping: a second Ctrl-C must not interrupt its clean-up or exit (a traceback, or a
+    hang in the interpreter's exit), so further ones are ignored."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _error(message: str) -> None:
     print(f"jointbench: error: {message}", file=sys.stderr)
 
@@ -279,6 +296,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return commands[args.command](args)
     except KeyboardInterrupt:
+        _stopping()  # issue 17
         _error("interrupted")
         return EXIT_INTERRUPTED
     except BAD_INPUT_ERRORS as e:
@@ -329,8 +347,11 @@ def _study(args: argparse.Namespace) -> int:
     bar = None if args.quiet else ProgressBar(label=f"{config.name} ")
     resume_hint = _resume_hint(args, config)
     try:
-        outcome = run_study(config, resume=args.resume, executor=executor, progress=bar)
+        outcome = run_study(
+            config, resume=args.resume, executor=executor, progress=bar, force=args.force
+        )
     except KeyboardInterrupt:
+        _stopping()  # issue 17
         _error(
             f"interrupted; finished units are saved in {config.output.dir}/units. "
             f"Continue with: {resume_hint}"
@@ -469,8 +490,10 @@ def _run(args: argparse.Namespace) -> int:
     from jointbench.evaluation.scoring import metrics
     from jointbench.evaluation.scoring.alignment import lag_warnings
     from jointbench.evaluation.scoring.score import score_trajectory
+    from jointbench.evaluation.studies import outdir
     from jointbench.models.calibration import DEFAULT_N_STATIC, calibrate_stream, to_observations
 
+    out = outdir.check_output_dir(args.out)  # issue 17: before any work
     name, label, params = _estimator_from_arg(args.estimator, args.params)
     estimator = registry.build(name, params, where=args.estimator)
     noise = NoiseModel.load(args.noise) if args.noise else NoiseModel.paper()
@@ -490,7 +513,6 @@ def _run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     trajectory = base.run(estimator, observations, calibration, noise, rng)
     seconds = time.perf_counter() - started
-    out = Path(args.out)
     stem = f"{slug(trial.id)}__{slug(label)}"
     csv_path = export.write_angles_csv(
         out / f"{stem}.angles.csv",
@@ -599,17 +621,20 @@ def _run_alignment(args: argparse.Namespace, gold):
 
 def _report(args: argparse.Namespace) -> int:
     from jointbench.evaluation.reporting.report import render
+    from jointbench.evaluation.studies import outdir
 
-    path = render(Path(args.dir))
+    with outdir.locked(args.dir, create=False):  # issue 17: no study writing it meanwhile
+        path = render(Path(args.dir))
     print(f"wrote {path}")
     return EXIT_OK
 
 
 def _train(args: argparse.Namespace) -> int:
-    from jointbench.evaluation.studies import sources
+    from jointbench.evaluation.studies import outdir, sources
     from jointbench.evaluation.studies.config import load_training
     from jointbench.evaluation.training.noise_model import format_comparison, train_noise_model
 
+    out = outdir.check_output_file(args.out)  # before the seconds of training
     config = load_training(args.config, args.overrides)
 
     def trials(data, require_gold: bool):
@@ -627,8 +652,6 @@ def _train(args: argparse.Namespace) -> int:
         symmetric=config.symmetric,
         min_steps=config.min_steps,
     )
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     model.save(out)
     print(format_comparison(model))
     print(f"\n{model.source}\nwritten to {out}")

@@ -305,7 +305,7 @@ def test_train_out_is_a_folder_exits_2_naming_it(capsys, tmp_path):
     folder = tmp_path / "out"
     folder.mkdir()
     code, _, err = run_cli(capsys, "train", str(_train_config(tmp_path)), "--out", str(folder))
-    assert_clean_error(code, err, str(folder), "Is a directory")
+    assert_clean_error(code, err, str(folder), "is a folder")
 
 
 def test_train_out_below_a_file_exits_2_naming_it(capsys, tmp_path):

@@ -31,6 +31,10 @@ from jointbench.models.skeleton import DOF_NAMES, JOINTS, N_DOF, N_OBS, POINTS
 from jointbench.types.errors import NoiseModelError
 from jointbench.types.schema import Schema, rule, validate
 
+#: Issue 17: smallest eigenvalue of ``obs_corr`` taken as positive definite. Cholesky
+#: alone accepts a correlation of exactly 1 (rounding leaves a pivot of ~1e-16).
+MIN_CORR_EIGENVALUE = 1e-9
+
 
 class NoiseTable(Schema):
     """The ``[noise]`` table of a noise-model file (format: the module docstring).
@@ -190,6 +194,32 @@ class NoiseModel:
             # A correlation matrix has a unit diagonal; anything else would silently
             # rescale obs_sd_mm.
             raise NoiseModelError(f"{where}: obs_corr must have ones on its diagonal")
+        # --- issue 17: what docs/formats.md promises is rejected, in the file's terms ---
+        if step.shape == (N_DOF,) and not np.all(step > 0):
+            bad = int(np.flatnonzero(~(step > 0))[0])
+            raise NoiseModelError(
+                f"{where}: step_sd_deg must be positive, got {table['step_sd_deg'][bad]!r} "
+                f"for {DOF_NAMES[bad]} (a zero step freezes the filters at their start)"
+            )
+        with np.errstate(over="ignore"):
+            variance_finite = np.all(np.isfinite(np.outer(sd, sd)))
+        if not variance_finite:  # found by hypothesis: 1e300 mm overflowed, with a warning
+            raise NoiseModelError(f"{where}: obs_sd_mm too large: its variances overflow")
+        if not np.all(np.isfinite(corr)) or np.any(np.abs(corr) > 1.0 + 1e-9):
+            raise NoiseModelError(
+                f"{where}: obs_corr values must be finite, within [-1, 1] (a correlation "
+                f"matrix; Sigma_y must be positive definite)"
+            )
+        if not np.allclose(corr, corr.T, atol=1e-12):
+            raise NoiseModelError(f"{where}: obs_corr must be symmetric")
+        smallest = float(np.linalg.eigvalsh(corr)[0])
+        if smallest <= MIN_CORR_EIGENVALUE:
+            raise NoiseModelError(
+                f"{where}: obs_corr is singular or not positive definite (smallest "
+                f"eigenvalue {smallest:.3g}; e.g. a correlation of exactly +-1): Sigma_y "
+                f"must be positive definite"
+            )
+        # --- end issue 17 ---
         try:
             return cls(step, corr * np.outer(sd, sd), noise.source)
         except NoiseModelError as e:

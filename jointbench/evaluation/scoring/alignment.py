@@ -50,6 +50,7 @@ import numpy as np
 from jointbench.evaluation.scoring import metrics
 from jointbench.models import rotations
 from jointbench.models.skeleton import POINTS
+from jointbench.types.errors import ScoringError
 
 # --- lag options (owndata: issue 14) -------------------------------------------------
 #: ``none``: same clock; ``xcorr``: estimated by correlation; ``fixed``: ``lag_s`` for every
@@ -511,8 +512,16 @@ def _window(ok: np.ndarray, policy: str, n_frames: int) -> np.ndarray:
         return np.zeros_like(ok)
     if policy == "scored-mean-shape-only":
         return ok
+    with_data = np.flatnonzero(ok)
+    if 0 < len(with_data) < n_frames:
+        # Taking them all would silently be the scored-data mean, movement included
+        # (a component with no data at all gives NaN, as documented).
+        raise ScoringError(
+            f"alignment.offset_frames = {n_frames}, but only {len(with_data)} frames have "
+            "data: lower offset_frames or choose another offset policy"
+        )
     window = np.zeros_like(ok)
-    window[np.flatnonzero(ok)[:n_frames]] = True
+    window[with_data[:n_frames]] = True
     return window
 
 
