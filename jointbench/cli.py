@@ -494,9 +494,9 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from jointbench.evaluation.reporting.report import render
+    from jointbench.evaluation.pipeline import report_folder
 
-    path = render(Path(args.dir))
+    path = report_folder(Path(args.dir))
     print(f"wrote {path}")
     return EXIT_OK
 

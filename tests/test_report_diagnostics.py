@@ -11,6 +11,7 @@ from test_study import standin_estimators, tiny_doc  # noqa: F401
 
 from jointbench.evaluation import pipeline
 from jointbench.evaluation.reporting import report
+from jointbench.evaluation.scoring import stats
 from jointbench.evaluation.studies.config import parse_study
 from jointbench.evaluation.tables import Table
 
@@ -97,7 +98,7 @@ def test_repetition_wilcoxon_is_scipys_on_the_per_trial_values(pf_study):
     reps = Table.read_csv(out / "repetitions.csv", text=report.REPETITIONS_TEXT)
     pf_label = next(e for e in _labels(out) if e.startswith("pf"))
     for joint in ("hip", "knee"):
-        stat, p, n, xb, xe = report.repetition_wilcoxon(reps, "passthrough", pf_label, joint)
+        stat, p, n, xb, xe = stats.repetition_wilcoxon(reps, "passthrough", pf_label, joint)
         # Recompute the per-trial pooled values independently of the function.
         expect_b, expect_e = [], []
         for trial in reps.unique("trial"):
@@ -126,7 +127,7 @@ def test_old_folder_without_diagnostics_is_rebuilt_from_units(pf_study, tmp_path
     shutil.copytree(out, old)
     reference = (out / "diagnostics.csv").read_text()
     (old / "diagnostics.csv").unlink()
-    report.render(old)
+    pipeline.report_folder(old)
     assert (old / "diagnostics.csv").read_text() == reference
     assert "## Particle filter diagnostics" in (old / "report.md").read_text()
 
@@ -138,8 +139,23 @@ def test_old_folder_without_diagnostics_or_units_still_renders(pf_study, tmp_pat
     (old / "diagnostics.csv").unlink()
     shutil.rmtree(old / "units")
     shutil.rmtree(old / "figures")
-    report.render(old)
+    pipeline.report_folder(old)
     text = (old / "report.md").read_text()
     assert "No diagnostics.csv and no unit files" in text
     assert not (old / "figures" / "ess_over_time.png").exists()
     assert "## Per-repetition errors" in text
+
+
+def test_render_only_reads_the_saved_tables(pf_study, tmp_path):
+    """A changed number in a derived table shows in the report: render computes nothing."""
+    out, _ = pf_study
+    copy = tmp_path / "edited"
+    shutil.copytree(out, copy)
+    tests = Table.read_csv(
+        copy / "repetition_tests.csv", text=("baseline", "estimator", "joint", "component")
+    )
+    tests = tests.with_column("mae_baseline", np.full(len(tests), 123.4))
+    tests.to_csv(copy / "repetition_tests.csv")
+    report.render(copy)
+    section = (copy / "report.md").read_text().split("## Per-repetition errors")[1]
+    assert "| 123.4 |" in section

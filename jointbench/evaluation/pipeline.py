@@ -7,9 +7,10 @@ upward.
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 from jointbench.evaluation.reporting import report
-from jointbench.evaluation.studies import runner
+from jointbench.evaluation.studies import analysis, runner
 from jointbench.evaluation.studies.config import StudyConfig
 from jointbench.evaluation.studies.executors import ExecutorSettings
 from jointbench.evaluation.studies.runner import Progress, StudyOutcome
@@ -40,3 +41,21 @@ def run_study(
     if render:
         report.write_study(outcome.out_dir, config, outcome.tables, outcome.specs)
     return outcome
+
+
+def report_folder(out_dir: Path) -> Path:
+    """Re-render a study folder: recompute its derived tables from the saved ones, then
+    draw the figures and write ``report.md`` (what ``jointbench report DIR`` runs).
+
+    Returns
+    -------
+    Path
+        The report written.
+
+    Raises
+    ------
+    jointbench.evaluation.studies.analysis.StudyFolderError
+        The folder lacks a saved table or one does not parse.
+    """
+    analysis.analyse_folder(Path(out_dir))
+    return report.render(Path(out_dir))

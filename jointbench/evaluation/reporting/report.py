@@ -38,8 +38,14 @@ import numpy as np
 from jointbench.evaluation.reporting import figures as plots
 from jointbench.evaluation.reporting import provenance
 from jointbench.evaluation.scoring import metrics
-from jointbench.evaluation.scoring.stats import pair_errors
-from jointbench.evaluation.studies import results
+from jointbench.evaluation.studies import analysis
+from jointbench.evaluation.studies.analysis import (
+    DIAGNOSTICS_FILE,
+    DIAGNOSTICS_TEXT,
+    TABLE_FILES,
+    TEXT_COLUMNS,
+    read_tables,
+)
 from jointbench.evaluation.tables import Table
 
 if TYPE_CHECKING:
@@ -47,21 +53,6 @@ if TYPE_CHECKING:
     from jointbench.evaluation.studies.runner import StudyTables
     from jointbench.evaluation.studies.units import UnitSpec
 
-TABLE_FILES = {
-    "frames": "frames.csv",
-    "summary": "summary.csv",
-    "comparisons": "comparisons.csv",
-    "trials": "trials.csv",
-}
-_LABELS = ("trial", "subject", "exercise", "estimator", "family", "params")
-#: Per table, the columns that stay text when it is read back (``error`` is a number in
-#: frames.csv and a message in trials.csv).
-TEXT_COLUMNS: dict[str, tuple[str, ...]] = {
-    "frames": (*_LABELS, "side", "joint", "component"),
-    "summary": (*_LABELS, "side", "joint", "component"),
-    "comparisons": ("baseline", *_LABELS, "side", "joint", "component"),
-    "trials": ("unit", *_LABELS, "exercise_side", "status", "error", "gold_kind"),
-}
 #: The paper's Table 2 columns: (joint, component, who) with who = baseline, estimator or delta.
 TABLE2_COLUMNS = (
     ("hip", "flexion", "Hip flex."),
@@ -73,15 +64,11 @@ TABLE2_COLUMNS = (
 )
 
 
-#: Tables beyond :data:`TABLE_FILES` that older study folders may lack (never required).
-DIAGNOSTICS_FILE = "diagnostics.csv"
-REPETITIONS_FILE = "repetitions.csv"
-DIAGNOSTICS_TEXT = ("trial", "estimator", "params", "key")
-REPETITIONS_TEXT = tuple(k for k in results.REPETITION_KEYS if k != "seed")
-
-
-class ReportError(ValueError):
-    """A folder does not hold a study's saved tables; the message says what is missing."""
+REPETITIONS_FILE = analysis.DERIVED_FILES["repetitions"]
+REPETITIONS_TEXT = analysis.DERIVED_TEXT["repetitions"]
+#: Re-exported: the CLI reports it in one line (exit 2).
+ReportError = analysis.StudyFolderError
+__all__ = ["DIAGNOSTICS_FILE", "DIAGNOSTICS_TEXT", "TABLE_FILES", "TEXT_COLUMNS", "read_tables"]
 
 
 # --- writing a finished study --------------------------------------------------------------
@@ -112,7 +99,11 @@ def write_study(
     )
     if config.output.mot:
         _write_mot_files(out_dir, specs)
-    return render(out_dir, tables.frames if len(tables.frames) else None)
+    frames = tables.frames if len(tables.frames) else None
+    analysis.write_derived(
+        out_dir, analysis.analyse(frames, tables.trials, tables.comparisons, tables.diagnostics)
+    )
+    return render(out_dir, frames)
 
 
 def _write_mot_files(out_dir: Path, specs: Sequence[UnitSpec]) -> None:
@@ -158,26 +149,6 @@ def _gold_kinds(trials: Table) -> list[str]:
 # --- reading back -----------------------------------------------------------------
 
 
-def read_tables(out_dir: Path) -> dict[str, Table | None]:
-    """The saved tables of a study folder (``frames`` None if it was not written)."""
-    out_dir = Path(out_dir)
-    if not out_dir.is_dir():
-        raise ReportError(f"{out_dir}: no such folder")
-    found: dict[str, Table | None] = {}
-    for name, file in TABLE_FILES.items():
-        path = out_dir / file
-        if not path.is_file():
-            if name == "frames":
-                found[name] = None
-                continue
-            raise ReportError(f"{out_dir}: no {file} (not a study output folder?)")
-        try:
-            found[name] = Table.read_csv(path, text=TEXT_COLUMNS[name])
-        except ValueError as e:
-            raise ReportError(str(e)) from None
-    return found
-
-
 def read_provenance(out_dir: Path) -> dict[str, Any]:
     path = Path(out_dir) / "provenance.json"
     if not path.is_file():
@@ -194,39 +165,35 @@ def read_provenance(out_dir: Path) -> dict[str, Any]:
 def render(out_dir: Path, frames: Table | None = None) -> Path:
     """Draw the figures and write ``report.md`` from the saved tables of ``out_dir``.
 
+    Reads tables and draws, nothing else: every number shown is in a table of the
+    folder, computed beforehand (:mod:`jointbench.evaluation.studies.analysis`;
+    ``jointbench report DIR`` runs that analysis first).
+
     Parameters
     ----------
     out_dir : Path
     frames : Table, optional
-        The per-frame table if already in memory (else read from ``frames.csv``).
+        The per-frame table if already in memory (else read from ``frames.csv``); only
+        the time-series figures use it.
     """
     out_dir = Path(out_dir)
     saved = read_tables(out_dir)
     if frames is None:
         frames = saved["frames"]
     summary, comparisons, trials = saved["summary"], saved["comparisons"], saved["trials"]
+    derived = analysis.read_derived(out_dir)
     prov = read_provenance(out_dir)
     output = prov.get("resolved_config", {}).get("output", {})
-    figures = (
-        _figures(out_dir, frames, comparisons, trials, output)
-        if output.get("figures", True)
-        else []
-    )
-    diagnostics = read_diagnostics(out_dir)
-    ess = results.diagnostic_over_time(diagnostics, "ess") if diagnostics is not None else {}
-    if ess and output.get("figures", True):
-        path = plots.ess_over_time(
-            {k: v[0] for k, v in ess.items()}, out_dir / "figures" / "ess_over_time.png"
-        )
+    draw = output.get("figures", True)
+    figures = _figures(out_dir, frames, derived, comparisons, output) if draw else []
+    ess = derived.get("ess")
+    if ess is not None and len(ess) and draw:
+        path = plots.ess_over_time(_ess_series(ess), out_dir / "figures" / "ess_over_time.png")
         if path:
             figures.append(("Effective sample size over time", str(path.relative_to(out_dir))))
-    repetitions = None
-    if frames is not None:
-        repetitions = results.repetitions_table(frames)
-        repetitions.to_csv(out_dir / REPETITIONS_FILE)
-    extra = _repetitions_md(repetitions, _pairs(comparisons))
-    extra += _diagnostics_md(diagnostics, ess, trials)
-    text = _markdown(prov, frames, summary, comparisons, trials, figures, out_dir, extra)
+    extra = _repetitions_md(derived, bool(_pairs(comparisons)))
+    extra += _diagnostics_md(ess)
+    text = _markdown(prov, frames, summary, comparisons, trials, figures, out_dir, extra, derived)
     path = out_dir / "report.md"
     tmp = path.with_name(".report.md.tmp")
     tmp.write_text(text)
@@ -234,28 +201,42 @@ def render(out_dir: Path, frames: Table | None = None) -> Path:
     return path
 
 
+def _ess_bins(ess: Table) -> list[str]:
+    return [c for c in ess.columns if c.startswith("bin_")]
+
+
+def _ess_series(ess: Table) -> dict[str, np.ndarray]:
+    bins = _ess_bins(ess)
+    return {r["estimator"]: np.array([r[b] for b in bins], float) for r in ess.rows()}
+
+
 def _pairs(comparisons: Table) -> list[tuple[str, str]]:
-    if len(comparisons) == 0:
-        return []
-    return list(
-        dict.fromkeys(
-            zip(comparisons["baseline"].tolist(), comparisons["estimator"].tolist(), strict=True)
-        )
-    )
+    return analysis.comparison_pairs(comparisons)
 
 
 def _figures(
-    out_dir: Path, frames: Table | None, comparisons: Table, trials: Table, output: dict
+    out_dir: Path,
+    frames: Table | None,
+    derived: dict[str, Table],
+    comparisons: Table,
+    output: dict,
 ) -> list[tuple[str, str]]:
     """Draw every figure; returns (title, relative path) pairs."""
     fig_dir = out_dir / "figures"
     made: list[tuple[str, str]] = []
-    if frames is not None and len(frames):
+    points = derived.get("figure2_points")
+    if frames is not None and len(frames) and points is not None:
         for baseline, estimator in _pairs(comparisons):
-            pairs = {}
-            err_b, err_e, rows = pair_errors(frames, baseline, estimator)
-            for key, idx in rows.groups(["side", "joint", "component"]):
-                pairs[key] = (err_b[idx], err_e[idx])
+            rows = points.take(
+                (points["baseline"] == baseline) & (points["estimator"] == estimator)
+            )
+            pairs = {
+                key: (
+                    rows["baseline_error"][idx].astype(float),
+                    rows["estimator_error"][idx].astype(float),
+                )
+                for key, idx in rows.groups(["side", "joint", "component"])
+            }
             path = plots.error_scatter(
                 pairs,
                 baseline,
@@ -443,31 +424,27 @@ def _comparisons_md(comparisons: Table) -> list[str]:
     return _md_table(header, body)
 
 
-def _trials_md(trials: Table) -> list[str]:
+def _trials_md(trials: Table, estimators: Table | None) -> list[str]:
     """Per estimator: units, failures, frames/s, mean diagnostics; per trial: lag."""
     lines: list[str] = []
-    diag_cols = [c for c in trials.columns if c.startswith("diag_")]
     rows = []
-    for est in trials.unique("estimator"):
-        t = trials.take(trials["estimator"] == est)
-        ok = t["status"] == "ok"
-        fps = t["frames_per_s"][ok].astype(float)
-        fps = fps[np.isfinite(fps)] if len(fps) else fps
-        diags = []
-        for c in diag_cols:
-            v = t[c][ok].astype(float)
-            if np.isfinite(v).any():
-                name = c.removeprefix("diag_").removesuffix("_mean")
-                diags.append(f"{name} {np.nanmean(v):.3g}")
-        rows.append(
-            [
-                est,
-                str(len(t)),
-                str(int((~ok).sum())),
-                _num(np.median(fps) if len(fps) else np.nan, 0),
-                ", ".join(diags) or "—",
+    if estimators is not None:
+        diag_cols = [c for c in estimators.columns if c.startswith("diag_")]
+        for r in estimators.rows():
+            diags = [
+                f"{c.removeprefix('diag_').removesuffix('_mean')} {float(r[c]):.3g}"
+                for c in diag_cols
+                if math.isfinite(float(r[c]))
             ]
-        )
+            rows.append(
+                [
+                    r["estimator"],
+                    str(r["units"]),
+                    str(r["failed"]),
+                    _num(r["median_frames_per_s"], 0),
+                    ", ".join(diags) or "—",
+                ]
+            )
     lines += _md_table(
         ["estimator", "units", "failed", "median frames/s", "diagnostics (mean per frame)"], rows
     )
@@ -481,17 +458,18 @@ def _trials_md(trials: Table) -> list[str]:
                 [trial, r["exercise"][0], _num(r["lag_s"][0], 3), _num(r["lag_corr"][0], 2)]
             )
         lines += _md_table(["trial", "exercise", "lag (s)", "correlation"], lag_rows)
-    offset_cols = [c for c in trials.columns if c.startswith("offset_")]
+    offset_cols = (
+        [c for c in estimators.columns if c.startswith("offset_")] if estimators is not None else []
+    )
     if len(ok) and offset_cols:
-        values = np.column_stack([ok[c].astype(float) for c in offset_cols])
-        if np.any(np.nan_to_num(values) != 0):
+        means = np.column_stack([estimators[c].astype(float) for c in offset_cols])
+        if np.any(np.nan_to_num(means) != 0):
             lines += ["", "Mean offset removed per estimator (degrees):", ""]
-            orows = []
-            for est in ok.unique("estimator"):
-                sel = ok["estimator"] == est
-                orows.append(
-                    [est, *[_num(np.nanmean(values[sel, i])) for i in range(len(offset_cols))]]
-                )
+            orows = [
+                [est, *[_num(v) for v in means[i]]]
+                for i, est in enumerate(estimators["estimator"].tolist())
+                if np.any(estimators["estimator"][i] == ok["estimator"])
+            ]
             names = [c.removeprefix("offset_").removesuffix("_deg") for c in offset_cols]
             lines += _md_table(["estimator", *names], orows)
     return lines
@@ -524,6 +502,7 @@ def _markdown(
     figures: list[tuple[str, str]],
     out_dir: Path,
     extra: Sequence[str] = (),
+    derived: dict[str, Table] | None = None,
 ) -> str:
     name = prov.get("study", out_dir.name)
     resolved = prov.get("resolved_config", {})
@@ -592,7 +571,8 @@ def _markdown(
             "",
         ]
     lines += list(extra)
-    lines += ["## Trials", "", *_trials_md(trials), ""] if n_units else []
+    estimators = (derived or {}).get("estimators")
+    lines += ["## Trials", "", *_trials_md(trials, estimators), ""] if n_units else []
     lines += _method_md(prov)
     lines += ["## Provenance", ""]
     lines += [
@@ -641,103 +621,10 @@ def _method_md(prov: dict) -> list[str]:
 # --- per-repetition errors and particle-filter diagnostics -------------------------------
 
 
-def read_diagnostics(out_dir: Path) -> Table | None:
-    """``diagnostics.csv`` of a study folder, built from its unit files if missing.
-
-    A folder written before the table existed has only ``units/*.npz``: the table is then
-    built from those (in the order of ``plan.json`` when present) and saved. None when
-    there is neither; unreadable unit files are left out rather than failing the report.
-    """
-    out_dir = Path(out_dir)
-    path = out_dir / DIAGNOSTICS_FILE
-    if path.is_file():
-        try:
-            return Table.read_csv(path, text=DIAGNOSTICS_TEXT)
-        except ValueError:
-            pass  # a damaged file is rebuilt from the units below, if they exist
-    units_dir = out_dir / "units"
-    if not units_dir.is_dir():
-        return None
-    from jointbench.evaluation.studies.units import UNIT_SUFFIX, load_unit
-
-    files = _unit_files_in_plan_order(out_dir, units_dir, UNIT_SUFFIX)
-    loaded = []
-    for file in files:
-        try:
-            loaded.append(load_unit(file))
-        except Exception:  # noqa: BLE001 - a bad unit file must not fail the report
-            continue
-    if not loaded:
-        return None
-    table = results.diagnostics_table(loaded)
-    table.to_csv(path)
-    return table
-
-
-def _unit_files_in_plan_order(out_dir: Path, units_dir: Path, suffix: str) -> list[Path]:
-    plan_path = out_dir / "plan.json"
-    if plan_path.is_file():
-        try:
-            ids = [entry["unit"] for entry in json.loads(plan_path.read_text())]
-            return [p for p in (units_dir / f"{u}{suffix}" for u in ids) if p.is_file()]
-        except (json.JSONDecodeError, KeyError, TypeError):
-            pass
-    return sorted(units_dir.glob(f"*{suffix}"))
-
-
-def per_repetition_flexion(repetitions: Table, estimator: str, joint: str) -> dict[str, float]:
-    """Flexion MAE of one estimator per trial (repetition), sides and seeds pooled.
-
-    Returns
-    -------
-    dict
-        ``trial -> mean of the trial's per-side, per-seed MAE`` (degrees), in table order.
-    """
-    rows = repetitions.take(
-        (repetitions["estimator"] == estimator)
-        & (repetitions["joint"] == joint)
-        & (repetitions["component"] == "flexion")
-    )
-    values: dict[str, list[float]] = {}
-    for trial, mae in zip(rows["trial"].tolist(), rows["mae"].astype(float), strict=True):
-        values.setdefault(trial, []).append(mae)
-    out = {}
-    for trial, v in values.items():
-        finite = [x for x in v if math.isfinite(x)]
-        out[trial] = float(np.mean(finite)) if finite else float("nan")
-    return out
-
-
-def repetition_wilcoxon(
-    repetitions: Table, baseline: str, estimator: str, joint: str
-) -> tuple[float, float, int, np.ndarray, np.ndarray]:
-    """Paired two-sided Wilcoxon signed-rank test of per-repetition flexion MAE.
-
-    Returns
-    -------
-    statistic, p_value : float
-        ``scipy.stats.wilcoxon(baseline, estimator)`` (NaN when it cannot be computed).
-    n : int
-        Repetitions with a finite value for both.
-    baseline_mae, estimator_mae : array, shape (n,)
-    """
-    import scipy.stats
-
-    b = per_repetition_flexion(repetitions, baseline, joint)
-    e = per_repetition_flexion(repetitions, estimator, joint)
-    trials = [t for t in b if t in e and math.isfinite(b[t]) and math.isfinite(e[t])]
-    xb = np.array([b[t] for t in trials], float)
-    xe = np.array([e[t] for t in trials], float)
-    stat = p = float("nan")
-    if len(trials) >= 2 and np.any(xb != xe):
-        res = scipy.stats.wilcoxon(xb, xe, alternative="two-sided")
-        stat, p = float(res.statistic), float(res.pvalue)
-    return stat, p, len(trials), xb, xe
-
-
-def _repetitions_md(repetitions: Table | None, pairs: list[tuple[str, str]]) -> list[str]:
+def _repetitions_md(derived: dict[str, Table], has_pairs: bool) -> list[str]:
     lines = ["## Per-repetition errors", ""]
-    if repetitions is None or len(repetitions) == 0:
+    means = derived.get("repetition_means")
+    if derived.get("repetitions") is None or means is None or len(derived["repetitions"]) == 0:
         return [*lines, "frames.csv was not written: no per-repetition errors.", ""]
     lines += [
         "Mean absolute flexion error (degrees) per repetition (trial), both sides and all "
@@ -745,17 +632,13 @@ def _repetitions_md(repetitions: Table | None, pairs: list[tuple[str, str]]) -> 
         "the components per side: repetitions.csv.",
         "",
     ]
-    rows = []
-    for est in repetitions.unique("estimator"):
-        hip = per_repetition_flexion(repetitions, est, "hip")
-        knee = per_repetition_flexion(repetitions, est, "knee")
-        cells = []
-        for values in (hip, knee):
-            v = np.array([x for x in values.values() if math.isfinite(x)])
-            cells.append(_num(v.mean()) if len(v) else "—")
-        rows.append([est, *cells, str(max(len(hip), len(knee)))])
+    rows = [
+        [r["estimator"], _num(r["hip_flexion"]), _num(r["knee_flexion"]), str(r["repetitions"])]
+        for r in means.rows()
+    ]
     lines += _md_table(["estimator", "hip flexion", "knee flexion", "repetitions"], rows)
-    if pairs:
+    tests = derived.get("repetition_tests")
+    if has_pairs and tests is not None:
         lines += [
             "",
             "Paired Wilcoxon signed-rank test of the per-repetition flexion MAE "
@@ -765,63 +648,58 @@ def _repetitions_md(repetitions: Table | None, pairs: list[tuple[str, str]]) -> 
             "MAE (positive: the estimator is better).",
             "",
         ]
-        body = []
-        for baseline, estimator in pairs:
-            for joint in ("hip", "knee"):
-                stat, p, n, xb, xe = repetition_wilcoxon(repetitions, baseline, estimator, joint)
-                if n == 0:
-                    continue
-                body.append(
-                    [
-                        baseline,
-                        estimator,
-                        f"{joint} flexion",
-                        _num(xb.mean()),
-                        _num(xe.mean()),
-                        _num(xb.mean() - xe.mean()),
-                        _num(stat, 1),
-                        _p(p),
-                        str(n),
-                    ]
-                )
+        body = [
+            [
+                r["baseline"],
+                r["estimator"],
+                f"{r['joint']} {r['component']}",
+                _num(r["mae_baseline"]),
+                _num(r["mae_estimator"]),
+                _num(r["delta"]),
+                _num(r["statistic"], 1),
+                _p(r["p_value"]),
+                str(r["n"]),
+            ]
+            for r in tests.rows()
+        ]
         header = ["baseline", "estimator", "angle", "MAE baseline", "MAE estimator", "Δ"]
         lines += _md_table([*header, "W", "P", "n"], body)
     return [*lines, ""]
 
 
-def _diagnostics_md(
-    diagnostics: Table | None, ess: dict[str, tuple[np.ndarray, float, int]], trials: Table
-) -> list[str]:
+def _diagnostics_md(ess: Table | None) -> list[str]:
     lines = ["## Particle filter diagnostics", ""]
-    if diagnostics is None:
+    if ess is None:
         return [
             *lines,
             "No diagnostics.csv and no unit files in this folder: no per-frame diagnostics.",
             "",
         ]
-    if not ess:
+    if len(ess) == 0:
         return [*lines, "No estimator in this study reports an effective sample size.", ""]
-    bins = len(next(iter(ess.values()))[0])
+    bins = _ess_bins(ess)
     lines += [
         f"Mean effective sample size (ESS) per tenth of the trial (each unit's frames cut "
-        f"into {bins} equal parts, averaged within each, then over units), its mean over "
+        f"into {len(bins)} equal parts, averaged within each, then over units), its mean over "
         "the whole trial, and the run speed (frames per second of the estimator's run, "
         "mean over its successful units in trials.csv).",
         "",
     ]
-    rows = []
-    for label, (tenths, overall, n_units) in ess.items():
-        t = trials.take((trials["estimator"] == label) & (trials["status"] == "ok"))
-        fps = t["frames_per_s"].astype(float) if len(t) else np.zeros(0)
-        fps = fps[np.isfinite(fps)]
-        rows.append(
-            [
-                label,
-                *[_num(v) for v in tenths],
-                _num(overall),
-                _num(fps.mean() if len(fps) else np.nan, 0),
-                str(n_units),
-            ]
-        )
-    header = ["estimator", *[f"{b + 1}/{bins}" for b in range(bins)], "mean", "frames/s", "units"]
+    rows = [
+        [
+            r["estimator"],
+            *[_num(r[b]) for b in bins],
+            _num(r["mean"]),
+            _num(r["frames_per_s"], 0),
+            str(r["units"]),
+        ]
+        for r in ess.rows()
+    ]
+    header = [
+        "estimator",
+        *[f"{b + 1}/{len(bins)}" for b in range(len(bins))],
+        "mean",
+        "frames/s",
+        "units",
+    ]
     return [*lines, *_md_table(header, rows), ""]

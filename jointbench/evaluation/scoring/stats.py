@@ -253,3 +253,190 @@ def comparison_table(frames: Table, pairs: Sequence[tuple[str, str]]) -> Table:
                 cols[k].append(v)
     table = Table(cols)
     return _sorted(table, _orders(frames)) if len(frames) else table
+
+
+# --- per-repetition errors ---------------------------------------------------------------
+
+
+def per_repetition_flexion(repetitions: Table, estimator: str, joint: str) -> dict[str, float]:
+    """Flexion MAE of one estimator per trial (repetition), sides and seeds pooled.
+
+    Parameters
+    ----------
+    repetitions : Table
+        The per-repetition table (``studies.results.repetitions_table``; ``mae`` in degrees).
+    estimator, joint : str
+        Estimator label and anatomical joint (``hip``, ``knee``).
+
+    Returns
+    -------
+    dict
+        ``trial -> mean of the trial's per-side, per-seed MAE`` (degrees), in table order.
+    """
+    rows = repetitions.take(
+        (repetitions["estimator"] == estimator)
+        & (repetitions["joint"] == joint)
+        & (repetitions["component"] == "flexion")
+    )
+    values: dict[str, list[float]] = {}
+    for trial, mae in zip(rows["trial"].tolist(), rows["mae"].astype(float), strict=True):
+        values.setdefault(trial, []).append(mae)
+    out = {}
+    for trial, v in values.items():
+        finite = [x for x in v if np.isfinite(x)]
+        out[trial] = float(np.mean(finite)) if finite else float("nan")
+    return out
+
+
+def repetition_wilcoxon(
+    repetitions: Table, baseline: str, estimator: str, joint: str
+) -> tuple[float, float, int, np.ndarray, np.ndarray]:
+    """Paired two-sided Wilcoxon signed-rank test of per-repetition flexion MAE.
+
+    Returns
+    -------
+    statistic, p_value : float
+        ``scipy.stats.wilcoxon(baseline, estimator)`` (NaN when it cannot be computed).
+    n : int
+        Repetitions with a finite value for both.
+    baseline_mae, estimator_mae : array, shape (n,)
+        Degrees.
+    """
+    b = per_repetition_flexion(repetitions, baseline, joint)
+    e = per_repetition_flexion(repetitions, estimator, joint)
+    trials = [t for t in b if t in e and np.isfinite(b[t]) and np.isfinite(e[t])]
+    xb = np.array([b[t] for t in trials], float)
+    xe = np.array([e[t] for t in trials], float)
+    stat = p = float("nan")
+    if len(trials) >= 2 and np.any(xb != xe):
+        res = scipy.stats.wilcoxon(xb, xe, alternative="two-sided")
+        stat, p = float(res.statistic), float(res.pvalue)
+    return stat, p, len(trials), xb, xe
+
+
+REPETITION_JOINTS = ("hip", "knee")
+
+
+def repetition_flexion_means(repetitions: Table) -> Table:
+    """Mean over repetitions of each estimator's per-repetition flexion MAE.
+
+    Returns
+    -------
+    Table
+        Columns ``estimator, hip_flexion, knee_flexion`` (degrees, NaN when none) and
+        ``repetitions`` (the larger of the two joints' repetition counts).
+    """
+    cols: dict[str, list] = {"estimator": [], "hip_flexion": [], "knee_flexion": []}
+    cols["repetitions"] = []
+    for est in repetitions.unique("estimator") if len(repetitions) else []:
+        counts = []
+        for joint in REPETITION_JOINTS:
+            values = per_repetition_flexion(repetitions, est, joint)
+            v = np.array([x for x in values.values() if np.isfinite(x)])
+            cols[f"{joint}_flexion"].append(float(v.mean()) if len(v) else np.nan)
+            counts.append(len(values))
+        cols["estimator"].append(est)
+        cols["repetitions"].append(max(counts))
+    return Table(
+        {
+            "estimator": np.array(cols["estimator"], dtype=object),
+            "hip_flexion": np.array(cols["hip_flexion"], float),
+            "knee_flexion": np.array(cols["knee_flexion"], float),
+            "repetitions": np.array(cols["repetitions"], np.int64),
+        }
+    )
+
+
+def repetition_tests(repetitions: Table, pairs: Sequence[tuple[str, str]]) -> Table:
+    """:func:`repetition_wilcoxon` of hip and knee flexion for every pair.
+
+    Returns
+    -------
+    Table
+        Columns ``baseline, estimator, joint, component, mae_baseline, mae_estimator,
+        delta, statistic, p_value, n`` (degrees; ``delta`` = baseline − estimator mean MAE);
+        pairs with no repetition in common are left out.
+    """
+    names = ["baseline", "estimator", "joint", "component", "mae_baseline", "mae_estimator"]
+    cols: dict[str, list] = {k: [] for k in [*names, "delta", "statistic", "p_value", "n"]}
+    for baseline, estimator in pairs if len(repetitions) else []:
+        for joint in REPETITION_JOINTS:
+            stat, p, n, xb, xe = repetition_wilcoxon(repetitions, baseline, estimator, joint)
+            if n == 0:
+                continue
+            row = {
+                "baseline": baseline,
+                "estimator": estimator,
+                "joint": joint,
+                "component": "flexion",
+                "mae_baseline": float(xb.mean()),
+                "mae_estimator": float(xe.mean()),
+                "delta": float(xb.mean() - xe.mean()),
+                "statistic": stat,
+                "p_value": p,
+                "n": n,
+            }
+            for k, v in row.items():
+                cols[k].append(v)
+    text = ("baseline", "estimator", "joint", "component")
+    return Table(
+        {
+            k: np.array(v, dtype=object if k in text else (np.int64 if k == "n" else float))
+            for k, v in cols.items()
+        }
+    )
+
+
+# --- matched instants for the Figure 2 analogue -------------------------------------------
+
+#: (joint, component) of the Figure 2 panels, as in the paper's Table 2.
+SCATTER_COMPONENTS = (
+    ("hip", "flexion"),
+    ("hip", "abduction"),
+    ("hip", "rotation"),
+    ("knee", "flexion"),
+)
+#: Largest number of matched instants kept per pair × side × joint × component.
+MAX_POINTS = 3000
+
+
+def even_subsample(n: int, max_points: int = MAX_POINTS) -> np.ndarray:
+    """Indices of a deterministic, evenly spread subsample of ``n`` items (all if few)."""
+    return np.arange(n) if n <= max_points else np.linspace(0, n - 1, max_points).astype(int)
+
+
+def paired_points(
+    frames: Table, pairs: Sequence[tuple[str, str]], max_points: int = MAX_POINTS
+) -> Table:
+    """Errors of two estimators on the same instants, for the Figure 2 scatter.
+
+    Per pair × side × joint × component of :data:`SCATTER_COMPONENTS`, the instants where
+    both errors are finite, evenly subsampled to at most ``max_points``.
+
+    Returns
+    -------
+    Table
+        Columns ``baseline, estimator, side, joint, component, baseline_error,
+        estimator_error`` (degrees, signed).
+    """
+    text = ("baseline", "estimator", "side", "joint", "component")
+    parts = []
+    for baseline, estimator in pairs if len(frames) else []:
+        err_b, err_e, rows = pair_errors(frames, baseline, estimator)
+        for (side, joint, component), idx in rows.groups(["side", "joint", "component"]):
+            if (joint, component) not in SCATTER_COMPONENTS:
+                continue
+            xb, ye = err_b[idx], err_e[idx]
+            ok = np.isfinite(xb) & np.isfinite(ye)
+            keep = even_subsample(int(ok.sum()), max_points)
+            n = len(keep)
+            values = (baseline, estimator, side, joint, component)
+            cols = {k: np.full(n, v, dtype=object) for k, v in zip(text, values, strict=True)}
+            cols["baseline_error"] = xb[ok][keep]
+            cols["estimator_error"] = ye[ok][keep]
+            parts.append(Table(cols))
+    table = Table.concat(parts)
+    if len(table.columns) == 0:
+        empty = {k: np.zeros(0, object) for k in text}
+        return Table({**empty, "baseline_error": np.zeros(0), "estimator_error": np.zeros(0)})
+    return table

@@ -328,3 +328,106 @@ def diagnostic_over_time(
         finite = [o for o in overall if np.isfinite(o)]
         out[label] = (mean_bins, float(np.mean(finite)) if finite else np.nan, len(tenths))
     return out
+
+
+def _kind(name: str, text: tuple[str, ...], ints: tuple[str, ...]) -> type:
+    """The dtype of a column: object for text, int64 for counts, float otherwise."""
+    return object if name in text else (np.int64 if name in ints else float)
+
+
+def _param_value(params: str, name: str) -> float:
+    """The numeric value of ``name`` in a params text (``particles=512,...``); NaN if absent."""
+    for item in str(params).split(","):
+        key, _, value = item.partition("=")
+        if key.strip() == name:
+            try:
+                return float(value)
+            except ValueError:
+                return float("nan")
+    return float("nan")
+
+
+def ess_table(diagnostics: Table, trials: Table, bins: int = 10) -> Table:
+    """The effective sample size over normalised trial time, per estimator label.
+
+    Parameters
+    ----------
+    diagnostics : Table
+        The long-form diagnostics (:func:`diagnostics_table`).
+    trials : Table
+        The per-unit table (:func:`trials_table`), for the run speed and particle count.
+    bins : int
+        Number of time bins (see :func:`diagnostic_over_time`).
+
+    Returns
+    -------
+    Table
+        One row per label reporting ``ess``: ``estimator, params, particles`` (NaN when
+        the params do not name it), ``bin_1 … bin_<bins>`` (mean ESS per bin),
+        ``mean`` (over units of each unit's frame mean), ``frames_per_s`` (mean over the
+        label's successful units), ``units``.
+    """
+    ess = diagnostic_over_time(diagnostics, "ess", bins) if len(diagnostics) else {}
+    cols: dict[str, list] = {"estimator": [], "params": [], "particles": []}
+    cols.update({f"bin_{b + 1}": [] for b in range(bins)})
+    cols.update({"mean": [], "frames_per_s": [], "units": []})
+    for label, (tenths, overall, n_units) in ess.items():
+        t = trials.take((trials["estimator"] == label) & (trials["status"] == "ok"))
+        fps = t["frames_per_s"].astype(float) if len(t) else np.zeros(0)
+        fps = fps[np.isfinite(fps)]
+        params = str(t["params"][0]) if len(t) else ""
+        cols["estimator"].append(label)
+        cols["params"].append(params)
+        cols["particles"].append(_param_value(params, "particles"))
+        for b in range(bins):
+            cols[f"bin_{b + 1}"].append(float(tenths[b]))
+        cols["mean"].append(overall)
+        cols["frames_per_s"].append(float(fps.mean()) if len(fps) else np.nan)
+        cols["units"].append(n_units)
+    text = ("estimator", "params")
+    return Table(
+        {
+            k: np.array(v, dtype=object if k in text else (np.int64 if k == "units" else float))
+            for k, v in cols.items()
+        }
+    )
+
+
+def estimator_units_table(trials: Table) -> Table:
+    """Per estimator label: units, failures, run speed, mean diagnostics and offsets.
+
+    Returns
+    -------
+    Table
+        ``estimator, units, failed, median_frames_per_s`` (over successful units), then
+        every ``diag_<key>_mean`` and ``offset_<joint>_<component>_deg`` column of
+        ``trials`` averaged over the label's successful units (NaN when none is finite).
+    """
+    diag_cols = [c for c in trials.columns if c.startswith("diag_")]
+    offset_cols = [c for c in trials.columns if c.startswith("offset_")]
+    cols: dict[str, list] = {"estimator": [], "units": [], "failed": []}
+    cols["median_frames_per_s"] = []
+    cols.update({c: [] for c in (*diag_cols, *offset_cols)})
+    for est in trials.unique("estimator") if len(trials) else []:
+        t = trials.take(trials["estimator"] == est)
+        ok = t["status"] == "ok"
+        fps = t["frames_per_s"][ok].astype(float)
+        fps = fps[np.isfinite(fps)]
+        cols["estimator"].append(est)
+        cols["units"].append(len(t))
+        cols["failed"].append(int((~ok).sum()))
+        cols["median_frames_per_s"].append(float(np.median(fps)) if len(fps) else np.nan)
+        for c in (*diag_cols, *offset_cols):
+            v = t[c][ok].astype(float)
+            cols[c].append(float(np.nanmean(v)) if np.isfinite(v).any() else np.nan)
+    return Table(
+        {
+            k: np.array(
+                v,
+                dtype=object
+                if k == "estimator"
+                else (np.int64 if k in ("units", "failed") else float),
+            )
+            for k, v in cols.items()
+        }
+    )

@@ -1,0 +1,221 @@
+"""Every derived table of a study output folder, computed before anything is rendered.
+
+The study's primary tables (``frames``, ``summary``, ``comparisons``, ``trials``,
+``diagnostics``) come from the unit files (:mod:`.runner`). Everything the report shows
+beyond them is computed here and saved as CSV next to them, so that
+:func:`jointbench.evaluation.reporting.report.render` only reads tables and draws:
+
+    repetitions.csv         mean |error| per trial × estimator × seed × side × joint × component
+    repetition_means.csv    per estimator, the mean over repetitions of hip and knee flexion MAE
+    repetition_tests.csv    Wilcoxon signed-rank tests of per-repetition flexion MAE per pair
+    figure2_points.csv      matched instants of each pair for the Figure 2 scatter (subsampled)
+    ess.csv                 effective sample size over normalised time, per estimator label
+    estimators.csv          per estimator: units, failures, speed, mean diagnostics, offsets
+
+:func:`analyse_folder` rebuilds them from a folder's saved tables (and ``diagnostics.csv``
+from its unit files when an older folder lacks it), which is what ``jointbench report
+DIR`` runs before rendering.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from jointbench.evaluation.scoring import stats
+from jointbench.evaluation.studies import results
+from jointbench.evaluation.tables import Table
+
+#: Derived table name -> file name.
+DERIVED_FILES = {
+    "repetitions": "repetitions.csv",
+    "repetition_means": "repetition_means.csv",
+    "repetition_tests": "repetition_tests.csv",
+    "figure2_points": "figure2_points.csv",
+    "ess": "ess.csv",
+    "estimators": "estimators.csv",
+}
+DIAGNOSTICS_FILE = "diagnostics.csv"
+#: Per table, the columns that stay text when read back.
+DERIVED_TEXT: dict[str, tuple[str, ...]] = {
+    "repetitions": tuple(k for k in results.REPETITION_KEYS if k != "seed"),
+    "repetition_means": ("estimator",),
+    "repetition_tests": ("baseline", "estimator", "joint", "component"),
+    "figure2_points": ("baseline", "estimator", "side", "joint", "component"),
+    "ess": ("estimator", "params"),
+    "estimators": ("estimator",),
+}
+DIAGNOSTICS_TEXT = ("trial", "estimator", "params", "key")
+
+#: The primary tables every study folder holds (``frames`` only if ``output.frames``).
+TABLE_FILES = {
+    "frames": "frames.csv",
+    "summary": "summary.csv",
+    "comparisons": "comparisons.csv",
+    "trials": "trials.csv",
+}
+_LABELS = ("trial", "subject", "exercise", "estimator", "family", "params")
+#: Per table, the columns that stay text when it is read back (``error`` is a number in
+#: frames.csv and a message in trials.csv).
+TEXT_COLUMNS: dict[str, tuple[str, ...]] = {
+    "frames": (*_LABELS, "side", "joint", "component"),
+    "summary": (*_LABELS, "side", "joint", "component"),
+    "comparisons": ("baseline", *_LABELS, "side", "joint", "component"),
+    "trials": ("unit", *_LABELS, "exercise_side", "status", "error", "gold_kind"),
+}
+
+
+class StudyFolderError(ValueError):
+    """A folder does not hold a study's saved tables; the message says what is missing."""
+
+
+def read_tables(out_dir: Path) -> dict[str, Table | None]:
+    """The saved primary tables of a study folder (``frames`` None if it was not written)."""
+    out_dir = Path(out_dir)
+    if not out_dir.is_dir():
+        raise StudyFolderError(f"{out_dir}: no such folder")
+    found: dict[str, Table | None] = {}
+    for name, file in TABLE_FILES.items():
+        path = out_dir / file
+        if not path.is_file():
+            if name == "frames":
+                found[name] = None
+                continue
+            raise StudyFolderError(f"{out_dir}: no {file} (not a study output folder?)")
+        try:
+            found[name] = Table.read_csv(path, text=TEXT_COLUMNS[name])
+        except ValueError as e:
+            raise StudyFolderError(str(e)) from None
+    return found
+
+
+def comparison_pairs(comparisons: Table) -> list[tuple[str, str]]:
+    """The (baseline, estimator) pairs of a comparisons table, in order of first appearance."""
+    if len(comparisons) == 0:
+        return []
+    return list(
+        dict.fromkeys(
+            zip(comparisons["baseline"].tolist(), comparisons["estimator"].tolist(), strict=True)
+        )
+    )
+
+
+def analyse(
+    frames: Table | None,
+    trials: Table,
+    comparisons: Table,
+    diagnostics: Table | None,
+) -> dict[str, Table]:
+    """The derived tables of a study (see the module doc); absent inputs give no table.
+
+    Parameters
+    ----------
+    frames : Table or None
+        The per-frame table (None: ``output.frames = false``, no per-frame tables).
+    trials, comparisons : Table
+    diagnostics : Table or None
+        The per-frame diagnostics (None: no ESS table).
+    """
+    pairs = comparison_pairs(comparisons)
+    out: dict[str, Table] = {"estimators": results.estimator_units_table(trials)}
+    if frames is not None:
+        repetitions = results.repetitions_table(frames)
+        out["repetitions"] = repetitions
+        out["repetition_means"] = stats.repetition_flexion_means(repetitions)
+        out["repetition_tests"] = stats.repetition_tests(repetitions, pairs)
+        out["figure2_points"] = stats.paired_points(frames, pairs)
+    if diagnostics is not None:
+        out["ess"] = results.ess_table(diagnostics, trials)
+    return out
+
+
+def write_derived(out_dir: Path, tables: dict[str, Table]) -> None:
+    """Save derived tables; a table not given has its stale file removed."""
+    out_dir = Path(out_dir)
+    for name, file in DERIVED_FILES.items():
+        path = out_dir / file
+        if name in tables:
+            tables[name].to_csv(path)
+        elif path.is_file():
+            path.unlink()  # e.g. frames.csv gone: no per-repetition table from old frames
+
+
+def read_derived(out_dir: Path) -> dict[str, Table]:
+    """The derived tables present in a folder (a missing file is simply absent)."""
+    out: dict[str, Table] = {}
+    for name, file in DERIVED_FILES.items():
+        path = Path(out_dir) / file
+        if path.is_file():
+            try:
+                out[name] = Table.read_csv(path, text=DERIVED_TEXT[name])
+            except ValueError as e:
+                raise StudyFolderError(str(e)) from None
+    return out
+
+
+def read_diagnostics(out_dir: Path) -> Table | None:
+    """``diagnostics.csv`` of a study folder, built from its unit files if missing.
+
+    A folder written before the table existed has only ``units/*.npz``: the table is then
+    built from those (in the order of ``plan.json`` when present) and saved. None when
+    there is neither; unreadable unit files are left out rather than failing the analysis.
+    """
+    out_dir = Path(out_dir)
+    path = out_dir / DIAGNOSTICS_FILE
+    if path.is_file():
+        try:
+            return Table.read_csv(path, text=DIAGNOSTICS_TEXT)
+        except ValueError:
+            pass  # a damaged file is rebuilt from the units below, if they exist
+    units_dir = out_dir / "units"
+    if not units_dir.is_dir():
+        return None
+    from jointbench.evaluation.studies.units import UNIT_SUFFIX, load_unit
+
+    loaded = []
+    for file in _unit_files_in_plan_order(out_dir, units_dir, UNIT_SUFFIX):
+        try:
+            loaded.append(load_unit(file))
+        except Exception:  # noqa: BLE001 - a bad unit file must not fail the analysis
+            continue
+    if not loaded:
+        return None
+    table = results.diagnostics_table(loaded)
+    table.to_csv(path)
+    return table
+
+
+def _unit_files_in_plan_order(out_dir: Path, units_dir: Path, suffix: str) -> list[Path]:
+    plan_path = out_dir / "plan.json"
+    if plan_path.is_file():
+        try:
+            ids = [entry["unit"] for entry in json.loads(plan_path.read_text())]
+            return [p for p in (units_dir / f"{u}{suffix}" for u in ids) if p.is_file()]
+        except (json.JSONDecodeError, KeyError, TypeError):
+            pass
+    return sorted(units_dir.glob(f"*{suffix}"))
+
+
+def analyse_folder(out_dir: Path, frames: Table | None = None) -> dict[str, Table]:
+    """Compute and save the derived tables of a folder from its saved primary tables.
+
+    Parameters
+    ----------
+    out_dir : Path
+    frames : Table, optional
+        The per-frame table if already in memory (else read from ``frames.csv``).
+
+    Raises
+    ------
+    StudyFolderError
+        The folder lacks a primary table or one does not parse.
+    """
+    primary = read_tables(out_dir)
+    tables = analyse(
+        frames if frames is not None else primary.get("frames"),
+        primary["trials"],
+        primary["comparisons"],
+        read_diagnostics(out_dir),
+    )
+    write_derived(out_dir, tables)
+    return tables
