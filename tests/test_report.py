@@ -136,7 +136,7 @@ def test_report_sections_and_provenance(rendered):
         "## Table 2 layout",
         "### passthrough against test-still",
         "## All estimators, all measures",
-        "## Comparisons, all measures",
+        "## Per-frame comparisons, as in the paper (frames are not independent)",
         "## Figures",
         "## Trials",
         "## Method",

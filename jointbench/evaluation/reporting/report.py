@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from jointbench.evaluation.reporting import figures as plots
-from jointbench.evaluation.reporting import provenance
+from jointbench.evaluation.reporting import provenance, verdict_md
 from jointbench.evaluation.scoring import metrics
 from jointbench.evaluation.studies import analysis
 from jointbench.evaluation.studies.analysis import (
@@ -82,7 +82,8 @@ def write_study(
 
     out_dir.mkdir(parents=True, exist_ok=True)
     if config.output.frames:
-        tables.frames.to_csv(out_dir / TABLE_FILES["frames"])
+        # Full precision (shortest round-trip repr): six digits shift a recomputed test.
+        tables.frames.to_csv(out_dir / TABLE_FILES["frames"], float_format="")
     for name in ("summary", "comparisons", "trials"):
         getattr(tables, name).to_csv(out_dir / TABLE_FILES[name])
     if tables.diagnostics is not None:
@@ -100,9 +101,14 @@ def write_study(
     if config.output.mot:
         _write_mot_files(out_dir, specs)
     frames = tables.frames if len(tables.frames) else None
-    analysis.write_derived(
-        out_dir, analysis.analyse(frames, tables.trials, tables.comparisons, tables.diagnostics)
+    derived = analysis.analyse(
+        frames,
+        tables.trials,
+        tables.comparisons,
+        tables.diagnostics,
+        *analysis.settings(config.resolved),
     )
+    analysis.write_derived(out_dir, derived)
     return render(out_dir, frames)
 
 
@@ -522,6 +528,9 @@ def _markdown(
         "",
     ]
     lines += _failures_md(trials)
+    derived = derived or {}
+    correction = resolved.get("comparisons", {}).get("correction", "holm")
+    lines += verdict_md.verdict_md(derived, correction)
     pairs = _pairs(comparisons)
     if pairs:
         lines += [
@@ -547,8 +556,9 @@ def _markdown(
             lines += [f"**{side.capitalize()}-hand side**", "", *overview, ""]
     if pairs:
         lines += [
-            "## Comparisons, all measures",
+            "## Per-frame comparisons, as in the paper (frames are not independent)",
             "",
+            "Not the verdict: kept to reproduce De Rosario et al. (2014). "
             "Δ of the absolute error per instant (component `module`: the paper's Δε), "
             "its mean, quartiles and standard error, and the Wilcoxon signed-rank test "
             "on it. W is the normal-approximation z of the sum of positive ranks "
@@ -559,6 +569,8 @@ def _markdown(
             "",
         ]
         lines += _comparisons_md(comparisons) + [""]
+    lines += verdict_md.methods_md(derived)
+    lines += verdict_md.agreement_md(derived)
     if figures:
         lines += ["## Figures", ""]
         for title, rel in figures:
@@ -571,7 +583,7 @@ def _markdown(
             "",
         ]
     lines += list(extra)
-    estimators = (derived or {}).get("estimators")
+    estimators = derived.get("estimators")
     lines += ["## Trials", "", *_trials_md(trials, estimators), ""] if n_units else []
     lines += _method_md(prov)
     lines += ["## Provenance", ""]

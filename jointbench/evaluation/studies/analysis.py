@@ -11,6 +11,15 @@ beyond them is computed here and saved as CSV next to them, so that
     figure2_points.csv      matched instants of each pair for the Figure 2 scatter (subsampled)
     ess.csv                 effective sample size over normalised time, per estimator label
     estimators.csv          per estimator: units, failures, speed, mean diagnostics, offsets
+    repetition_metrics.csv  per unit × side × joint × component: MAE, RMSE, bias, SD,
+                            precision, Pearson r, CMC, ROM and peak-angle errors
+    subjects.csv            subject × estimator × joint × component: those metrics, seeds
+                            averaged (Monte Carlo SE), sides and repetitions averaged
+    agreement.csv           estimator × joint × component: mean and SD over subjects
+    verdict.csv             pair × joint × component × method: the subject-level verdict
+    effects.csv             pair × joint × component: mean Δ with CI, Cohen's dz,
+                            rank-biserial correlation
+    design.csv              subjects, exercises, repetitions, frames, estimators, seeds
 
 :func:`analyse_folder` rebuilds them from a folder's saved tables (and ``diagnostics.csv``
 from its unit files when an older folder lacks it), which is what ``jointbench report
@@ -22,7 +31,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from jointbench.evaluation.scoring import stats
+from jointbench.evaluation.scoring import stats, verdict
 from jointbench.evaluation.studies import results
 from jointbench.evaluation.tables import Table
 
@@ -34,6 +43,12 @@ DERIVED_FILES = {
     "figure2_points": "figure2_points.csv",
     "ess": "ess.csv",
     "estimators": "estimators.csv",
+    "repetition_metrics": "repetition_metrics.csv",
+    "subjects": "subjects.csv",
+    "agreement": "agreement.csv",
+    "verdict": "verdict.csv",
+    "effects": "effects.csv",
+    "design": "design.csv",
 }
 DIAGNOSTICS_FILE = "diagnostics.csv"
 #: Per table, the columns that stay text when read back.
@@ -44,6 +59,12 @@ DERIVED_TEXT: dict[str, tuple[str, ...]] = {
     "figure2_points": ("baseline", "estimator", "side", "joint", "component"),
     "ess": ("estimator", "params"),
     "estimators": ("estimator",),
+    "repetition_metrics": (*results.REPETITION_KEYS[:6], "side", "joint", "component"),
+    "subjects": ("subject", "estimator", "family", "params", "joint", "component"),
+    "agreement": ("estimator", "family", "params", "joint", "component"),
+    "verdict": ("baseline", "estimator", "joint", "component", "unit", "method"),
+    "effects": ("baseline", "estimator", "joint", "component"),
+    "design": (),
 }
 DIAGNOSTICS_TEXT = ("trial", "estimator", "params", "key")
 
@@ -105,6 +126,8 @@ def analyse(
     trials: Table,
     comparisons: Table,
     diagnostics: Table | None,
+    correction: str = "holm",
+    seed: int = 0,
 ) -> dict[str, Table]:
     """The derived tables of a study (see the module doc); absent inputs give no table.
 
@@ -115,15 +138,30 @@ def analyse(
     trials, comparisons : Table
     diagnostics : Table or None
         The per-frame diagnostics (None: no ESS table).
+    correction : {"holm", "fdr_bh"}
+        Multiplicity correction of the verdict (``comparisons.correction``).
+    seed : int
+        Seed of the subject bootstrap (the study's first seed).
     """
     pairs = comparison_pairs(comparisons)
-    out: dict[str, Table] = {"estimators": results.estimator_units_table(trials)}
+    out: dict[str, Table] = {
+        "estimators": results.estimator_units_table(trials),
+        "design": results.design_table(trials),
+    }
     if frames is not None:
         repetitions = results.repetitions_table(frames)
         out["repetitions"] = repetitions
         out["repetition_means"] = stats.repetition_flexion_means(repetitions)
         out["repetition_tests"] = stats.repetition_tests(repetitions, pairs)
         out["figure2_points"] = stats.paired_points(frames, pairs)
+        per_seed = verdict.repetition_metrics(frames)
+        out["repetition_metrics"] = per_seed
+        pooled_sides = verdict.side_pooled(verdict.repetition_values(per_seed))
+        out["subjects"] = verdict.subjects_table(pooled_sides)
+        out["agreement"] = verdict.pooled_table(out["subjects"])
+        out["verdict"], out["effects"] = verdict.verdict_tables(
+            pooled_sides, pairs, correction, seed
+        )
     if diagnostics is not None:
         out["ess"] = results.ess_table(diagnostics, trials)
     return out
@@ -216,6 +254,24 @@ def analyse_folder(out_dir: Path, frames: Table | None = None) -> dict[str, Tabl
         primary["trials"],
         primary["comparisons"],
         read_diagnostics(out_dir),
+        *settings(_resolved_config(out_dir)),
     )
     write_derived(out_dir, tables)
     return tables
+
+
+def settings(resolved: dict) -> tuple[str, int]:
+    """(multiplicity correction, bootstrap seed) of a resolved study config."""
+    correction = resolved.get("comparisons", {}).get("correction", "holm")
+    seeds = resolved.get("study", {}).get("seeds", [0]) or [0]
+    return str(correction), int(seeds[0])
+
+
+def _resolved_config(out_dir: Path) -> dict:
+    path = Path(out_dir) / "provenance.json"
+    if not path.is_file():
+        return {}
+    try:
+        return json.loads(path.read_text()).get("resolved_config", {})
+    except (json.JSONDecodeError, AttributeError):
+        return {}

@@ -56,6 +56,7 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     [comparisons]
     baselines = ["passthrough"]       # labels or families (pf = every pf[...])
     estimators = []                   # compared with each baseline; default all others
+    correction = "holm"               # holm | fdr_bh: across the verdict's comparisons
 
     [alignment]                       # jointbench.evaluation.scoring.alignment
     lag = "none"                      # none | xcorr
@@ -846,6 +847,9 @@ def _parse_comparisons(
     default = ["passthrough"] if "passthrough" in allowed else []
     baselines = sec.get("baselines", "list[str]", default, allowed=allowed)
     others = sec.get("estimators", "list[str]", [], allowed=allowed)
+    # --- stats (issue 12): multiplicity correction of the verdict across comparisons
+    correction = sec.get("correction", "str", "holm", allowed=("holm", "fdr_bh"))
+    # --- end stats
     sec.done()
 
     def expand(names: Sequence[str]) -> list[str]:
@@ -857,7 +861,8 @@ def _parse_comparisons(
     base = expand(baselines)
     compared = expand(others) if others else labels
     pairs = [(b, e) for b in base for e in compared if e != b]
-    return pairs, {"baselines": list(baselines), "estimators": list(others)}
+    resolved = {"baselines": list(baselines), "estimators": list(others)}
+    return pairs, {**resolved, "correction": correction}
 
 
 def _parse_alignment(sec: _Section) -> AlignmentSettings:

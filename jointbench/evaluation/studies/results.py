@@ -431,3 +431,28 @@ def estimator_units_table(trials: Table) -> Table:
             for k, v in cols.items()
         }
     )
+
+
+def design_table(trials: Table) -> Table:
+    """The study's design as scored: one row of counts over its successful units.
+
+    Returns
+    -------
+    Table
+        ``n_subjects, n_exercises, n_repetitions`` (trials), ``n_frames`` (sensor frames
+        of those trials, each counted once), ``n_estimators``, ``n_seeds``.
+    """
+    ok = trials.take(trials["status"] == "ok") if len(trials) else trials
+    names = ("n_subjects", "n_exercises", "n_repetitions", "n_frames", "n_estimators", "n_seeds")
+    if len(ok) == 0:
+        return Table({k: np.zeros(1, np.int64) for k in names})
+    first = np.unique(ok["trial"], return_index=True)[1]
+    values = (
+        len(set(ok["subject"].tolist())),
+        len(set(ok["exercise"].tolist())),
+        len(first),
+        int(ok["n_frames"][first].astype(np.int64).sum()),
+        len(set(ok["estimator"].tolist())),
+        len(set(ok["seed"].tolist())),
+    )
+    return Table({k: np.array([v], np.int64) for k, v in zip(names, values, strict=True)})
