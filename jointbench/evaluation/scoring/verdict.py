@@ -347,15 +347,42 @@ def signed_rank(d: np.ndarray) -> tuple[float, float]:
     return float(res.statistic), float(res.pvalue)
 
 
-def mixed_model(
-    d: np.ndarray, groups: Sequence, within: Sequence | None = None
-) -> tuple[float, float, float, float, float]:
-    """Random-intercept model of differences: (estimate, SE, t, p, df) of the intercept.
+@dataclass(frozen=True)
+class MixedFit:
+    """The intercept of a random-intercept model with its variance components.
 
-    ``d ~ 1 + (1 | group) [+ (1 | group:within)]``, REML, ``statsmodels`` MixedLM; t
-    and p use a t distribution with (groups - 1) df. With every group a single
-    observation, or when the fit fails, the model is the ordinary mean with its
-    standard error (the random intercept is not identifiable).
+    ``estimate`` and ``se`` in the unit of the response; ``t``, two-sided ``p`` and
+    ``df`` of the t reference; ``var_group`` and ``var_residual`` the REML variance
+    components (NaN when the model fell back to the mean of group means); ``fallback``
+    whether it did.
+    """
+
+    estimate: float
+    se: float
+    t: float
+    p: float
+    df: float
+    var_group: float = float("nan")
+    var_residual: float = float("nan")
+    fallback: bool = False
+
+
+def mixed_model(d: np.ndarray, groups: Sequence, within: Sequence | None = None) -> MixedFit:
+    """Random-intercept model of differences, ``statsmodels`` MixedLM (REML).
+
+    ``d ~ 1 + (1 | group) [+ (1 | group:within)]``; t and p use a t distribution with
+    (groups - 1) df. With every group a single observation, or when the fit fails, the
+    model is the mean of group means with its standard error (the random intercept is
+    not identifiable), flagged ``fallback``.
+
+    Parameters
+    ----------
+    d : array, shape (n,)
+        The response (per-repetition differences, degrees); NaN entries are left out.
+    groups : sequence, length n
+        Cluster of each value (subject).
+    within : sequence, length n, optional
+        A nested grouping (exercise within subject), as a variance component.
     """
     import statsmodels.formula.api as smf
 
@@ -368,9 +395,9 @@ def mixed_model(
     nan = float("nan")
     k = len(set(g.tolist()))
     if len(d) < 3 or k < 2 or np.std(d) == 0:
-        return nan, nan, nan, nan, nan
+        return MixedFit(nan, nan, nan, nan, nan)
     df = k - 1
-    estimate = se = nan
+    estimate = se = var_g = var_r = nan
     if len(d) > k:
         import pandas as pd
 
@@ -379,19 +406,29 @@ def mixed_model(
         if w is not None and len(set(zip(g.tolist(), w.tolist(), strict=True))) > k:
             data["w"] = w
             vc = {"w": "0 + C(w)"}
+        # re_formula="1" is explicit: statsmodels leaves the group intercept out when a
+        # vc_formula is given without it.
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # convergence chatter; checked below
             try:
-                fit = smf.mixedlm("d ~ 1", data, groups=data["g"], vc_formula=vc).fit(reml=True)
+                fit = smf.mixedlm(
+                    "d ~ 1", data, groups=data["g"], re_formula="1", vc_formula=vc
+                ).fit(reml=True)
                 estimate, se = float(fit.fe_params.iloc[0]), float(fit.bse_fe.iloc[0])
+                var_g, var_r = float(fit.cov_re.iloc[0, 0]), float(fit.scale)
             except (ValueError, np.linalg.LinAlgError):
                 pass
-    if not (np.isfinite(estimate) and np.isfinite(se) and se > 0):
+    fallback = not (np.isfinite(estimate) and np.isfinite(se) and se > 0)
+    if fallback:
         # Per-group means, then the mean of those: the cluster-level analysis.
         means = np.array([d[g == x].mean() for x in dict.fromkeys(g.tolist())])
         estimate, se = float(means.mean()), float(means.std(ddof=1) / np.sqrt(k))
+        var_g = var_r = nan
+    if not se > 0:
+        return MixedFit(estimate, se, nan, nan, float(df), fallback=fallback)
     t = estimate / se
-    return estimate, se, t, float(2 * scipy.stats.t.sf(abs(t), df)), float(df)
+    p = float(2 * scipy.stats.t.sf(abs(t), df))
+    return MixedFit(estimate, se, t, p, float(df), var_g, var_r, fallback)
 
 
 def compare(
@@ -428,8 +465,8 @@ def compare(
     low, high = subject_bootstrap(per_subject, rng, n_boot)
     t, p_t, t_low, t_high = paired_t(per_subject)
     w, p_w = signed_rank(per_subject)
-    est, _se, t_mm, p_mm, df = mixed_model(d, s, x)
-    crit = scipy.stats.t.ppf(0.975, df) if np.isfinite(df) else nan
+    mm = mixed_model(d, s, x)
+    crit = scipy.stats.t.ppf(0.975, mm.df) if np.isfinite(mm.df) else nan
     out = [
         Result("subject bootstrap", "subject", mean, low, high, nan, nan, k, n),
         Result("paired t" + note, "subject", mean, t_low, t_high, t, p_t if enough else nan, k, n),
@@ -437,19 +474,19 @@ def compare(
         Result(
             "mixedlm" + note,
             "subject",
-            est,
-            est - crit * _se,
-            est + crit * _se,
-            t_mm,
-            p_mm if enough else nan,
+            mm.estimate,
+            mm.estimate - crit * mm.se,
+            mm.estimate + crit * mm.se,
+            mm.t,
+            mm.p if enough else nan,
             k,
             n,
         ),
     ]
     if not enough:
         clusters = np.array([f"{a}|{b}" for a, b in zip(s, x, strict=True)], dtype=object)
-        est, se, t_mm, p_mm, df = mixed_model(d, clusters)
-        crit = scipy.stats.t.ppf(0.975, df) if np.isfinite(df) else nan
+        mm = mixed_model(d, clusters)
+        crit = scipy.stats.t.ppf(0.975, mm.df) if np.isfinite(mm.df) else nan
         n_clusters = len(set(clusters.tolist()))
         t, p_t, t_low, t_high = paired_t(d)
         w, p_w = signed_rank(d)
@@ -457,11 +494,11 @@ def compare(
             Result(
                 f"mixedlm, repetition level ({n_clusters} subject × exercise clusters)",
                 "repetition",
-                est,
-                est - crit * se,
-                est + crit * se,
-                t_mm,
-                p_mm,
+                mm.estimate,
+                mm.estimate - crit * mm.se,
+                mm.estimate + crit * mm.se,
+                mm.t,
+                mm.p,
                 k,
                 n,
             ),
