@@ -3,8 +3,9 @@
 * :func:`error_scatter` — the paper's Figure 2 analogue: per component, each instant's
   absolute error of the baseline (x) against the estimator's (y), log-log; points below
   the diagonal are instants where the estimator was better.
-* :func:`delta_vs_parameter` — Figure 3 analogue: mean ± standard error of Δε (exercise
-  ``all``) against a swept numeric hyperparameter such as the particle count.
+* :func:`delta_vs_parameter` — Figure 3 analogue: mean Δ of |ε| with its subject-bootstrap
+  95% CI against a swept numeric hyperparameter such as the particle count.
+* :func:`bland_altman` — Bland–Altman plot of a joint's flexion range of motion.
 * :func:`trial_timeseries` — a trial's estimated angles against the gold standard.
 
 No pyplot: figures never open a window and need no display.
@@ -105,45 +106,52 @@ def error_scatter(
 
 
 def delta_vs_parameter(
-    comparisons: Table, baseline: str, family: str, parameter: str, path: Path
+    comparisons: Table,
+    verdict: Table,
+    baseline: str,
+    family: str,
+    parameter: str,
+    path: Path,
 ) -> Path | None:
-    """Figure 3 analogue: Δε (mean ± SE, all exercises) against a swept parameter.
+    """Figure 3 analogue: Δ of |ε| against a swept parameter, with subject-bootstrap CIs.
 
-    Uses the rows of ``comparisons`` with this baseline, this estimator family, exercise
-    ``all`` and component ``module``; the parameter value is read from the ``params``
-    column (``particles=512``). Returns None when fewer than two values are present.
+    The points are the verdict's ``subject bootstrap`` rows (component ``module``, sides
+    pooled): the mean over subjects of the per-subject mean Δ, with its 95% CI from
+    resampling subjects as error bars (none with fewer than 2 subjects). The parameter
+    value of each estimator label is read from the ``params`` column of ``comparisons``
+    (``particles=512``). Returns None when fewer than two values are present.
     """
     rows = comparisons.take(
-        (comparisons["baseline"] == baseline)
-        & (comparisons["family"] == family)
-        & (comparisons["exercise"] == "all")
-        & (comparisons["component"] == "module")
+        (comparisons["baseline"] == baseline) & (comparisons["family"] == family)
     )
-    values = np.array([_param_value(p, parameter) for p in rows["params"]], dtype=float)
+    value_of = {
+        label: _param_value(params, parameter)
+        for label, params in zip(rows["estimator"].tolist(), rows["params"].tolist(), strict=True)
+    }
+    boot = verdict.take(
+        (verdict["baseline"] == baseline)
+        & (verdict["method"] == "subject bootstrap")
+        & (verdict["component"] == "module")
+        & np.isin(verdict["estimator"], list(value_of))
+    )
+    values = np.array([value_of[e] for e in boot["estimator"].tolist()], dtype=float)
     if len(np.unique(values[np.isfinite(values)])) < 2:
         return None
     fig = Figure(figsize=(5.0, 3.6), layout="constrained")
     ax = fig.subplots()
-    for (side, joint), marker in zip(
-        [(s, j) for j in ("hip", "knee", "shoulder") for s in ("right", "left")],
-        "osD^v<",
-        strict=True,
-    ):
-        sel = (rows["side"] == side) & (rows["joint"] == joint) & np.isfinite(values)
+    no_ci = False
+    for joint, marker in zip(("hip", "knee", "shoulder"), "osD", strict=True):
+        sel = (boot["joint"] == joint) & np.isfinite(values)
         if not sel.any():
             continue
         order = np.argsort(values[sel])
         x = values[sel][order]
-        ax.errorbar(
-            x,
-            rows["mean_delta"][sel][order].astype(float),
-            yerr=rows["se"][sel][order].astype(float),
-            marker=marker,
-            capsize=3,
-            color=SIDE_COLOURS[side],
-            ls="-" if joint == "hip" else "--",
-            label=f"{side} {joint}",
-        )
+        y = boot["mean_delta"][sel][order].astype(float)
+        low = boot["ci_low"][sel][order].astype(float)
+        high = boot["ci_high"][sel][order].astype(float)
+        no_ci |= bool(np.any(~np.isfinite(low)))
+        yerr = np.vstack([y - low, high - y]) if np.all(np.isfinite(low)) else None
+        ax.errorbar(x, y, yerr=yerr, marker=marker, capsize=3, label=joint)
     ax.axhline(0.0, color="0.5", lw=0.8)
     if np.all(values[np.isfinite(values)] > 0):
         ax.set_xscale("log")
@@ -151,8 +159,14 @@ def delta_vs_parameter(
         ticks = np.unique(values[np.isfinite(values)])
         ax.set_xticks(ticks, [f"{v:g}" for v in ticks])
     ax.set_xlabel(parameter)
-    ax.set_ylabel(f"Δε = |ε {baseline}| − |ε {family}| (deg)")
-    ax.set_title(f"{family} against {baseline}: mean ± SE of Δε, all exercises")
+    ax.set_ylabel(f"Δ = MAE |ε| {baseline} − {family} (deg)")
+    n_subjects = int(boot["n_subjects"].max()) if len(boot) else 0
+    bars = (
+        f"no CI ({n_subjects} subject)"
+        if no_ci
+        else f"95% CI, bootstrap over {n_subjects} subjects"
+    )
+    ax.set_title(f"{family} against {baseline}: mean Δ, {bars}", fontsize="small")
     ax.legend(fontsize="small")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI)
@@ -273,6 +287,55 @@ def ess_over_time(series: dict[str, np.ndarray], path: Path) -> Path | None:
     ax.set_ylabel("mean ESS (particles)")
     ax.set_title("Effective sample size over the trial (mean over trials)")
     ax.legend(fontsize="small")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def bland_altman(points: Table, limits: Table, joint: str, path: Path) -> Path | None:
+    """Bland–Altman plots of one joint's flexion range of motion, one panel per estimator.
+
+    Parameters
+    ----------
+    points : Table
+        ``clinical_points.csv`` (mean and difference per repetition × side, degrees).
+    limits : Table
+        ``clinical.csv`` (bias and limits of agreement with repeated measures).
+    joint : str
+    path : Path
+
+    Returns
+    -------
+    Path or None
+        None when the joint has no flexion ROM.
+    """
+    sel = (points["joint"] == joint) & (points["component"] == "flexion")
+    rows = points.take(sel & (points["parameter"] == "rom"))
+    if len(rows) == 0:
+        return None
+    estimators = rows.unique("estimator")
+    fig = Figure(figsize=(3.0 * len(estimators), 3.2), layout="constrained")
+    axes = fig.subplots(1, len(estimators), squeeze=False, sharey=True)[0]
+    for ax, est in zip(axes, estimators, strict=True):
+        r = rows.take(rows["estimator"] == est)
+        for i, subject in enumerate(r.unique("subject")):
+            s = r.take(r["subject"] == subject)
+            ax.scatter(s["mean"], s["difference"], s=6, color=f"C{i % 10}", label=subject)
+        lim = limits.take(
+            (limits["estimator"] == est)
+            & (limits["joint"] == joint)
+            & (limits["component"] == "flexion")
+            & (limits["parameter"] == "rom")
+        )
+        if len(lim):
+            for col, style in (("bias", "-"), ("loa_low", "--"), ("loa_high", "--")):
+                ax.axhline(float(lim[col][0]), color="0.3", ls=style, lw=0.9)
+        ax.axhline(0.0, color="0.7", lw=0.6)
+        ax.set_title(est, fontsize="small")
+        ax.set_xlabel("mean of estimate and gold ROM (deg)")
+    axes[0].set_ylabel("estimate − gold ROM (deg)")
+    axes[0].legend(fontsize="x-small", markerscale=2)
+    fig.suptitle(f"{joint} flexion range of motion: bias and 95% limits (repeated measures)")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI)
     return path

@@ -251,9 +251,12 @@ def _figures(
             )
             if path:
                 made.append((f"Figure 2 analogue: {estimator} against {baseline}", path))
-    for baseline, family, parameter in plots.numeric_sweeps(comparisons):
+    verdict = derived.get("verdict")
+    sweeps = plots.numeric_sweeps(comparisons) if verdict is not None else []
+    for baseline, family, parameter in sweeps:
         path = plots.delta_vs_parameter(
             comparisons,
+            verdict,
             baseline,
             family,
             parameter,
@@ -264,6 +267,14 @@ def _figures(
             made.append(
                 (f"Figure 3 analogue: Δε of {family} against {baseline} by {parameter}", path)
             )
+    points, limits = derived.get("clinical_points"), derived.get("clinical")
+    if points is not None and limits is not None and len(points):
+        for joint in points.unique("joint"):
+            path = plots.bland_altman(
+                points, limits, joint, fig_dir / f"bland_altman_{plots.slug(joint)}.png"
+            )
+            if path:
+                made.append((f"Bland–Altman: {joint} flexion range of motion", path))
     n_series = int(output.get("timeseries", 12))
     if frames is not None and len(frames) and n_series > 0:
         estimators = frames.unique("estimator")
@@ -571,6 +582,7 @@ def _markdown(
         lines += _comparisons_md(comparisons) + [""]
     lines += verdict_md.methods_md(derived)
     lines += verdict_md.agreement_md(derived)
+    lines += verdict_md.clinical_md(derived)
     if figures:
         lines += ["## Figures", ""]
         for title, rel in figures:
@@ -702,6 +714,8 @@ def _diagnostics_md(ess: Table | None) -> list[str]:
             r["estimator"],
             *[_num(r[b]) for b in bins],
             _num(r["mean"]),
+            _num(r["particles"], 0),
+            _num(100 * float(r["ess_fraction"]), 1) if "ess_fraction" in ess else "—",
             _num(r["frames_per_s"], 0),
             str(r["units"]),
         ]
@@ -711,7 +725,23 @@ def _diagnostics_md(ess: Table | None) -> list[str]:
         "estimator",
         *[f"{b + 1}/{len(bins)}" for b in range(len(bins))],
         "mean",
+        "particles",
+        "ESS % of particles",
         "frames/s",
         "units",
     ]
-    return [*lines, *_md_table(header, rows), ""]
+    lines += _md_table(header, rows)
+    if "ess_fraction" in ess:
+        low = [
+            r["estimator"]
+            for r in ess.rows()
+            if math.isfinite(float(r["ess_fraction"])) and float(r["ess_fraction"]) < 0.1
+        ]
+        if low:
+            lines += [
+                "",
+                f"**Note:** the mean ESS is below 10% of the particle count for "
+                f"{', '.join(low)}: the weights are degenerate and the filter's estimate "
+                "rests on a few particles.",
+            ]
+    return [*lines, ""]

@@ -233,6 +233,45 @@ AGREEMENT_COLUMNS = (
 )
 
 
+def clinical_md(derived: dict[str, Table]) -> list[str]:
+    """Bland–Altman and ICC(A,1) of range of motion and peak angle (clinical.csv)."""
+    table = derived.get("clinical")
+    if table is None or len(table) == 0:
+        return []
+    lines = [
+        "## Clinical parameters: range of motion and peak angle",
+        "",
+        "Per repetition and side, estimate − gold. Bland–Altman bias and 95% limits of "
+        "agreement with repeated measures per subject (Bland & Altman 2007: variance "
+        "components between and within subjects), with 95% CIs from resampling subjects "
+        "(none below 2 subjects); ICC(A,1): two-way random effects, absolute agreement, "
+        "single rater (McGraw & Wong; Shrout–Fleiss ICC(2,1); pingouin), with its 95% CI. "
+        "Degrees.",
+        "",
+    ]
+
+    def ci(r: dict, name: str) -> str:
+        return f"{num(r[name])} [{num(r[name + '_ci_low'])}, {num(r[name + '_ci_high'])}]"
+
+    rows = [
+        [
+            r["estimator"],
+            f"{r['joint']} {r['component']}",
+            r["parameter"],
+            ci(r, "bias"),
+            ci(r, "loa_low"),
+            ci(r, "loa_high"),
+            f"{num(r['icc'], 2)} [{num(r['icc_ci_low'], 2)}, {num(r['icc_ci_high'], 2)}]",
+            str(r["n_subjects"]),
+            str(r["n"]),
+        ]
+        for r in table.rows()
+    ]
+    header = ["estimator", "angle", "parameter", "bias [CI]", "lower LoA [CI]"]
+    header += ["upper LoA [CI]", "ICC(A,1) [CI]", "subjects", "n"]
+    return [*lines, *md_table(header, rows), ""]
+
+
 def agreement_md(derived: dict[str, Table]) -> list[str]:
     """Error and agreement metrics pooled over subjects (agreement.csv)."""
     agreement = derived.get("agreement")

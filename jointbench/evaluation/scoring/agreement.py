@@ -9,7 +9,8 @@ repetition (see ``validation-statistics.md``):
   offset is named as a bias);
 * waveform similarity of the estimated and gold curves: Pearson r and the coefficient of
   multiple correlation (CMC, Ferrari et al. 2010, between protocols);
-* discrete clinical parameters: range-of-motion error and peak-angle error;
+* discrete clinical parameters: range-of-motion error and peak-angle error (estimate −
+  gold), with the gold standard's own ROM and peak (``rom_gold``, ``peak_gold``);
 * Bland–Altman bias and 95% limits of agreement with repeated measures per subject
   (Bland & Altman 2007, the "true value varies" case; Parker et al. 2020), and the ICC(A,1)
   (McGraw & Wong 1996 two-way random, absolute agreement, single rater = Shrout–Fleiss
@@ -30,6 +31,7 @@ coefficients for reliability research. J Chiropr Med 15:155-163.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -46,6 +48,8 @@ CURVE_METRICS = (
     "cmc",
     "rom_error",
     "peak_error",
+    "rom_gold",
+    "peak_gold",
 )
 #: 95% two-sided normal quantile of the limits of agreement.
 Z95 = 1.959963984540054
@@ -131,6 +135,8 @@ def curve_metrics(error: np.ndarray, estimate: np.ndarray, gold: np.ndarray) -> 
         out["cmc"] = cmc(np.vstack([x, y]))
         out["rom_error"] = float(np.ptp(x) - np.ptp(y))
         out["peak_error"] = float(x.max() - y.max())
+        out["rom_gold"] = float(np.ptp(y))
+        out["peak_gold"] = float(y.max())
     return out
 
 
@@ -217,8 +223,9 @@ class ICC:
 def icc_a1(gold: np.ndarray, estimate: np.ndarray) -> ICC:
     """ICC(A,1) of a parameter measured by the gold standard and an estimator.
 
-    ``pingouin.intraclass_corr`` on the targets (repetitions) × 2 raters, its ``ICC2``
-    row (Shrout–Fleiss ICC(2,1) = McGraw–Wong ICC(A,1)) with its F-based 95% CI.
+    ``pingouin.intraclass_corr`` on the targets (repetitions) × 2 raters, its ICC(A,1)
+    row (McGraw–Wong ICC(A,1) = Shrout–Fleiss ICC(2,1), named ``ICC2`` before pingouin
+    0.7) with its F-based 95% CI.
 
     Parameters
     ----------
@@ -242,10 +249,23 @@ def icc_a1(gold: np.ndarray, estimate: np.ndarray) -> ICC:
             "rating": np.concatenate([g, e]),
         }
     )
-    table = pingouin.intraclass_corr(data, targets="target", raters="rater", ratings="rating")
-    row = table.set_index("Type").loc["ICC2"]
-    low, high = (float(v) for v in row["CI95%"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)  # pingouin's pandas deprecations
+        warnings.simplefilter("ignore", DeprecationWarning)
+        table = pingouin.intraclass_corr(data, targets="target", raters="rater", ratings="rating")
+    row = _icc_a1_row(table)
+    low, high = (float(v) for v in row["CI95" if "CI95" in row.index else "CI95%"])
     return ICC(float(row["ICC"]), low, high, n)
+
+
+def _icc_a1_row(table):
+    """The ICC(A,1) row of ``pingouin.intraclass_corr``: named ``ICC(A,1)`` from
+    pingouin 0.7, ``ICC2`` (Shrout–Fleiss) before."""
+    by_type = table.set_index("Type")
+    for name in ("ICC(A,1)", "ICC2"):
+        if name in by_type.index:
+            return by_type.loc[name]
+    raise ValueError(f"pingouin.intraclass_corr gave no ICC(A,1) row: {list(by_type.index)}")
 
 
 def icc_a1_point(ratings: np.ndarray) -> float:

@@ -20,6 +20,9 @@ beyond them is computed here and saved as CSV next to them, so that
     effects.csv             pair × joint × component: mean Δ with CI, Cohen's dz,
                             rank-biserial correlation
     design.csv              subjects, exercises, repetitions, frames, estimators, seeds
+    clinical_points.csv     per repetition × side: gold and estimated ROM and peak angle
+    clinical.csv            Bland–Altman (repeated measures, subject-bootstrap CIs) and
+                            ICC(A,1) of ROM and peak angle per estimator × angle
 
 :func:`analyse_folder` rebuilds them from a folder's saved tables (and ``diagnostics.csv``
 from its unit files when an older folder lacks it), which is what ``jointbench report
@@ -31,7 +34,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from jointbench.evaluation.scoring import stats, verdict
+from jointbench.evaluation.scoring import clinical, stats, verdict
 from jointbench.evaluation.studies import results
 from jointbench.evaluation.tables import Table
 
@@ -49,6 +52,8 @@ DERIVED_FILES = {
     "verdict": "verdict.csv",
     "effects": "effects.csv",
     "design": "design.csv",
+    "clinical_points": "clinical_points.csv",
+    "clinical": "clinical.csv",
 }
 DIAGNOSTICS_FILE = "diagnostics.csv"
 #: Per table, the columns that stay text when read back.
@@ -65,6 +70,8 @@ DERIVED_TEXT: dict[str, tuple[str, ...]] = {
     "verdict": ("baseline", "estimator", "joint", "component", "unit", "method"),
     "effects": ("baseline", "estimator", "joint", "component"),
     "design": (),
+    "clinical_points": ("estimator", "subject", "trial", "side", "joint", "component", "parameter"),
+    "clinical": ("estimator", "joint", "component", "parameter"),
 }
 DIAGNOSTICS_TEXT = ("trial", "estimator", "params", "key")
 
@@ -156,7 +163,10 @@ def analyse(
         out["figure2_points"] = stats.paired_points(frames, pairs)
         per_seed = verdict.repetition_metrics(frames)
         out["repetition_metrics"] = per_seed
-        pooled_sides = verdict.side_pooled(verdict.repetition_values(per_seed))
+        values = verdict.repetition_values(per_seed)
+        out["clinical_points"] = clinical.clinical_points(values)
+        out["clinical"] = clinical.clinical_table(out["clinical_points"], seed)
+        pooled_sides = verdict.side_pooled(values)
         out["subjects"] = verdict.subjects_table(pooled_sides)
         out["agreement"] = verdict.pooled_table(out["subjects"])
         out["verdict"], out["effects"] = verdict.verdict_tables(

@@ -364,13 +364,14 @@ def ess_table(diagnostics: Table, trials: Table, bins: int = 10) -> Table:
     Table
         One row per label reporting ``ess``: ``estimator, params, particles`` (NaN when
         the params do not name it), ``bin_1 … bin_<bins>`` (mean ESS per bin),
-        ``mean`` (over units of each unit's frame mean), ``frames_per_s`` (mean over the
-        label's successful units), ``units``.
+        ``mean`` (over units of each unit's frame mean), ``ess_fraction`` (``mean`` over
+        the particle count; NaN when unknown), ``frames_per_s`` (mean over the label's
+        successful units), ``units``.
     """
     ess = diagnostic_over_time(diagnostics, "ess", bins) if len(diagnostics) else {}
     cols: dict[str, list] = {"estimator": [], "params": [], "particles": []}
     cols.update({f"bin_{b + 1}": [] for b in range(bins)})
-    cols.update({"mean": [], "frames_per_s": [], "units": []})
+    cols.update({"mean": [], "ess_fraction": [], "frames_per_s": [], "units": []})
     for label, (tenths, overall, n_units) in ess.items():
         t = trials.take((trials["estimator"] == label) & (trials["status"] == "ok"))
         fps = t["frames_per_s"].astype(float) if len(t) else np.zeros(0)
@@ -382,6 +383,8 @@ def ess_table(diagnostics: Table, trials: Table, bins: int = 10) -> Table:
         for b in range(bins):
             cols[f"bin_{b + 1}"].append(float(tenths[b]))
         cols["mean"].append(overall)
+        particles = cols["particles"][-1]
+        cols["ess_fraction"].append(overall / particles if particles > 0 else np.nan)
         cols["frames_per_s"].append(float(fps.mean()) if len(fps) else np.nan)
         cols["units"].append(n_units)
     text = ("estimator", "params")
