@@ -339,3 +339,67 @@ def bland_altman(points: Table, limits: Table, joint: str, path: Path) -> Path |
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI)
     return path
+
+
+def ensemble(table: Table, exercise: str, path: Path) -> Path | None:
+    """Ensemble curves of one exercise: gold and each estimator, mean ± SD over
+    repetitions against % of the movement; rows sides, columns joints (``ensemble.csv``)."""
+    rows = table.take(table["exercise"] == exercise)
+    if len(rows) == 0:
+        return None
+    sides = [s for s in SIDE_COLOURS if np.any(rows["side"] == s)]
+    joints = rows.unique("joint")
+    fig = Figure(figsize=(3.4 * len(joints), 2.6 * len(sides) + 0.8), layout="constrained")
+    axes = fig.subplots(len(sides), len(joints), squeeze=False, sharex=True)
+    labels = rows.unique("estimator")
+    colours = {e: ("k" if e == "gold" else f"C{i % 10}") for i, e in enumerate(labels)}
+    for r, side in enumerate(sides):
+        for c, joint in enumerate(joints):
+            ax = axes[r][c]
+            sel = rows.take((rows["side"] == side) & (rows["joint"] == joint))
+            for label in labels:
+                e = sel.take(sel["estimator"] == label)
+                if len(e) == 0:
+                    continue
+                x = e["point"].astype(float)
+                m, sd = e["mean"].astype(float), e["sd"].astype(float)
+                lw = 2.0 if label == "gold" else 0.9
+                ax.plot(x, m, color=colours[label], lw=lw, label=label)
+                ax.fill_between(x, m - sd, m + sd, color=colours[label], alpha=0.12, lw=0)
+            ax.set_title(
+                f"{side} {joint} {sel['component'][0] if len(sel) else ''} (deg)", fontsize="small"
+            )
+            if r == len(sides) - 1:
+                ax.set_xlabel("% of the movement")
+    axes[0][0].legend(fontsize="x-small")
+    fig.suptitle(f"{exercise}: mean ± SD over repetitions")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def spm_statistic(stat: Table, baseline: str, estimator: str, path: Path) -> Path | None:
+    """SPM{t} of one pair's |error| curves per joint, with the RFT threshold (α = 0.05)."""
+    rows = stat.take((stat["baseline"] == baseline) & (stat["estimator"] == estimator))
+    if len(rows) == 0:
+        return None
+    joints = rows.unique("joint")
+    fig = Figure(figsize=(3.6 * len(joints), 3.0), layout="constrained")
+    axes = fig.subplots(1, len(joints), squeeze=False)[0]
+    for ax, joint in zip(axes, joints, strict=True):
+        r = rows.take(rows["joint"] == joint)
+        x, t = r["point"].astype(float), r["t"].astype(float)
+        z = float(r["zstar"][0])
+        ax.plot(x, t, color="k", lw=1.2)
+        ax.axhline(z, color="tab:red", ls="--", lw=0.9)
+        ax.axhline(-z, color="tab:red", ls="--", lw=0.9)
+        ax.fill_between(x, z, t, where=t > z, color="tab:red", alpha=0.3)
+        ax.fill_between(x, -z, t, where=t < -z, color="tab:blue", alpha=0.3)
+        ax.axhline(0.0, color="0.6", lw=0.6)
+        ax.set_title(f"{joint} {r['component'][0]}", fontsize="small")
+        ax.set_xlabel("% of the movement")
+    axes[0].set_ylabel("SPM{t}")
+    fig.suptitle(f"|error| {baseline} − {estimator}: SPM paired t (positive: {estimator} better)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    return path

@@ -275,6 +275,25 @@ def _figures(
             )
             if path:
                 made.append((f"Bland–Altman: {joint} flexion range of motion", path))
+    ens = derived.get("ensemble")
+    for exercise in ens.unique("exercise") if ens is not None and len(ens) else []:
+        path = plots.ensemble(ens, exercise, fig_dir / f"ensemble_{plots.slug(exercise)}.png")
+        if path:
+            made.append((f"Ensemble curves: {exercise}", path))
+    spm = derived.get("spm_statistic")
+    if spm is not None and len(spm):
+        pairs = list(
+            dict.fromkeys(zip(spm["baseline"].tolist(), spm["estimator"].tolist(), strict=True))
+        )
+        for baseline, estimator in pairs:
+            path = plots.spm_statistic(
+                spm,
+                baseline,
+                estimator,
+                fig_dir / f"spm_{plots.slug(estimator)}_vs_{plots.slug(baseline)}.png",
+            )
+            if path:
+                made.append((f"SPM: {estimator} against {baseline}", path))
     n_series = int(output.get("timeseries", 12))
     if frames is not None and len(frames) and n_series > 0:
         estimators = frames.unique("estimator")
@@ -583,6 +602,7 @@ def _markdown(
     lines += verdict_md.methods_md(derived)
     lines += verdict_md.agreement_md(derived)
     lines += verdict_md.clinical_md(derived)
+    lines += verdict_md.spm_md(derived)
     if figures:
         lines += ["## Figures", ""]
         for title, rel in figures:

@@ -303,3 +303,41 @@ def agreement_md(derived: dict[str, Table]) -> list[str]:
         )
     header = ["estimator", "angle", *[t for _, t in AGREEMENT_COLUMNS], "subjects", "reps"]
     return [*lines, *md_table(header, rows), ""]
+
+
+def spm_md(derived: dict[str, Table]) -> list[str]:
+    """SPM1D paired tests on the normalised |error| curves (spm.csv)."""
+    table = derived.get("spm")
+    if table is None or len(table) == 0:
+        return []
+    repetition = any(str(u) == "repetition" for u in table["unit"].tolist())
+    lines = [
+        "## Where in the movement: SPM",
+        "",
+        "Statistical parametric mapping (Pataky 2010, spm1d): paired t test of the "
+        "absolute-error curves (flexion, time-normalised to 101 points, sides averaged), "
+        "two-tailed, random-field threshold t* at α = 0.05; clusters are the stretches of "
+        "the movement where the two estimators' errors differ, with their p. Positive t: "
+        "the estimator's error is smaller."
+        + (
+            " **With fewer than 5 subjects the curves are per repetition, and the test "
+            "treats repetitions as independent: its p-values overstate the evidence.**"
+            if repetition
+            else " Curves are per-subject means (unit: subject)."
+        ),
+        "",
+    ]
+    rows = [
+        [
+            f"{r['estimator']} vs {r['baseline']}",
+            f"{r['joint']} {r['component']}",
+            r["unit"],
+            str(r["n"]),
+            num(r["zstar"], 2),
+            "yes" if bool(r["reject"]) else "no",
+            str(r["clusters"]) or "—",
+        ]
+        for r in table.rows()
+    ]
+    header = ["comparison", "angle", "unit", "n", "t*", "differs", "clusters"]
+    return [*lines, *md_table(header, rows), ""]

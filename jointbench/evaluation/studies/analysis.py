@@ -23,6 +23,9 @@ beyond them is computed here and saved as CSV next to them, so that
     clinical_points.csv     per repetition × side: gold and estimated ROM and peak angle
     clinical.csv            Bland–Altman (repeated measures, subject-bootstrap CIs) and
                             ICC(A,1) of ROM and peak angle per estimator × angle
+    curves.csv              flexion per repetition normalised to 101 points, seeds averaged
+    ensemble.csv            mean ± SD of those curves per exercise × side × joint
+    spm.csv, spm_statistic.csv  SPM1D paired t tests of |error| curves per pair × joint
 
 :func:`analyse_folder` rebuilds them from a folder's saved tables (and ``diagnostics.csv``
 from its unit files when an older folder lacks it), which is what ``jointbench report
@@ -34,7 +37,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from jointbench.evaluation.scoring import clinical, stats, verdict
+from jointbench.evaluation.scoring import clinical, curves, stats, verdict
 from jointbench.evaluation.studies import results
 from jointbench.evaluation.tables import Table
 
@@ -54,6 +57,10 @@ DERIVED_FILES = {
     "design": "design.csv",
     "clinical_points": "clinical_points.csv",
     "clinical": "clinical.csv",
+    "curves": "curves.csv",
+    "ensemble": "ensemble.csv",
+    "spm": "spm.csv",
+    "spm_statistic": "spm_statistic.csv",
 }
 DIAGNOSTICS_FILE = "diagnostics.csv"
 #: Per table, the columns that stay text when read back.
@@ -72,6 +79,10 @@ DERIVED_TEXT: dict[str, tuple[str, ...]] = {
     "design": (),
     "clinical_points": ("estimator", "subject", "trial", "side", "joint", "component", "parameter"),
     "clinical": ("estimator", "joint", "component", "parameter"),
+    "curves": ("trial", "subject", "exercise", "estimator", "side", "joint", "component"),
+    "ensemble": ("exercise", "side", "joint", "component", "estimator"),
+    "spm": ("baseline", "estimator", "joint", "component", "unit", "clusters"),
+    "spm_statistic": ("baseline", "estimator", "joint", "component"),
 }
 DIAGNOSTICS_TEXT = ("trial", "estimator", "params", "key")
 
@@ -171,6 +182,11 @@ def analyse(
         out["agreement"] = verdict.pooled_table(out["subjects"])
         out["verdict"], out["effects"] = verdict.verdict_tables(
             pooled_sides, pairs, correction, seed
+        )
+        out["curves"] = curves.curves_table(frames)
+        out["ensemble"] = curves.ensemble_table(out["curves"])
+        out["spm"], out["spm_statistic"] = curves.spm_tables(
+            out["curves"], verdict.one_direction(pairs)
         )
     if diagnostics is not None:
         out["ess"] = results.ess_table(diagnostics, trials)
