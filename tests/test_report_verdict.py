@@ -49,7 +49,8 @@ def test_report_opens_with_the_verdict_and_states_the_design(study):
     text = (study / "report.md").read_text()
     first_section = text.split("\n## ")[1]
     assert first_section.startswith("Verdict")
-    assert "1 subjects, 2 exercises, 2 repetitions (trials)" in first_section
+    assert "1 subject, 2 exercises, 2 repetitions (trials)" in first_section
+    assert "Each repetition is a different exercise" in first_section
     assert "frames" in first_section and "Fewer than 5 subjects" in first_section
     assert "p (Benjamini–Hochberg)" in first_section and "In words:" in first_section
     assert text.index("## Verdict") < text.index("## Per-frame comparisons, as in the paper")

@@ -58,11 +58,23 @@ def design_sentence(design: Table | None) -> str:
     if design is None or len(design) == 0:
         return ""
     d = next(design.rows())
-    return (
-        f"Scored: {d['n_subjects']} subjects, {d['n_exercises']} exercises, "
-        f"{d['n_repetitions']} repetitions (trials), {d['n_frames']} frames, "
-        f"{d['n_estimators']} estimators, {d['n_seeds']} seeds."
+    text = (
+        f"Scored: {plural(d['n_subjects'], 'subject')}, {plural(d['n_exercises'], 'exercise')}, "
+        f"{plural(d['n_repetitions'], 'repetition')} (trials), {plural(d['n_frames'], 'frame')}, "
+        f"{plural(d['n_estimators'], 'estimator')}, {plural(d['n_seeds'], 'seed')}."
     )
+    if d["n_repetitions"] == d["n_subjects"] * d["n_exercises"]:
+        text += (
+            " **Each repetition is a different exercise** (one trial per subject × "
+            "exercise): a repetition-level test here compares exercises, not repeated "
+            "measurements of one movement."
+        )
+    return text
+
+
+def plural(n: Any, word: str) -> str:
+    """``1 subject``, ``2 subjects``."""
+    return f"{n} {word}" + ("" if int(n) == 1 else "s")
 
 
 def verdict_md(derived: dict[str, Table], correction: str) -> list[str]:
@@ -136,16 +148,20 @@ def verdict_words(heads: Sequence[dict], correction: str) -> list[str]:
         r = comps[comp]
         delta, low, high = float(r["mean_delta"]), float(r["ci_low"]), float(r["ci_high"])
         angle = f"{joint} {COMPONENT_WORDS.get(comp, comp)}, {estimator} vs {baseline}"
-        # The CI of the better one's advantage: Δ's CI, negated when the baseline wins.
-        lo, hi = (low, high) if delta > 0 else (-high, -low)
-        ci = f"95% CI of the difference {num(lo)} to {num(hi)}°"
-        unit = f"unit: {r['unit']}, {r['n_subjects']} subjects, {r['n_repetitions']} repetitions"
+        ci = f"95% CI of Δ {num(low)} to {num(high)}°"
+        unit = (
+            f"unit: {r['unit']}, {plural(r['n_subjects'], 'subject')}, "
+            f"{plural(r['n_repetitions'], 'repetition')}"
+        )
         p = f"p = {pval(r['p'])}, {correction}-adjusted {pval(r['p_adjusted'])}"
         if not math.isfinite(delta):
             continue
         better, worse = (estimator, baseline) if delta > 0 else (baseline, estimator)
         if math.isfinite(low) and math.isfinite(high) and (low > 0 or high < 0):
             claim = f"{better} is better than {worse} by {num(abs(delta))}°"
+            # The CI of the better one's advantage: Δ's CI, negated when the baseline wins.
+            lo, hi = (low, high) if delta > 0 else (-high, -low)
+            ci = f"95% CI of the advantage {num(lo)} to {num(hi)}°"
         else:
             claim = (
                 f"no clear difference between {estimator} and {baseline}: the CI includes 0 "
