@@ -7,7 +7,8 @@ re-renders a study without running anything.
 Output folder::
 
     frames.csv          per-frame long form (trial, estimator, params, seed, side, joint,
-                        component, frame, time, estimate, gold, error; degrees)
+                        component, frame, time, estimate, gold, error; degrees; full
+                        precision)
     summary.csv         mean, p25, p75, n of |error| per estimator × exercise × side ×
                         joint × component (exercise "all" = all measures)
     comparisons.csv     Δ per (baseline, estimator) × exercise × side × joint × component,
@@ -16,7 +17,11 @@ Output folder::
     diagnostics.csv     per-frame numeric estimator diagnostics, long form (trial,
                         estimator, params, seed, frame, time, key, value)
     repetitions.csv     mean |error| per trial × estimator × seed × side × joint ×
-                        component (degrees; re-derived from frames.csv on every render)
+                        component (degrees)
+    verdict.csv, subjects.csv, agreement.csv, effects.csv, clinical.csv, spm.csv ...
+                        the derived tables of :mod:`jointbench.evaluation.studies.analysis`
+                        (computed before rendering; ``jointbench report DIR`` recomputes
+                        them from the saved tables)
     provenance.json     resolved config, seeds, package versions, git commit
     config.resolved.toml  the config as run (re-runnable)
     figures/*.png       Figure 2 and 3 analogues, timeseries/<trial>.png
@@ -673,7 +678,10 @@ def _repetitions_md(derived: dict[str, Table], has_pairs: bool) -> list[str]:
     lines += [
         "Mean absolute flexion error (degrees) per repetition (trial), both sides and all "
         "seeds pooled within a repetition, then averaged over repetitions; the rest of "
-        "the components per side: repetitions.csv.",
+        "the components per side: repetitions.csv. Superseded by the verdict above: "
+        "the Wilcoxon test below pools trials of every subject and exercise as if they "
+        "were independent repetitions (with one trial per exercise, its n counts "
+        "exercises).",
         "",
     ]
     rows = [
