@@ -186,13 +186,13 @@ def test_verdict_table_columns_levels_and_adjustment(n_subjects):
     assert tuple(table.columns) == verdict.VERDICT_COLUMNS
     assert set(table["baseline"].tolist()) == {"det"}  # one direction per pair
     # det's MAE is 1 + 0.1 r above sto's on average: Δ = det − sto > 0.
-    boot = table.take(table["method"] == "subject bootstrap")
+    boot = table.take(np.char.startswith(table["method"].astype(str), "subject bootstrap"))
     assert boot["mean_delta"][0] == pytest.approx(0.85, abs=0.15)
     subject_level = table.take(table["unit"] == "subject")
     assert set(subject_level["n_subjects"].tolist()) == {n_subjects}
     if n_subjects < verdict.MIN_SUBJECTS:
         assert np.all(np.isnan(subject_level["p"]))
-        assert all("fewer than 5 subjects" in m for m in subject_level["method"][1:])
+        assert all("fewer than 5 subjects" in m for m in subject_level["method"])
         rep_level = table.take(table["unit"] == "repetition")
         assert len(rep_level) == 3 and np.all(np.isfinite(rep_level["p"]))
         assert rep_level["n_repetitions"][0] == 4 * n_subjects

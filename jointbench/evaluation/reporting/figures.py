@@ -130,7 +130,7 @@ def delta_vs_parameter(
     }
     boot = verdict.take(
         (verdict["baseline"] == baseline)
-        & (verdict["method"] == "subject bootstrap")
+        & np.char.startswith(verdict["method"].astype(str), "subject bootstrap")
         & (verdict["component"] == "module")
         & np.isin(verdict["estimator"], list(value_of))
     )
@@ -165,6 +165,7 @@ def delta_vs_parameter(
         f"no CI ({n_subjects} subject)"
         if no_ci
         else f"95% CI, bootstrap over {n_subjects} subjects"
+        + (" (unreliable below 5)" if n_subjects < 5 else "")
     )
     ax.set_title(f"{family} against {baseline}: mean Δ, {bars}", fontsize="small")
     ax.legend(fontsize="small")

@@ -468,7 +468,18 @@ def compare(
     mm = mixed_model(d, s, x)
     crit = scipy.stats.t.ppf(0.975, mm.df) if np.isfinite(mm.df) else nan
     out = [
-        Result("subject bootstrap", "subject", mean, low, high, nan, nan, k, n),
+        Result(
+            "subject bootstrap"
+            + ("" if enough else f" (fewer than {MIN_SUBJECTS} subjects: CI unreliable)"),
+            "subject",
+            mean,
+            low,
+            high,
+            nan,
+            nan,
+            k,
+            n,
+        ),
         Result("paired t" + note, "subject", mean, t_low, t_high, t, p_t if enough else nan, k, n),
         Result("wilcoxon" + note, "subject", mean, nan, nan, w, p_w if enough else nan, k, n),
         Result(
