@@ -32,6 +32,11 @@ def test_curve_metrics_closed_forms_and_wrapping():
     assert m["rom_error"] == pytest.approx(30.0 - 34.0)
     assert m["peak_error"] == pytest.approx(40.0 - 43.0)
     assert m["pearson_r"] == pytest.approx(np.corrcoef(est, gold)[0, 1])
+    # An estimate that flips by 180° twice is not unwrapped into several turns.
+    flips = agreement.curve_metrics(
+        np.zeros(4), np.array([170.0, -175.0, 170.0, -175.0]), np.zeros(4)
+    )
+    assert flips["rom_error"] == pytest.approx(345.0)
     # The module component has no curve: only the error summaries.
     none = agreement.curve_metrics(error, np.full(4, np.nan), np.full(4, np.nan))
     assert np.isnan(none["cmc"]) and np.isnan(none["rom_error"]) and none["mae"] == 2.0

@@ -127,9 +127,10 @@ def curve_metrics(error: np.ndarray, estimate: np.ndarray, gold: np.ndarray) -> 
     est, gld = np.asarray(estimate, float), np.asarray(gold, float)
     both = np.isfinite(est) & np.isfinite(gld)
     if both.sum() >= 2:
-        # A curve that crosses ±180 is unwrapped first so that its range is not 360 wide.
-        x = np.unwrap(est[both], period=360.0)
-        y = np.unwrap(gld[both], period=360.0)
+        # No unwrapping: an estimate that flips axially (±180° jumps, the sensor's own
+        # orientations) would be unwrapped into ranges of several turns; left wrapped,
+        # a flip shows as what it is, a range of motion error of up to 360°.
+        x, y = est[both], gld[both]
         if np.std(x) > 0 and np.std(y) > 0:
             out["pearson_r"] = float(np.corrcoef(x, y)[0, 1])
         out["cmc"] = cmc(np.vstack([x, y]))
