@@ -44,10 +44,10 @@ def _null_errors(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
 def test_null_simulation_subject_level_tests_hold_their_size_per_frame_does_not():
     """8 subjects × 10 repetitions × 100 AR(1) frames, no true difference, 200 times.
 
-    Measured (this seed): subject-level paired t ≈ 5%, Wilcoxon on subject means ≈ 4%
-    (its exact null distribution with 8 pairs is discrete), mixed model ≈ 5%; the
-    per-frame Wilcoxon (the paper's, 8,000 "independent" frames) rejects in most
-    replications. The bounds are ± about 3 binomial SDs around 5%.
+    Measured (this seed, 200 replications): paired t on subject means 4.5%, Wilcoxon on
+    subject means 4.5% (its exact null distribution with 8 pairs is discrete), mixed
+    model 4.5%; the per-frame Wilcoxon (the paper's, 8,000 "independent" frames) 92%.
+    The bounds are ± about 3 binomial SDs around 5%. About 13 s: marked slow.
     """
     rng = np.random.default_rng(12)
     n_sim = 200
