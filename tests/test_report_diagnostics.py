@@ -159,3 +159,45 @@ def test_render_only_reads_the_saved_tables(pf_study, tmp_path):
     report.render(copy)
     section = (copy / "report.md").read_text().split("## Per-repetition errors")[1]
     assert "| 123.4 |" in section
+
+
+def test_ess_against_the_particle_count(pf_study):
+    out, _ = pf_study
+    ess = Table.read_csv(out / "ess.csv", text=("estimator", "params"))
+    pf = ess.take(np.char.startswith(ess["estimator"].astype(str), "pf"))
+    assert len(pf) == 1 and pf["particles"][0] == 32
+    assert pf["ess_fraction"][0] == pytest.approx(pf["mean"][0] / 32, rel=1e-5)  # 6-digit CSV
+    section = (out / "report.md").read_text().split("## Particle filter diagnostics")[1]
+    assert "ESS % of particles" in section
+    assert ("below 10% of the particle count" in section) == (pf["ess_fraction"][0] < 0.1)
+
+
+def test_particle_count_from_the_config_when_params_do_not_name_it():
+    from jointbench.evaluation.studies import analysis, results
+
+    resolved = {"estimators": [{"label": "pf-real", "params": {"particles": 512}}]}
+    assert analysis.settings(resolved)[2] == {"pf-real": 512.0}
+    diagnostics = Table(
+        {
+            "trial": np.array(["t"] * 4, dtype=object),
+            "estimator": np.array(["pf-real"] * 4, dtype=object),
+            "params": np.array([""] * 4, dtype=object),
+            "seed": np.zeros(4, np.int64),
+            "frame": np.arange(4),
+            "time": np.arange(4.0),
+            "key": np.array(["ess"] * 4, dtype=object),
+            "value": np.array([10.0, 20.0, 30.0, 40.0]),
+        }
+    )
+    trials = Table(
+        {
+            "estimator": np.array(["pf-real"], dtype=object),
+            "status": np.array(["ok"], dtype=object),
+            "params": np.array([""], dtype=object),
+            "frames_per_s": np.array([100.0]),
+        }
+    )
+    table = results.ess_table(diagnostics, trials, bins=2, particles={"pf-real": 512.0})
+    assert table["particles"][0] == 512 and table["mean"][0] == pytest.approx(25.0)
+    assert table["ess_fraction"][0] == pytest.approx(25.0 / 512)
+    assert np.isnan(results.ess_table(diagnostics, trials, bins=2)["particles"][0])

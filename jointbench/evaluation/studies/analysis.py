@@ -146,6 +146,7 @@ def analyse(
     diagnostics: Table | None,
     correction: str = "holm",
     seed: int = 0,
+    particles: dict[str, float] | None = None,
 ) -> dict[str, Table]:
     """The derived tables of a study (see the module doc); absent inputs give no table.
 
@@ -160,6 +161,9 @@ def analyse(
         Multiplicity correction of the verdict (``comparisons.correction``).
     seed : int
         Seed of the subject bootstrap (the study's first seed).
+    particles : dict, optional
+        Estimator label -> particle count from its config, for labels whose ``params``
+        text (overrides and sweeps only) does not name it.
     """
     pairs = comparison_pairs(comparisons)
     out: dict[str, Table] = {
@@ -189,7 +193,7 @@ def analyse(
             out["curves"], verdict.one_direction(pairs)
         )
     if diagnostics is not None:
-        out["ess"] = results.ess_table(diagnostics, trials)
+        out["ess"] = results.ess_table(diagnostics, trials, particles=particles)
     return out
 
 
@@ -286,11 +290,17 @@ def analyse_folder(out_dir: Path, frames: Table | None = None) -> dict[str, Tabl
     return tables
 
 
-def settings(resolved: dict) -> tuple[str, int]:
-    """(multiplicity correction, bootstrap seed) of a resolved study config."""
+def settings(resolved: dict) -> tuple[str, int, dict[str, float]]:
+    """(multiplicity correction, bootstrap seed, particle count per label) of a resolved
+    study config (the arguments of :func:`analyse` after its tables)."""
     correction = resolved.get("comparisons", {}).get("correction", "holm")
     seeds = resolved.get("study", {}).get("seeds", [0]) or [0]
-    return str(correction), int(seeds[0])
+    particles = {}
+    for entry in resolved.get("estimators", []):
+        value = entry.get("params", {}).get("particles") if isinstance(entry, dict) else None
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            particles[str(entry.get("label", entry.get("name", "")))] = float(value)
+    return str(correction), int(seeds[0]), particles
 
 
 def _resolved_config(out_dir: Path) -> dict:

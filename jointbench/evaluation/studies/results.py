@@ -347,7 +347,12 @@ def _param_value(params: str, name: str) -> float:
     return float("nan")
 
 
-def ess_table(diagnostics: Table, trials: Table, bins: int = 10) -> Table:
+def ess_table(
+    diagnostics: Table,
+    trials: Table,
+    bins: int = 10,
+    particles: dict[str, float] | None = None,
+) -> Table:
     """The effective sample size over normalised trial time, per estimator label.
 
     Parameters
@@ -358,6 +363,9 @@ def ess_table(diagnostics: Table, trials: Table, bins: int = 10) -> Table:
         The per-unit table (:func:`trials_table`), for the run speed and particle count.
     bins : int
         Number of time bins (see :func:`diagnostic_over_time`).
+    particles : dict, optional
+        Label -> particle count, used when the label's ``params`` text does not name it
+        (a count set in the estimator's config file rather than swept or overridden).
 
     Returns
     -------
@@ -379,7 +387,10 @@ def ess_table(diagnostics: Table, trials: Table, bins: int = 10) -> Table:
         params = str(t["params"][0]) if len(t) else ""
         cols["estimator"].append(label)
         cols["params"].append(params)
-        cols["particles"].append(_param_value(params, "particles"))
+        count = _param_value(params, "particles")
+        if not np.isfinite(count):
+            count = float((particles or {}).get(label, np.nan))
+        cols["particles"].append(count)
         for b in range(bins):
             cols[f"bin_{b + 1}"].append(float(tenths[b]))
         cols["mean"].append(overall)
