@@ -197,7 +197,12 @@ def test_particle_count_from_the_config_when_params_do_not_name_it():
             "frames_per_s": np.array([100.0]),
         }
     )
-    table = results.ess_table(diagnostics, trials, bins=2, particles={"pf-real": 512.0})
-    assert table["particles"][0] == 512 and table["mean"][0] == pytest.approx(25.0)
-    assert table["ess_fraction"][0] == pytest.approx(25.0 / 512)
+    # Two labels: the second one's count must come from the mapping too.
+    both = Table.concat([diagnostics, diagnostics.with_column("estimator", ["pf"] * 4)])
+    trials = Table.concat([trials, trials.with_column("estimator", ["pf"])])
+    counts = {"pf-real": 512.0, "pf": 256.0}
+    table = results.ess_table(both, trials, bins=2, particles=counts)
+    assert table["estimator"].tolist() == ["pf-real", "pf"]
+    np.testing.assert_allclose(table["particles"], [512, 256])
+    np.testing.assert_allclose(table["ess_fraction"], [25.0 / 512, 25.0 / 256])
     assert np.isnan(results.ess_table(diagnostics, trials, bins=2)["particles"][0])

@@ -394,8 +394,7 @@ def ess_table(
         for b in range(bins):
             cols[f"bin_{b + 1}"].append(float(tenths[b]))
         cols["mean"].append(overall)
-        particles = cols["particles"][-1]
-        cols["ess_fraction"].append(overall / particles if particles > 0 else np.nan)
+        cols["ess_fraction"].append(overall / count if count > 0 else np.nan)
         cols["frames_per_s"].append(float(fps.mean()) if len(fps) else np.nan)
         cols["units"].append(n_units)
     text = ("estimator", "params")
