@@ -620,11 +620,11 @@ def _run_alignment(args: argparse.Namespace, gold):
 
 
 def _report(args: argparse.Namespace) -> int:
-    from jointbench.evaluation.reporting.report import render
+    from jointbench.evaluation.pipeline import report_folder
     from jointbench.evaluation.studies import outdir
 
-    with outdir.locked(args.dir, create=False):  # issue 17: no study writing it meanwhile
-        path = render(Path(args.dir))
+    with outdir.locked(args.dir, create=False):  # no study writes the folder meanwhile
+        path = report_folder(Path(args.dir))
     print(f"wrote {path}")
     return EXIT_OK
 

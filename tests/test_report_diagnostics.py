@@ -11,6 +11,7 @@ from test_study import standin_estimators, tiny_doc  # noqa: F401
 
 from jointbench.evaluation import pipeline
 from jointbench.evaluation.reporting import report
+from jointbench.evaluation.scoring import stats
 from jointbench.evaluation.studies.config import parse_study
 from jointbench.evaluation.tables import Table
 
@@ -97,7 +98,7 @@ def test_repetition_wilcoxon_is_scipys_on_the_per_trial_values(pf_study):
     reps = Table.read_csv(out / "repetitions.csv", text=report.REPETITIONS_TEXT)
     pf_label = next(e for e in _labels(out) if e.startswith("pf"))
     for joint in ("hip", "knee"):
-        stat, p, n, xb, xe = report.repetition_wilcoxon(reps, "passthrough", pf_label, joint)
+        stat, p, n, xb, xe = stats.repetition_wilcoxon(reps, "passthrough", pf_label, joint)
         # Recompute the per-trial pooled values independently of the function.
         expect_b, expect_e = [], []
         for trial in reps.unique("trial"):
@@ -126,7 +127,7 @@ def test_old_folder_without_diagnostics_is_rebuilt_from_units(pf_study, tmp_path
     shutil.copytree(out, old)
     reference = (out / "diagnostics.csv").read_text()
     (old / "diagnostics.csv").unlink()
-    report.render(old)
+    pipeline.report_folder(old)
     assert (old / "diagnostics.csv").read_text() == reference
     assert "## Particle filter diagnostics" in (old / "report.md").read_text()
 
@@ -138,8 +139,70 @@ def test_old_folder_without_diagnostics_or_units_still_renders(pf_study, tmp_pat
     (old / "diagnostics.csv").unlink()
     shutil.rmtree(old / "units")
     shutil.rmtree(old / "figures")
-    report.render(old)
+    pipeline.report_folder(old)
     text = (old / "report.md").read_text()
     assert "No diagnostics.csv and no unit files" in text
     assert not (old / "figures" / "ess_over_time.png").exists()
     assert "## Per-repetition errors" in text
+
+
+def test_render_only_reads_the_saved_tables(pf_study, tmp_path):
+    """A changed number in a derived table shows in the report: render computes nothing."""
+    out, _ = pf_study
+    copy = tmp_path / "edited"
+    shutil.copytree(out, copy)
+    tests = Table.read_csv(
+        copy / "repetition_tests.csv", text=("baseline", "estimator", "joint", "component")
+    )
+    tests = tests.with_column("mae_baseline", np.full(len(tests), 123.4))
+    tests.to_csv(copy / "repetition_tests.csv")
+    report.render(copy)
+    section = (copy / "report.md").read_text().split("## Per-repetition errors")[1]
+    assert "| 123.4 |" in section
+
+
+def test_ess_against_the_particle_count(pf_study):
+    out, _ = pf_study
+    ess = Table.read_csv(out / "ess.csv", text=("estimator", "params"))
+    pf = ess.take(np.char.startswith(ess["estimator"].astype(str), "pf"))
+    assert len(pf) == 1 and pf["particles"][0] == 32
+    assert pf["ess_fraction"][0] == pytest.approx(pf["mean"][0] / 32, rel=1e-5)  # 6-digit CSV
+    section = (out / "report.md").read_text().split("## Particle filter diagnostics")[1]
+    assert "ESS % of particles" in section
+    assert ("below 10% of the particle count" in section) == (pf["ess_fraction"][0] < 0.1)
+
+
+def test_particle_count_from_the_config_when_params_do_not_name_it():
+    from jointbench.evaluation.studies import analysis, results
+
+    resolved = {"estimators": [{"label": "pf-real", "params": {"particles": 512}}]}
+    assert analysis.settings(resolved)[2] == {"pf-real": 512.0}
+    diagnostics = Table(
+        {
+            "trial": np.array(["t"] * 4, dtype=object),
+            "estimator": np.array(["pf-real"] * 4, dtype=object),
+            "params": np.array([""] * 4, dtype=object),
+            "seed": np.zeros(4, np.int64),
+            "frame": np.arange(4),
+            "time": np.arange(4.0),
+            "key": np.array(["ess"] * 4, dtype=object),
+            "value": np.array([10.0, 20.0, 30.0, 40.0]),
+        }
+    )
+    trials = Table(
+        {
+            "estimator": np.array(["pf-real"], dtype=object),
+            "status": np.array(["ok"], dtype=object),
+            "params": np.array([""], dtype=object),
+            "frames_per_s": np.array([100.0]),
+        }
+    )
+    # Two labels: the second one's count must come from the mapping too.
+    both = Table.concat([diagnostics, diagnostics.with_column("estimator", ["pf"] * 4)])
+    trials = Table.concat([trials, trials.with_column("estimator", ["pf"])])
+    counts = {"pf-real": 512.0, "pf": 256.0}
+    table = results.ess_table(both, trials, bins=2, particles=counts)
+    assert table["estimator"].tolist() == ["pf-real", "pf"]
+    np.testing.assert_allclose(table["particles"], [512, 256])
+    np.testing.assert_allclose(table["ess_fraction"], [25.0 / 512, 25.0 / 256])
+    assert np.isnan(results.ess_table(diagnostics, trials, bins=2)["particles"][0])

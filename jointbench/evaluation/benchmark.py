@@ -281,7 +281,7 @@ def make_recording(
     """
     from jointbench.estimators.noise import NoiseModel
     from jointbench.evaluation.data import synthetic
-    from jointbench.models.calibration import calibrate_stream, to_observations
+    from jointbench.models.calibration import DEFAULT_N_STATIC, calibrate_stream, to_observations
 
     rate = 30.0
     duration = frames / rate
@@ -292,7 +292,9 @@ def make_recording(
         )
     except synthetic.SyntheticError as e:
         raise BenchmarkError(f"--exercise: {e}") from None
-    calibration = calibrate_stream(trial.sensor)
+    # A recording shorter than the default static window calibrates on all of its frames
+    # (the synthetic T-posture hold above covers them).
+    calibration = calibrate_stream(trial.sensor, n_static=min(DEFAULT_N_STATIC, frames))
     observations = to_observations(trial.sensor, calibration)
     model = synthetic.default_noise_model() if noise == "synthetic" else NoiseModel.paper()
     return Recording(observations, calibration, model, f"synthetic {exercise}, seed {seed}")

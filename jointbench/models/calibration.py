@@ -282,8 +282,7 @@ def calibrate_stream(
     if isinstance(n_static, int | np.integer) and n_static > n_frames:
         raise CalibrationError(
             f"calibration.n_static = {n_static} static frames, but the recording has only "
-            f"{n_frames} frames (it would calibrate on its movement); use at most "
-            f"{n_frames}, e.g. the default {DEFAULT_N_STATIC}"
+            f"{n_frames} frames (it would calibrate on its movement); set at most {n_frames}"
         )
     points, tracked = model_points(stream)
     return calibrate(

@@ -63,6 +63,7 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     [comparisons]
     baselines = ["passthrough"]       # labels or families (pf = every pf[...])
     estimators = []                   # compared with each baseline; default all others
+    correction = "holm"               # holm | fdr_bh: across the verdict's comparisons
 
     [alignment]                       # jointbench.evaluation.scoring.alignment
     lag = "none"                      # none | xcorr | fixed | file
@@ -768,7 +769,11 @@ def _parse_comparisons(
     base = expand(baselines)
     compared = expand(sec.estimators) if sec.estimators else labels
     pairs = [(b, e) for b in base for e in compared if e != b]
-    return pairs, {"baselines": list(baselines), "estimators": list(sec.estimators)}
+    return pairs, {
+        "baselines": list(baselines),
+        "estimators": list(sec.estimators),
+        "correction": sec.correction,
+    }
 
 
 def _parse_alignment(reader: _Reader, doc: Any) -> AlignmentSettings:

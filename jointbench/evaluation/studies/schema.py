@@ -146,6 +146,7 @@ class ComparisonsSection(Schema):
 
     baselines: list[str] | None = None  # default: passthrough, if there is one
     estimators: list[str] = []
+    correction: Literal["holm", "fdr_bh"] = "holm"  # multiplicity, across the verdict's tests
 
 
 class AlignmentSection(Schema):
