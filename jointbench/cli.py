@@ -128,7 +128,7 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="keep the units already saved in DIR/units and run only the rest",
     )
-    p.add_argument(  # issue 17
+    p.add_argument(
         "--force",
         action="store_true",
         help="write in DIR even if it holds another study or files jointbench did not "
@@ -172,7 +172,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--noise", metavar="FILE", help="noise-model file (default: the paper's Table 1)"
     )
-    # --- owndata (issue 14): alignment, as a study's [alignment] ---
+    # alignment, as a study's [alignment]
     p.add_argument(
         "--lag",
         metavar="MODE",
@@ -207,7 +207,6 @@ def _parser() -> argparse.ArgumentParser:
         metavar="R",
         help="warn when the lag's correlation is below this (default 0.8)",
     )
-    # --- end owndata ---
     p.add_argument("--data-seed", type=int, default=0, help="seed of a synthetic recording")
     p.add_argument("--duration", type=float, default=None, help="seconds of a synthetic recording")
 
@@ -296,7 +295,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return commands[args.command](args)
     except KeyboardInterrupt:
-        _stopping()  # issue 17
+        _stopping()
         _error("interrupted")
         return EXIT_INTERRUPTED
     except BAD_INPUT_ERRORS as e:
@@ -351,7 +350,7 @@ def _study(args: argparse.Namespace) -> int:
             config, resume=args.resume, executor=executor, progress=bar, force=args.force
         )
     except KeyboardInterrupt:
-        _stopping()  # issue 17
+        _stopping()
         _error(
             f"interrupted; finished units are saved in {config.output.dir}/units. "
             f"Continue with: {resume_hint}"
@@ -364,7 +363,7 @@ def _study(args: argparse.Namespace) -> int:
         return EXIT_FAILED_UNITS
     seconds = time.monotonic() - started
     report = outcome.out_dir / "report.md"
-    # owndata (issue 14): a doubtful lag is listed in trials.csv; say so here too.
+    # a doubtful lag is listed in trials.csv; say so here too.
     trials = outcome.tables.trials
     if "warnings" in trials:
         pairs = zip(trials["trial"], trials["warnings"], strict=True)
@@ -493,7 +492,7 @@ def _run(args: argparse.Namespace) -> int:
     from jointbench.evaluation.studies import outdir
     from jointbench.models.calibration import DEFAULT_N_STATIC, calibrate_stream, to_observations
 
-    out = outdir.check_output_dir(args.out)  # issue 17: before any work
+    out = outdir.check_output_dir(args.out)  # before any work
     name, label, params = _estimator_from_arg(args.estimator, args.params)
     estimator = registry.build(name, params, where=args.estimator)
     noise = NoiseModel.load(args.noise) if args.noise else NoiseModel.paper()
@@ -558,7 +557,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _run_alignment(args: argparse.Namespace, gold):
-    """The run command's alignment settings from its flags (owndata, issue 14).
+    """The run command's alignment settings from its flags.
 
     Without flags: xcorr on the exercising side's hip flexion within +-1.5 s for a gold
     standard of angles only (recorded, not synchronised), none for full rotations

@@ -194,7 +194,7 @@ class NoiseModel:
             # A correlation matrix has a unit diagonal; anything else would silently
             # rescale obs_sd_mm.
             raise NoiseModelError(f"{where}: obs_corr must have ones on its diagonal")
-        # --- issue 17: what docs/formats.md promises is rejected, in the file's terms ---
+        # what docs/formats.md promises is rejected, in the file's terms
         if step.shape == (N_DOF,) and not np.all(step > 0):
             bad = int(np.flatnonzero(~(step > 0))[0])
             raise NoiseModelError(
@@ -219,7 +219,6 @@ class NoiseModel:
                 f"eigenvalue {smallest:.3g}; e.g. a correlation of exactly +-1): Sigma_y "
                 f"must be positive definite"
             )
-        # --- end issue 17 ---
         try:
             return cls(step, corr * np.outer(sd, sd), noise.source)
         except NoiseModelError as e:

@@ -40,7 +40,7 @@ def run_study(
     force : bool
         Take the output folder whatever it holds (see :mod:`.studies.outdir`).
     """
-    # issue 17: one lock over running and rendering, so no other process writes between.
+    # one lock over running and rendering, so no other process writes between.
     with outdir.locked(config.output.dir):
         outcome = runner.run_study(
             config, resume=resume, executor=executor, progress=progress, force=force

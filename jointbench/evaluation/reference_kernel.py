@@ -11,8 +11,9 @@ the 19-DOF skeleton must do at the least, with nothing shared with the estimator
 4. log-weights normalised by log-sum-exp, and systematic resampling every frame.
 
 No range-of-motion trimming, missing points or diagnostics: it is a floor on the work,
-to say how close jointbench's ``pf`` comes to a hand-fused kernel (issue 16). Only the
-skeleton's geometry (bone vectors, trunk attachments, revolute axes) is read from
+to say how close jointbench's ``pf`` comes to a hand-fused kernel
+(``jointbench bench --reference``). Only the skeleton's geometry (bone vectors, trunk
+attachments, revolute axes) is read from
 :mod:`jointbench.models.skeleton`; the rotation arithmetic is written out here on purpose.
 """
 

@@ -262,7 +262,7 @@ def calibrate_stream(
     """:func:`calibrate` on a sensor stream's first ``n_static`` frames.
 
     Unlike :func:`calibrate` on arrays, which uses all frames when there are fewer than
-    ``n_static``, a recording shorter than ``n_static`` is an error here (issue 17): a
+    ``n_static``, a recording shorter than ``n_static`` is an error here: a
     recording's frames beyond its static start are movement, and a calibration over its
     whole length would take the movement's median posture for the static one, silently.
 

@@ -100,7 +100,7 @@ KINECT_V2_PARENTS: tuple[int, ...] = (
 LAYOUTS: dict[str, SensorLayout] = {NITE.name: NITE, KINECT_V2.name: KINECT_V2}
 
 
-# --- layouts of the trackers labs bring (owndata, issue 14) ---------------------------
+# --- layouts of the trackers labs bring ---------------------------
 # Readers: jointbench/evaluation/data/readers/{kinect_v1,kinect_v2_sdk,azure_kinect,
 # mediapipe}.py; docs/own-data.md says where each name and convention comes from.
 

@@ -24,7 +24,7 @@ jumps: frames where a segment's length differs from its median over the trial by
 than ``max_length_change`` (a fraction, default 0.15) are masked (NaN) in every angle
 that uses the segment. The masks are returned too.
 
-Unification note (issue 14): ``jointbench/evaluation/data/markers.py`` (another module,
+Unification note: ``jointbench/evaluation/data/markers.py`` (another module,
 markers to segment frames) builds the same trunk frame; once both are merged, the trunk
 frame and segment lines here should come from one function there.
 """

@@ -52,7 +52,7 @@ from jointbench.models import rotations
 from jointbench.models.skeleton import POINTS
 from jointbench.types.errors import ScoringError
 
-# --- lag options (owndata: issue 14) -------------------------------------------------
+# --- lag options -------------------------------------------------
 #: ``none``: same clock; ``xcorr``: estimated by correlation; ``fixed``: ``lag_s`` for every
 #: trial; ``file``: per trial, from a lag file (``read_lag_file``).
 LAG_METHODS = ("none", "xcorr", "fixed", "file")
@@ -80,7 +80,7 @@ POSITION_ANGLES = (
     "l_hip.flexion",
     "r_hip.abduction",
     "l_hip.abduction",
-    # owndata (issue 14): a lab's sync gesture is often an elbow flexion.
+    # a lab's sync gesture is often an elbow flexion.
     "r_elbow.flexion",
     "l_elbow.flexion",
 )
@@ -325,7 +325,7 @@ def estimate_lag(
     return LagEstimate(lag, float(corr[best]), int(overlap[best]), bool(at_edge))
 
 
-# --- lag options (owndata: issue 14) -------------------------------------------------
+# --- lag options -------------------------------------------------
 
 
 def correlation_at_lag(
@@ -478,7 +478,7 @@ def positions_angle(points: np.ndarray, angle: str) -> np.ndarray:
         )
     joint, comp = parse_angle(angle)
     side = joint[0]
-    if joint.endswith("elbow"):  # owndata (issue 14)
+    if joint.endswith("elbow"):
         return elbow_flexion(points, side)
     p = {name: np.asarray(points, float)[:, i] for i, name in enumerate(POINTS)}
     thigh = p[f"{side}_knee"] - p[f"{side}_hip"]

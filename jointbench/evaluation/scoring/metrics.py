@@ -123,7 +123,7 @@ GOLD_CONVENTIONS: dict[str, AngleConvention] = {
     "plug-in-gait": AngleConvention(
         name="plug-in-gait",
         signs={k: (1.0, 1.0, 1.0) for k in ("hip", "knee", "elbow")},
-        # owndata (issue 14): ElbowAngles' x is flexion by Vicon's documentation, not
+        # ElbowAngles' x is flexion by Vicon's documentation, not
         # checked against data: compared only with scoring.unverified.
         verified={
             "hip": (True, True, True),

@@ -109,7 +109,7 @@ def _elbow_signals(
     joint: str,
     settings: AlignmentSettings,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(gold, sensor) elbow flexion signals, radians, for a lag reference (owndata).
+    """(gold, sensor) elbow flexion signals, radians, for a lag reference.
 
     The elbow is a 1-DOF joint (flexion about body +y on the right, -y on the left,
     CONVENTIONS.md): the gold's is the rotation vector's component on that axis, or its

@@ -15,7 +15,7 @@ Built in:
 ``dask``
     A Dask distributed cluster (:mod:`jointbench.evaluation.studies.dask_executor`; optional).
 
-Stopping (issue 17). While an executor is entered (``with``), SIGTERM (what ``timeout``
+Stopping. While an executor is entered (``with``), SIGTERM (what ``timeout``
 and job schedulers send) raises :class:`Terminated`, a :class:`KeyboardInterrupt`, in the
 main thread, so a study stops as on Ctrl-C: finished units stay saved, the command exits
 130 with its resume hint. On any exception out of the ``with`` block (Ctrl-C once or
@@ -312,7 +312,7 @@ def _unblock_result_reader(writer: Any, manager: threading.Thread) -> None:
 
     A worker killed while writing its result leaves part of a message in the result pipe,
     and the manager thread then waits forever for the rest; so does the interpreter's exit,
-    which joins that thread (the double Ctrl-C hang of issue 17, about 1 in 10 here). The
+    which joins that thread (the double Ctrl-C hang, about 1 in 10 here). The
     parent holds the pipe's write end (``writer``) too: fill in zeros until the thread ends
     (bounded).
     The message then fails to unpickle and the thread takes the pool as broken and ends.

@@ -97,12 +97,12 @@ def trials_table(results: Sequence[UnitResult]) -> Table:
             "params",
             "seed",
             "status",
-            "role",  # issue 13: "calibration" (sets offsets, in no table) or "scored"
+            "role",  # "calibration" (sets offsets, in no table) or "scored"
             "error",
             "gold_kind",
             "lag_s",
             "lag_corr",
-            "warnings",  # owndata (issue 14): lag at the window's edge, low correlation
+            "warnings",  # lag at the window's edge, low correlation
             *[f"offset_{j}_{c}_deg" for j in joints for c in metrics.COMPONENTS],
             "n_frames",
             "n_valid",

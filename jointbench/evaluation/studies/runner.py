@@ -143,7 +143,7 @@ def run_unit(spec: UnitSpec) -> UnitResult:
             spec.data, spec.trial, spec.calibration.n_static, spec.calibration.theta0
         )
         estimator = registry.build(spec.estimator.name, spec.estimator.params)
-        sanity.check_estimator_inputs(  # owndata (issue 14): fail, never score empty lines
+        sanity.check_estimator_inputs(  # fail, never score empty lines
             spec.estimator.label,
             type(estimator).needs_orientations,
             observations.segment_rotations is not None,
@@ -153,7 +153,7 @@ def run_unit(spec: UnitSpec) -> UnitResult:
         run_started = time.perf_counter()
         trajectory = base.run(estimator, observations, calibration, spec.noise.model, rng)
         run_s = time.perf_counter() - run_started
-        # owndata (issue 14): a lag file's lag for this trial; lag warnings recorded.
+        # a lag file's lag for this trial; lag warnings recorded.
         settings = alignment.settings_for_trial(spec.alignment, trial.id)
         scored = score_trajectory(
             trajectory,
@@ -314,7 +314,7 @@ def build_tables(specs: list[UnitSpec], out_dir: Path, config: StudyConfig) -> S
             meta = _identity_meta(spec)
             meta["error"] = "not run (the study was interrupted; run again with --resume)"
             results.append(UnitResult(unit_id=spec.unit_id, status="missing", meta=meta))
-    # Cross-trial offset policies (issue 13): calibration units set the others' offsets.
+    # Cross-trial offset policies: calibration units set the others' offsets.
     results = apply_offset_policy(results, config.alignment)
     frames = frames_table(results)
     return StudyTables(
@@ -369,7 +369,7 @@ def run_study(
 
     out_dir = Path(config.output.dir)
     specs = plan(config)
-    # --- issue 17: the folder is this study's (lock + marker) while it is written ---
+    # the folder is this study's (lock + marker) while it is written
     with outdir.study_folder(
         out_dir,
         [s.unit_id for s in specs],
@@ -382,7 +382,6 @@ def run_study(
         write_plan(specs, out_dir)
         ran, skipped = run_units(specs, out_dir, ex, resume, progress)
         tables = build_tables(specs, out_dir, config)
-    # --- end issue 17 ---
     failed = int(np.sum(tables.trials["status"] != "ok")) if len(tables.trials) else 0
     return StudyOutcome(
         total=len(specs),

@@ -114,7 +114,7 @@ def identity(data: DataSettings, key: TrialKey) -> dict:
         }
     if isinstance(data, UIPRMDData):
         out = {"source": "ui-prmd", "trial": list(key.locator)}
-        if data.gold != "plug-in-gait":  # issue 13; the default keeps existing unit hashes
+        if data.gold != "plug-in-gait":  # the default keeps existing unit hashes
             out["gold"] = data.gold
         return out
     t = data.trials[key.locator[0]]
@@ -145,7 +145,7 @@ def load_trial(data: DataSettings, key: TrialKey, require_gold: bool = True) -> 
 
         m, s, e = key.locator
         return read_uiprmd_trial(data.root, m, s, e, require_gold=require_gold, gold=data.gold)
-    # owndata (issue 14): any supported format, chosen from the file (readers.detect).
+    # any supported format, chosen from the file (readers.detect).
     from jointbench.evaluation.data.readers.detect import read_gold, read_sensor
 
     t = data.trials[key.locator[0]]
