@@ -98,6 +98,7 @@ relative to the configs folder (``jointbench/configs``; then the current directo
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import itertools
 import tomllib
@@ -215,9 +216,40 @@ class EstimatorEntry:
     source: str
 
     @property
+    def trained(self) -> bool:
+        """Whether it asks for its fold's trained noise model (``noise = "trained"``)."""
+        return self.noise is not None and self.noise.source == TRAINED_NOISE
+
+    @property
     def params_text(self) -> str:
         """The swept values as ``particles=512`` (empty without a sweep)."""
         return ",".join(f"{k}={_short_value(v)}" for k, v in self.swept.items())
+
+
+@dataclass(frozen=True)
+class StudyTraining:
+    """A study's ``[training]``: cross-validated training of what estimators learn.
+
+    Attributes
+    ----------
+    scheme : str
+        ``"none"`` or ``"leave-subject-out"``: for each subject of the study's data, the
+        estimators whose ``noise = "trained"`` are run on that subject's trials with a
+        noise model trained on the other subjects' recordings only.
+    config : TrainingConfig or None
+        The training selections and options (a training file, or the study's own data
+        for both selections); None when ``scheme = "none"``. Its selections are
+        restricted per fold (:mod:`jointbench.evaluation.studies.crossval`).
+    """
+
+    scheme: str = "none"
+    config: TrainingConfig | None = None
+    #: The training file it came from (None: the study's own data).
+    config_file: str | None = None
+
+
+#: ``[[estimators]] noise = "trained"``: the entry gets its fold's trained model.
+TRAINED_NOISE = "trained"
 
 
 @dataclass(frozen=True)
@@ -248,6 +280,7 @@ class StudyConfig:
     executor: ExecutorSettings
     output: OutputSettings
     resolved: dict[str, Any] = field(compare=False, repr=False)
+    training: StudyTraining = StudyTraining()
 
     def estimator(self, label: str) -> EstimatorEntry:
         return next(e for e in self.estimators if e.label == label)
@@ -422,6 +455,7 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
         )
     ex = reader.table(schema.ExecutorSection, top.executor, "executor")
     executor = ExecutorSettings(name=ex.name, workers=ex.workers, scheduler=ex.scheduler)
+    training = _parse_study_training(reader, top.training, data, calibration, noise, estimators)
     out = reader.table(schema.OutputSection, top.output, "output")
     output = OutputSettings(
         dir=Path(out.dir if out.dir is not None else f"results/{name}").expanduser(),
@@ -454,6 +488,7 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
             )
         },
         "scoring": {"joints": list(joints), "unverified": scoring.unverified},
+        "training": _resolved_training(training),
         "executor": {
             "name": executor.name,
             "workers": executor.workers,
@@ -483,6 +518,7 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
         executor=executor,
         output=output,
         resolved=resolved,
+        training=training,
     )
 
 
@@ -604,9 +640,12 @@ def find_estimator_config(name: str) -> Path:
     return CONFIGS_DIR / path
 
 
-def _load_noise(reader: _Reader, source: str, key: str) -> NoiseSpec:
+def _load_noise(reader: _Reader, source: str, key: str, allow_trained: bool = False) -> NoiseSpec:
     if source == "paper":
         return NoiseSpec("paper", NoiseModel.paper())
+    if allow_trained and source == TRAINED_NOISE:
+        # A placeholder: the planner gives each unit its fold's model (studies/crossval.py).
+        return NoiseSpec(TRAINED_NOISE, NoiseModel.paper())
     path = _find_file(source)
     try:
         model = NoiseModel.load(path)
@@ -644,7 +683,11 @@ def _parse_estimators(reader: _Reader, items: list[Any] | None) -> list[Estimato
         else:
             _check_registered(reader, name, where)
         family = label or name
-        noise = None if sec.noise is None else _load_noise(reader, sec.noise, f"{where}.noise")
+        noise = (
+            None
+            if sec.noise is None
+            else _load_noise(reader, sec.noise, f"{where}.noise", allow_trained=True)
+        )
         keys = list(sec.sweep)
         for combo in itertools.product(*(sec.sweep[k] for k in keys)) if keys else [()]:
             swept = dict(zip(keys, combo, strict=True))
@@ -842,6 +885,10 @@ class TrainingConfig:
         Supplies what the recordings do not inform.
     symmetric : bool
     min_steps : int
+    obs_source : str
+        ``"static"`` (Σy from static frames, the paper) or ``"motion-markers"`` (Σy from
+        the Kinect-minus-marker joint-centre residuals of the cyclic trials,
+        :mod:`jointbench.evaluation.training.motion_noise`).
     """
 
     path: str
@@ -851,6 +898,7 @@ class TrainingConfig:
     prior: NoiseSpec
     symmetric: bool
     min_steps: int
+    obs_source: str = "static"
 
 
 def load_training(path: str | Path, overrides: Sequence[str] = ()) -> TrainingConfig:
@@ -885,4 +933,59 @@ def load_training(path: str | Path, overrides: Sequence[str] = ()) -> TrainingCo
     if n_static is None and isinstance(static, UIPRMDData):
         n_static = DEFAULT_N_STATIC
     prior = _load_noise(reader, sec.prior, "training.prior")
-    return TrainingConfig(where, static, cyclic, n_static, prior, sec.symmetric, sec.min_steps)
+    return TrainingConfig(
+        where, static, cyclic, n_static, prior, sec.symmetric, sec.min_steps, sec.obs_source
+    )
+
+
+def _parse_study_training(
+    reader: _Reader,
+    doc: Any,
+    data: DataSettings,
+    calibration: CalibrationSettings,
+    noise: NoiseSpec,
+    estimators: Sequence[EstimatorEntry],
+) -> StudyTraining:
+    """A study's ``[training]``, checked against the estimators that ask for a model."""
+    sec = reader.table(schema.StudyTrainingSection, doc, "training")
+    asking = [e.label for e in estimators if e.trained]
+    if sec.scheme == "none":
+        if asking:
+            raise reader.error(
+                f"estimator(s) {', '.join(asking)} ask for noise = {TRAINED_NOISE!r}, which "
+                'needs [training] scheme = "leave-subject-out"',
+                "training.scheme",
+            )
+        return StudyTraining()
+    if not asking:
+        raise reader.error(
+            f"[training] scheme = {sec.scheme!r} but no estimator asks for the trained model "
+            f"(give one noise = {TRAINED_NOISE!r})",
+            "training.scheme",
+        )
+    if isinstance(data, SyntheticData):
+        raise reader.error(
+            f"[training] scheme = {sec.scheme!r} needs subjects; synthetic data have none",
+            "training.scheme",
+        )
+    if sec.config is not None:
+        tcfg = load_training(_find_file(sec.config))
+    else:
+        # The study's own selection for both, as `jointbench train STUDY` does.
+        tcfg = TrainingConfig(
+            reader.file, data, data, calibration.n_static, noise, True, 10, "static"
+        )
+    if sec.obs_source is not None:
+        tcfg = dataclasses.replace(tcfg, obs_source=sec.obs_source)
+    file = None if sec.config is None else tcfg.path
+    return StudyTraining(scheme=sec.scheme, config=tcfg, config_file=file)
+
+
+def _resolved_training(training: StudyTraining) -> dict[str, Any]:
+    if training.config is None:
+        return {"scheme": training.scheme}
+    # The keys of the schema only, so the resolved file reads back as the same study.
+    out = {"scheme": training.scheme, "obs_source": training.config.obs_source}
+    if training.config_file is not None:
+        out["config"] = training.config_file
+    return out

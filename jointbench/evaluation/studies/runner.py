@@ -31,7 +31,7 @@ import numpy as np
 from jointbench.estimators import base, registry
 from jointbench.evaluation.scoring.score import score_trajectory
 from jointbench.evaluation.scoring.stats import comparison_table, summary_table
-from jointbench.evaluation.studies import sources
+from jointbench.evaluation.studies import crossval, sources
 from jointbench.evaluation.studies.calibration import apply_offset_policy
 from jointbench.evaluation.studies.config import DataSettings, StudyConfig
 from jointbench.evaluation.studies.executors import (
@@ -56,19 +56,36 @@ from jointbench.evaluation.tables import Table
 UNITS_DIR = "units"
 
 
-def plan(config: StudyConfig) -> list[UnitSpec]:
+def plan(
+    config: StudyConfig, fold_models: dict[str, crossval.FoldModel] | None = None
+) -> list[UnitSpec]:
     """Every unit of a study, trial-major (trial, then estimator, then seed).
+
+    Parameters
+    ----------
+    config : StudyConfig
+    fold_models : dict, optional
+        With ``[training] scheme = "leave-subject-out"``: each held-out subject's trained
+        model (:func:`crossval.train_folds`); trained here, in memory, when not given.
+        An estimator with ``noise = "trained"`` gets, on each trial, the model of the
+        fold that holds that trial's subject out.
 
     Raises
     ------
     ConfigError
         The data selection is empty or names something that does not exist.
+    TrainingError
+        A fold's model cannot be trained.
     """
+    if fold_models is None and config.training.scheme != "none":
+        fold_models = crossval.train_folds(config)
     specs = []
     for key in sources.trial_keys(config.data):
         trial_identity = sources.identity(config.data, key)
         for entry in config.estimators:
             noise = entry.noise or config.noise
+            if entry.trained:
+                noise = fold_models[crossval.subject_of(config.data, key)].noise
             for seed in config.seeds:
                 uid = make_unit_id(
                     key,
@@ -347,8 +364,11 @@ def run_study(
     """
 
     out_dir = Path(config.output.dir)
-    specs = plan(config)
+    fold_models = crossval.train_folds(config)  # [training]: one model per held-out subject
+    specs = plan(config, fold_models)
     ex = make_executor(executor or config.executor)  # fails before anything is written
+    # Each fold's model file is written before any unit runs.
+    crossval.write_folds(fold_models, out_dir)
     write_plan(specs, out_dir)
     ran, skipped = run_units(specs, out_dir, ex, resume, progress)
     tables = build_tables(specs, out_dir, config)

@@ -49,6 +49,7 @@ class StudyFile(Schema):
     scoring: dict[str, Any] = {}
     executor: dict[str, Any] = {}
     output: dict[str, Any] = {}
+    training: dict[str, Any] = {}
     estimators: list[Any] | None = None
 
 
@@ -138,6 +139,8 @@ class EstimatorSection(Schema):
     label: str | None = None
     params: dict[str, Any] = {}
     sweep: dict[str, Annotated[list[Any], Field(min_length=1)]] = {}
+    # "paper", a noise-model file, or "trained": the model of the held-out subject's fold
+    # (needs [training] scheme = "leave-subject-out").
     noise: str | None = None
 
 
@@ -188,6 +191,12 @@ class OutputSection(Schema):
     mot: bool = False
 
 
+#: Cross-validation schemes of a study's ``[training]``.
+TRAINING_SCHEMES = ("none", "leave-subject-out")
+#: What trains Σy: static frames (the paper) or motion residuals against the marker gold.
+OBS_SOURCES = ("static", "motion-markers")
+
+
 class TrainingFile(Schema):
     """The top level of a training file."""
 
@@ -203,3 +212,14 @@ class TrainingSection(Schema):
     prior: str = "paper"
     symmetric: bool = True
     min_steps: Positive = 10
+    obs_source: Literal[OBS_SOURCES] = "static"
+
+
+class StudyTrainingSection(Schema):
+    """A study's ``[training]``: what is trained per fold, and from which file."""
+
+    scheme: Literal[TRAINING_SCHEMES] = "none"
+    # A training file (configs/training/) whose data selections are restricted per fold to
+    # the training subjects; default: the study's own [data] serves as both selections.
+    config: str | None = None
+    obs_source: Literal[OBS_SOURCES] | None = None  # default: the training file's
