@@ -1,0 +1,129 @@
+"""Leave-subject-out training (issue 15): folds, config checks, and no held-out leakage."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jointbench.estimators.noise import NoiseModel
+from jointbench.evaluation.studies import crossval, runner
+from jointbench.evaluation.studies.config import parse_study
+from jointbench.evaluation.training import folds, noise_model
+from jointbench.types.errors import ConfigError, TrainingError
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE = REPO.parent / "shared" / "data" / "ui-prmd"
+
+needs_sample = pytest.mark.skipif(
+    not (SAMPLE / "Segmented Movements").is_dir(),
+    reason=f"UI-PRMD sample not found at {SAMPLE} (expected next to the repository)",
+)
+
+
+def test_each_fold_holds_out_one_subject_and_trains_on_the_others() -> None:
+    got = folds.leave_subject_out(["s02", "s01", "s02", "s03"])
+    assert [f.held_out for f in got] == ["s01", "s02", "s03"]
+    assert got[0].train_subjects == ("s02", "s03")
+    for f in got:
+        assert f.held_out not in f.train_subjects
+    assert got[1].name == "fold-s02"
+
+
+def test_a_fold_with_nothing_left_to_train_on_is_refused() -> None:
+    with pytest.raises(TrainingError, match="no subject to train on"):
+        folds.leave_subject_out(["s01"])
+    # A training pool of other subjects makes a single scored subject possible.
+    (only,) = folds.leave_subject_out(["s01"], pool=["s01", "s07"])
+    assert only.train_subjects == ("s07",)
+
+
+def test_a_held_out_trial_may_not_train() -> None:
+    fold = folds.Fold("s01", ("s02",))
+    folds.check_disjoint(fold, {"a": "s02"})
+    with pytest.raises(TrainingError, match="trial b"):
+        folds.check_disjoint(fold, {"a": "s02", "b": "s01"})
+    with pytest.raises(TrainingError, match="trial c"):
+        folds.check_disjoint(fold, {"c": "s09"})  # not a training subject of this fold
+
+
+def test_fold_files_hold_the_model_and_its_training_trials(tmp_path: Path) -> None:
+    fold = folds.Fold("s01", ("s02",))
+    model = NoiseModel.paper().scaled(obs=2.0)
+    path = folds.write_fold(tmp_path, fold, model, ["st1"], ["cy1", "cy2"])
+    assert path == tmp_path / "training" / "fold-s01" / "noise.toml"
+    back = NoiseModel.load(path)
+    np.testing.assert_allclose(back.obs_cov, model.obs_cov)
+    np.testing.assert_allclose(back.step_sd, model.step_sd)
+    doc = json.loads((path.parent / "trials.json").read_text())
+    assert doc["held_out"] == "s01"
+    assert doc["static_trials"] == ["st1"] and doc["cyclic_trials"] == ["cy1", "cy2"]
+
+
+def _doc(root: Path = SAMPLE) -> dict:
+    return {
+        "study": {"name": "lso"},
+        "data": {"source": "ui-prmd", "root": str(root), "movements": [2], "gold": "markers"},
+        "training": {"scheme": "leave-subject-out"},
+        "estimators": [
+            {"name": "passthrough"},
+            {"name": "geometric", "label": "trained-geometric", "noise": "trained"},
+        ],
+    }
+
+
+def test_trained_noise_needs_a_scheme_and_a_scheme_needs_a_trained_estimator() -> None:
+    doc = _doc()
+    doc["training"] = {}
+    with pytest.raises(ConfigError, match="needs \\[training\\] scheme"):
+        parse_study(doc, "lso.toml")
+    doc = _doc()
+    doc["estimators"][1].pop("noise")
+    with pytest.raises(ConfigError, match="no estimator asks for the trained model"):
+        parse_study(doc, "lso.toml")
+    doc = _doc()
+    doc["data"] = {"source": "synthetic"}
+    with pytest.raises(ConfigError, match="synthetic data have none"):
+        parse_study(doc, "lso.toml")
+    doc = _doc()
+    doc["training"]["scheme"] = "k-fold"
+    with pytest.raises(ConfigError, match="training.scheme"):
+        parse_study(doc, "lso.toml")
+
+
+@needs_sample
+def test_no_held_out_recording_reaches_training(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[tuple[list[str], list[str]]] = []
+    real = noise_model.train_noise_model
+
+    def recording(static, cyclic, **kwargs):
+        calls.append(([t.id for t in static], [t.id for t in cyclic]))
+        return real(static, cyclic, **kwargs)
+
+    monkeypatch.setattr(noise_model, "train_noise_model", recording)
+    config = parse_study(_doc(), "lso.toml")
+    models = crossval.train_folds(config)
+    assert sorted(models) == ["s01", "s02"]
+    assert len(calls) == 2
+    for (static_ids, cyclic_ids), held_out in zip(calls, ["s01", "s02"], strict=True):
+        other = "s02" if held_out == "s01" else "s01"
+        assert static_ids and cyclic_ids  # something trained it
+        for trial_id in (*static_ids, *cyclic_ids):
+            assert f"_{held_out}_" not in trial_id
+            assert f"_{other}_" in trial_id
+        assert models[held_out].cyclic_ids == tuple(cyclic_ids)
+
+    specs = runner.plan(config, models)
+    trained = [s for s in specs if s.estimator.trained]
+    assert trained
+    for spec in trained:
+        subject = crossval.subject_of(config.data, spec.trial)
+        assert spec.noise.model.source.startswith(f"fold-{subject} ")
+        assert spec.noise is models[subject].noise
+    # The folds' models differ, and unit ids hash the model's numbers.
+    assert not np.allclose(models["s01"].noise.model.obs_cov, models["s02"].noise.model.obs_cov)
+    plain = [s for s in specs if not s.estimator.trained]
+    assert all(s.noise.source == "paper" for s in plain)
+    assert len({s.unit_id for s in specs}) == len(specs)
