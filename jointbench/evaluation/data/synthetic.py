@@ -9,17 +9,18 @@ as its gold standard; :func:`make_trials` builds a set. ``"static"`` (the T-post
 throughout, for training ``Σy``) is also available.
 
 The true motion
-    Per exercise, a sequence of keyframe postures (joint angles in degrees: trunk lean,
-    arm elevation, elbow, hip flexion / adduction / rotation, knee), with the duration
-    and amplitude of every cycle drawn at random (durations x U(0.85, 1.2), amplitudes x
-    U(0.85, 1.1)), interpolated by a monotone cubic (PCHIP: C1, no overshoot, so the
-    angles stay between keyframes and inside the ranges of motion), plus a small
-    band-limited postural sway (three sinusoids of 0.1-0.8 Hz per channel). Every trial
-    holds the T-posture for ``hold`` seconds (sway x 0.25), moves to the exercise's base
-    posture in 1-2 s (longest for sitting down), then repeats the exercise until
-    ``duration``. The subject (``Skeleton.default()`` scaled by U(0.92, 1.08)) stands
-    ~2.5 m in front of the camera, facing it (yaw N(0, 5 deg)); the left foot is
-    planted: the trunk moves so that it stays still, as the body would.
+    Per exercise, a sequence of keyframe postures (joint angles in degrees: trunk lean, arm
+    elevation, elbow, hip flexion / adduction / rotation, knee), with the duration and
+    amplitude of every cycle drawn at random (durations x U(0.85, 1.2), amplitudes x U(0.85,
+    1.1); then durations / ``speed_scale`` and amplitudes x ``amplitude_scale``, both 1 by
+    default, for the sweeps of issue 15), interpolated by a monotone cubic (PCHIP: C1, no
+    overshoot, so the angles stay between keyframes and inside the ranges of motion), plus a
+    small band-limited postural sway (three sinusoids of 0.1-0.8 Hz per channel). Every
+    trial holds the T-posture for ``hold`` seconds (sway x 0.25), moves to the exercise's
+    base posture in 1-2 s (longest for sitting down), then repeats the exercise until
+    ``duration``. The subject (``Skeleton.default()`` scaled by U(0.92, 1.08)) stands ~2.5 m
+    in front of the camera, facing it (yaw N(0, 5 deg)); the left foot is planted: the trunk
+    moves so that it stays still, as the body would.
 
 The camera frame
     Right-handed, metres: x lateral (towards the subject's right, the camera's left), y
@@ -103,6 +104,9 @@ from jointbench.types.sensors import NITE
 EXERCISES: tuple[str, ...] = ("back-knee", "sit-front-knee", "side-hip", "step", "tandem")
 #: The T-posture held throughout (for training Σy), not one of the paper's exercises.
 STATIC = "static"
+#: Largest ``amplitude_scale``: x1.2 keeps 1.1 x 90 deg knee flexion (119 deg) and
+#: 1.1 x 30 deg hip abduction (40 deg) inside the ranges of motion (models/limits.py).
+MAX_AMPLITUDE_SCALE = 1.2
 
 #: Sensor frame of a subject squarely facing the camera: body x (forward) -> camera -z,
 #: body y (up) -> camera y, body z (right) -> camera x. Columns are the body axes.
@@ -335,7 +339,14 @@ class _Motion:
     """The true motion of one trial: ``motion(t) -> states (N, 19)``, t in seconds."""
 
     def __init__(
-        self, exercise: str, duration: float, hold: float, sway: float, rng: np.random.Generator
+        self,
+        exercise: str,
+        duration: float,
+        hold: float,
+        sway: float,
+        rng: np.random.Generator,
+        speed_scale: float = 1.0,
+        amplitude_scale: float = 1.0,
     ) -> None:
         prog = _program(exercise)
         base = {c: prog.base.get(c, 0.0) for c in CHANNELS}
@@ -345,8 +356,9 @@ class _Motion:
         times.append(t)
         poses.append(base)
         while prog.cycle:
-            amp = rng.uniform(0.85, 1.1)
-            steps = [(d * rng.uniform(0.85, 1.2), pose) for d, pose in prog.cycle]
+            # The draws are the same at every scale (common random numbers across a sweep).
+            amp = rng.uniform(0.85, 1.1) * amplitude_scale
+            steps = [(d * rng.uniform(0.85, 1.2) / speed_scale, pose) for d, pose in prog.cycle]
             if t + sum(d for d, _ in steps) > duration:
                 break
             for d, pose in steps:
@@ -676,6 +688,8 @@ def make_trial(
     yaw_sd_deg: float = 5.0,
     subject: str = "synthetic",
     repetition: int = 1,
+    speed_scale: float = 1.0,
+    amplitude_scale: float = 1.0,
 ) -> Trial:
     """One synthetic trial of an exercise (module docstring), reproducible from a seed.
 
@@ -706,6 +720,13 @@ def make_trial(
     yaw_sd_deg : float
         SD of the subject's facing direction relative to the camera, degrees.
     subject, repetition : metadata.
+    speed_scale : float
+        Divides every cycle keyframe's duration (2: twice as fast; 0.5: half speed). The
+        hold and the transition to the base posture are not scaled.
+    amplitude_scale : float
+        Multiplies every cycle's excursion from the base posture, at most
+        :data:`MAX_AMPLITUDE_SCALE`, so that the largest excursions (90 deg knee flexion,
+        30 deg hip abduction, x1.1 at most) stay inside the ranges of motion.
 
     Returns
     -------
@@ -719,12 +740,18 @@ def make_trial(
         raise SyntheticError(f"hold must be in [0, duration={duration}), got {hold}")
     for name, value in (("sway", sway), ("yaw_sd_deg", yaw_sd_deg)):
         _check_nonneg(name, value)
+    if not (np.isfinite(speed_scale) and speed_scale > 0):
+        raise SyntheticError(f"speed_scale must be positive, got {speed_scale}")
+    if not (np.isfinite(amplitude_scale) and 0 < amplitude_scale <= MAX_AMPLITUDE_SCALE):
+        raise SyntheticError(
+            f"amplitude_scale must be in (0, {MAX_AMPLITUDE_SCALE}], got {amplitude_scale}"
+        )
     if not np.isfinite(gold_lag):
         raise SyntheticError(f"gold_lag must be finite, got {gold_lag}")
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     _program(exercise)  # validates the name
     skeleton = random_skeleton(rng) if skeleton is None else skeleton
-    motion = _Motion(exercise, duration, hold, sway, rng)
+    motion = _Motion(exercise, duration, hold, sway, rng, speed_scale, amplitude_scale)
     time = np.arange(int(round(duration * rate))) / rate
     gold_time = np.arange(int(round(duration * gold_rate))) / gold_rate
     yaw = np.deg2rad(rng.normal(0.0, yaw_sd_deg))

@@ -142,6 +142,14 @@ class SyntheticData:
     duration_s: float | None = None
     repetitions: int = 1
     gold_lag_s: float = 0.0
+    #: Cycle speed and amplitude multipliers; more than one value: a sweep (issue 15).
+    speed_scales: tuple[float, ...] = (1.0,)
+    amplitude_scales: tuple[float, ...] = (1.0,)
+
+    @property
+    def swept(self) -> bool:
+        """Whether trials differ in speed or amplitude (their ids then say which)."""
+        return self.speed_scales != (1.0,) or self.amplitude_scales != (1.0,)
 
 
 @dataclass(frozen=True)
@@ -545,6 +553,8 @@ def _parse_data(reader: _Reader, doc: Any, prefix: str) -> DataSettings:
             duration_s=section.duration_s,
             repetitions=section.repetitions,
             gold_lag_s=section.gold_lag_s,
+            speed_scales=_scales(section.speed_scale),
+            amplitude_scales=_scales(section.amplitude_scale),
         )
     if isinstance(section, schema.UIPRMDSection):
         root = Path(section.root).expanduser()
@@ -596,6 +606,11 @@ def _synthetic_hold() -> float:
     return float(inspect.signature(synthetic.make_trial).parameters["hold"].default)
 
 
+def _scales(value: float | list[float]) -> tuple[float, ...]:
+    values = [value] if isinstance(value, int | float) else value
+    return tuple(dict.fromkeys(float(v) for v in values))
+
+
 def _resolved_data(data: DataSettings) -> dict[str, Any]:
     if isinstance(data, SyntheticData):
         out = {"source": "synthetic", "seed": data.seed, "exercises": list(data.exercises)}
@@ -603,6 +618,9 @@ def _resolved_data(data: DataSettings) -> dict[str, Any]:
             out["duration_s"] = data.duration_s
         out["repetitions"] = data.repetitions
         out["gold_lag_s"] = data.gold_lag_s
+        if data.swept:
+            out["speed_scale"] = list(data.speed_scales)
+            out["amplitude_scale"] = list(data.amplitude_scales)
         return out
     if isinstance(data, UIPRMDData):
         out = {"source": "ui-prmd", "root": str(data.root)}

@@ -14,7 +14,7 @@ from typing import Annotated, Any, Literal
 from pydantic import AfterValidator, Field
 
 from jointbench.evaluation.data.readers import uiprmd
-from jointbench.evaluation.data.synthetic import EXERCISES, STATIC
+from jointbench.evaluation.data.synthetic import EXERCISES, MAX_AMPLITUDE_SCALE, STATIC
 from jointbench.evaluation.scoring import alignment, metrics
 from jointbench.evaluation.studies import executors
 from jointbench.models.calibration import DEFAULT_N_STATIC
@@ -30,6 +30,7 @@ TRIAL_SIDES = ("right", "left", "both")
 Positive = Annotated[int, Field(gt=0)]
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
+AmplitudeScale = Annotated[float, Field(gt=0, le=MAX_AMPLITUDE_SCALE, allow_inf_nan=False)]
 #: Dataset numbers (UI-PRMD movements, subjects, repetitions), from 1.
 _NUMBERS_RULE = rule("must be numbers from 1 (e.g. [2, 5]), got {value}")
 Numbers = Annotated[
@@ -76,6 +77,9 @@ class SyntheticSection(Schema):
     duration_s: PositiveFloat | None = None  # default: the generator's own
     repetitions: Positive = 1
     gold_lag_s: Finite = 0.0
+    # Issue 15's sweeps: a number, or a list (every exercise x repetition at each value).
+    speed_scale: PositiveFloat | Annotated[list[PositiveFloat], Field(min_length=1)] = 1.0
+    amplitude_scale: AmplitudeScale | Annotated[list[AmplitudeScale], Field(min_length=1)] = 1.0
 
 
 _ROOT_RULE = rule(hint="the folder of a UI-PRMD copy, e.g. --set {key}=PATH")

@@ -48,8 +48,16 @@ def trial_keys(data: DataSettings) -> list[TrialKey]:
         The selection is empty or names something that does not exist.
     """
     if isinstance(data, SyntheticData):
+        if not data.swept:
+            return [
+                TrialKey(f"synthetic-{ex}-{rep:02d}", (ex, rep))
+                for ex in data.exercises
+                for rep in range(1, data.repetitions + 1)
+            ]
         return [
-            TrialKey(f"synthetic-{ex}-{rep:02d}", (ex, rep))
+            TrialKey(f"synthetic-{condition_label(ex, v, a)}-{rep:02d}", (ex, rep, v, a))
+            for v in data.speed_scales
+            for a in data.amplitude_scales
             for ex in data.exercises
             for rep in range(1, data.repetitions + 1)
         ]
@@ -58,6 +66,11 @@ def trial_keys(data: DataSettings) -> list[TrialKey]:
     if isinstance(data, CSVData):
         return [TrialKey(t.id, (i,)) for i, t in enumerate(data.trials)]
     raise TypeError(f"unknown data settings {data!r}")
+
+
+def condition_label(exercise: str, speed: float, amplitude: float) -> str:
+    """``back-knee@v0.5a1``: an exercise at a speed and amplitude scale of a sweep."""
+    return f"{exercise}@v{speed:g}a{amplitude:g}"
 
 
 def _uiprmd_folder(root: Path) -> Path:
@@ -110,7 +123,7 @@ def identity(data: DataSettings, key: TrialKey) -> dict:
             "exercises": list(data.exercises),
             "repetitions": data.repetitions,
             "gold_lag_s": data.gold_lag_s,
-            "trial": list(key.locator),
+            "trial": list(key.locator),  # a sweep's locator holds its speed and amplitude
         }
     if isinstance(data, UIPRMDData):
         out = {"source": "ui-prmd", "trial": list(key.locator)}
@@ -165,8 +178,33 @@ def _synthetic_trial(data: SyntheticData, key: TrialKey) -> Trial:
     kwargs = {"gold_lag": data.gold_lag_s}
     if data.duration_s is not None:
         kwargs["duration"] = data.duration_s
+    exercise, rep = key.locator[:2]
+    if len(key.locator) == 4:
+        # A sweep's condition: the same set (same seed, same draws) at its speed and
+        # amplitude, and the condition in the exercise column so tables keep them apart.
+        speed, amplitude = key.locator[2:]
+        return _synthetic_condition(data, exercise, rep, speed, amplitude, kwargs)
     trials = synthetic.make_trials(
         list(data.exercises), seed=data.seed, repetitions=data.repetitions, **kwargs
     )
-    exercise, rep = key.locator
     return trials[data.exercises.index(exercise) * data.repetitions + rep - 1]
+
+
+def _synthetic_condition(
+    data: SyntheticData, exercise: str, rep: int, speed: float, amplitude: float, kwargs: dict
+) -> Trial:
+    from dataclasses import replace
+
+    from jointbench.evaluation.data import synthetic
+
+    trials = synthetic.make_trials(
+        list(data.exercises),
+        seed=data.seed,
+        repetitions=data.repetitions,
+        speed_scale=speed,
+        amplitude_scale=amplitude,
+        **kwargs,
+    )
+    trial = trials[data.exercises.index(exercise) * data.repetitions + rep - 1]
+    meta = replace(trial.meta, exercise=condition_label(exercise, speed, amplitude))
+    return replace(trial, id=f"synthetic-{meta.exercise}-{rep:02d}", meta=meta)
