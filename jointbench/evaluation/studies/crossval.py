@@ -116,7 +116,9 @@ def _train(tcfg: TrainingConfig, static: list[Trial], cyclic: list[Trial]) -> No
         min_steps=tcfg.min_steps,
     )
     if tcfg.obs_source == motion_noise.OBS_SOURCE:
-        model = motion_noise.with_motion_obs_cov(model, cyclic, symmetric=tcfg.symmetric)
+        model = motion_noise.with_motion_obs_cov(
+            model, cyclic, n_static=tcfg.n_static, symmetric=tcfg.symmetric
+        )
     return model
 
 
