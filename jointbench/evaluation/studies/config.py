@@ -27,6 +27,8 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     duration_s = 12.0                 # per trial; default: the generator's own (10 s)
     repetitions = 1                   # trials per exercise
     gold_lag_s = 0.0                  # the gold standard's clock runs ahead by this
+    speed_scale = 1.0                 # divides the cycle durations; a list sweeps (issue 15)
+    amplitude_scale = 1.0             # multiplies the cycle excursions (<= 1.2); a list sweeps
     # ui-prmd: a copy of UI-PRMD in the dataset's folder layout
     root = "/data/UI-PRMD"            # required (relative paths: to the current directory)
     movements = [2, 5, 6]             # numbers; default all found
@@ -82,6 +84,16 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     joints = ["r_hip", "l_hip", "r_knee", "l_knee"]
     unverified = false                # also compare gold angle components whose
                                       # convention is unverified (metrics.GOLD_CONVENTIONS)
+
+    [training]                        # cross-validated training (issue 15)
+    scheme = "none"                   # none | leave-subject-out: each subject's trials are
+                                      # scored with a model trained on the other subjects
+    config = "training/ui-prmd.toml"  # its [static]/[cyclic] selections, cut per fold
+                                      # (default: the study's [data] for both)
+    obs_source = "static"             # static | motion-markers (Σy from Kinect-minus-marker
+                                      # joint-centre residuals in motion); default: the file's
+    # an estimator takes its fold's model with noise = "trained"; the models are written
+    # to OUT/training/fold-<subject>/noise.toml with trials.json (its training trials)
 
     [executor]
     name = "local"                    # local | serial (| dask, when installed)
