@@ -127,3 +127,26 @@ def test_no_held_out_recording_reaches_training(monkeypatch: pytest.MonkeyPatch)
     plain = [s for s in specs if not s.estimator.trained]
     assert all(s.noise.source == "paper" for s in plain)
     assert len({s.unit_id for s in specs}) == len(specs)
+
+
+@needs_sample
+def test_a_study_writes_each_fold_before_its_units_and_resumes(tmp_path: Path) -> None:
+    from jointbench.evaluation.studies.executors import ExecutorSettings
+
+    doc = _doc()
+    doc["data"]["repetitions"] = [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
+    doc["estimators"] = [{"name": "passthrough", "noise": "trained"}]
+    doc["output"] = {"dir": str(tmp_path / "out")}
+    config = parse_study(doc, "lso.toml")
+    serial = ExecutorSettings(name="serial", workers=1)
+    outcome = runner.run_study(config, executor=serial)
+    assert outcome.failed == 0 and outcome.ran == outcome.total == 20
+    for held_out, other in (("s01", "s02"), ("s02", "s01")):
+        folder = tmp_path / "out" / "training" / f"fold-{held_out}"
+        model = NoiseModel.load(folder / "noise.toml")
+        assert model.source.startswith(f"fold-{held_out} (trained on {other})")
+        doc_trials = json.loads((folder / "trials.json").read_text())
+        ids = doc_trials["static_trials"] + doc_trials["cyclic_trials"]
+        assert len(ids) == 20 and all(f"_{other}_" in t for t in ids)
+    again = runner.run_study(config, resume=True, executor=serial)
+    assert again.ran == 0 and again.skipped == 20
