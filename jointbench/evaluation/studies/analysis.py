@@ -39,30 +39,11 @@ from pathlib import Path
 
 from jointbench.evaluation.scoring import clinical, curves, stats, verdict
 from jointbench.evaluation.studies import outdir, results
+from jointbench.evaluation.studies.outdir import DERIVED_FILES
 from jointbench.evaluation.tables import Table
 from jointbench.types.errors import ReportError
 
 #: Derived table name -> file name.
-DERIVED_FILES = {
-    "repetitions": "repetitions.csv",
-    "repetition_means": "repetition_means.csv",
-    "repetition_tests": "repetition_tests.csv",
-    "figure2_points": "figure2_points.csv",
-    "ess": "ess.csv",
-    "estimators": "estimators.csv",
-    "repetition_metrics": "repetition_metrics.csv",
-    "subjects": "subjects.csv",
-    "agreement": "agreement.csv",
-    "verdict": "verdict.csv",
-    "effects": "effects.csv",
-    "design": "design.csv",
-    "clinical_points": "clinical_points.csv",
-    "clinical": "clinical.csv",
-    "curves": "curves.csv",
-    "ensemble": "ensemble.csv",
-    "spm": "spm.csv",
-    "spm_statistic": "spm_statistic.csv",
-}
 DIAGNOSTICS_FILE = "diagnostics.csv"
 #: Per table, the columns that stay text when read back.
 DERIVED_TEXT: dict[str, tuple[str, ...]] = {

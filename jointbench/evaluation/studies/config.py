@@ -27,6 +27,8 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     duration_s = 12.0                 # per trial; default: the generator's own (10 s)
     repetitions = 1                   # trials per exercise
     gold_lag_s = 0.0                  # the gold standard's clock runs ahead by this
+    speed_scale = 1.0                 # divides the cycle durations; a list sweeps (issue 15)
+    amplitude_scale = 1.0             # multiplies the cycle excursions (<= 1.2); a list sweeps
     # ui-prmd: a copy of UI-PRMD in the dataset's folder layout
     root = "/data/UI-PRMD"            # required (relative paths: to the current directory)
     movements = [2, 5, 6]             # numbers; default all found
@@ -88,6 +90,16 @@ relative to the configs folder (``jointbench/configs``; then the current directo
     unverified = false                # also compare gold angle components whose
                                       # convention is unverified (metrics.GOLD_CONVENTIONS)
 
+    [training]                        # cross-validated training (issue 15)
+    scheme = "none"                   # none | leave-subject-out: each subject's trials are
+                                      # scored with a model trained on the other subjects
+    config = "training/ui-prmd.toml"  # its [static]/[cyclic] selections, cut per fold
+                                      # (default: the study's [data] for both)
+    obs_source = "static"             # static | motion-markers (Σy from Kinect-minus-marker
+                                      # joint-centre residuals in motion); default: the file's
+    # an estimator takes its fold's model with noise = "trained"; the models are written
+    # to OUT/training/fold-<subject>/noise.toml with trials.json (its training trials)
+
     [executor]
     name = "local"                    # local | serial (| dask, when installed)
     workers = 2
@@ -103,6 +115,7 @@ relative to the configs folder (``jointbench/configs``; then the current directo
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import itertools
 import tomllib
@@ -146,6 +159,14 @@ class SyntheticData:
     duration_s: float | None = None
     repetitions: int = 1
     gold_lag_s: float = 0.0
+    #: Cycle speed and amplitude multipliers; more than one value: a sweep (issue 15).
+    speed_scales: tuple[float, ...] = (1.0,)
+    amplitude_scales: tuple[float, ...] = (1.0,)
+
+    @property
+    def swept(self) -> bool:
+        """Whether trials differ in speed or amplitude (their ids then say which)."""
+        return self.speed_scales != (1.0,) or self.amplitude_scales != (1.0,)
 
 
 @dataclass(frozen=True)
@@ -220,9 +241,40 @@ class EstimatorEntry:
     source: str
 
     @property
+    def trained(self) -> bool:
+        """Whether it asks for its fold's trained noise model (``noise = "trained"``)."""
+        return self.noise is not None and self.noise.source == TRAINED_NOISE
+
+    @property
     def params_text(self) -> str:
         """The swept values as ``particles=512`` (empty without a sweep)."""
         return ",".join(f"{k}={_short_value(v)}" for k, v in self.swept.items())
+
+
+@dataclass(frozen=True)
+class StudyTraining:
+    """A study's ``[training]``: cross-validated training of what estimators learn.
+
+    Attributes
+    ----------
+    scheme : str
+        ``"none"`` or ``"leave-subject-out"``: for each subject of the study's data, the
+        estimators whose ``noise = "trained"`` are run on that subject's trials with a
+        noise model trained on the other subjects' recordings only.
+    config : TrainingConfig or None
+        The training selections and options (a training file, or the study's own data
+        for both selections); None when ``scheme = "none"``. Its selections are
+        restricted per fold (:mod:`jointbench.evaluation.studies.crossval`).
+    """
+
+    scheme: str = "none"
+    config: TrainingConfig | None = None
+    #: The training file it came from (None: the study's own data).
+    config_file: str | None = None
+
+
+#: ``[[estimators]] noise = "trained"``: the entry gets its fold's trained model.
+TRAINED_NOISE = "trained"
 
 
 @dataclass(frozen=True)
@@ -253,6 +305,7 @@ class StudyConfig:
     executor: ExecutorSettings
     output: OutputSettings
     resolved: dict[str, Any] = field(compare=False, repr=False)
+    training: StudyTraining = StudyTraining()
 
     def estimator(self, label: str) -> EstimatorEntry:
         return next(e for e in self.estimators if e.label == label)
@@ -427,6 +480,7 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
         )
     ex = reader.table(schema.ExecutorSection, top.executor, "executor")
     executor = ExecutorSettings(name=ex.name, workers=ex.workers, scheduler=ex.scheduler)
+    training = _parse_study_training(reader, top.training, data, calibration, noise, estimators)
     out = reader.table(schema.OutputSection, top.output, "output")
     output = OutputSettings(
         dir=Path(out.dir if out.dir is not None else f"results/{name}").expanduser(),
@@ -462,6 +516,7 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
         }
         | ({"lag_file": align.lag_file} if align.lag_file else {}),
         "scoring": {"joints": list(joints), "unverified": scoring.unverified},
+        "training": _resolved_training(training),
         "executor": {
             "name": executor.name,
             "workers": executor.workers,
@@ -491,6 +546,7 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
         executor=executor,
         output=output,
         resolved=resolved,
+        training=training,
     )
 
 
@@ -517,6 +573,8 @@ def _parse_data(reader: _Reader, doc: Any, prefix: str) -> DataSettings:
             duration_s=section.duration_s,
             repetitions=section.repetitions,
             gold_lag_s=section.gold_lag_s,
+            speed_scales=_scales(section.speed_scale),
+            amplitude_scales=_scales(section.amplitude_scale),
         )
     if isinstance(section, schema.UIPRMDSection):
         root = Path(section.root).expanduser()
@@ -568,6 +626,11 @@ def _synthetic_hold() -> float:
     return float(inspect.signature(synthetic.make_trial).parameters["hold"].default)
 
 
+def _scales(value: float | list[float]) -> tuple[float, ...]:
+    values = [value] if isinstance(value, int | float) else value
+    return tuple(dict.fromkeys(float(v) for v in values))
+
+
 def _resolved_data(data: DataSettings) -> dict[str, Any]:
     if isinstance(data, SyntheticData):
         out = {"source": "synthetic", "seed": data.seed, "exercises": list(data.exercises)}
@@ -575,6 +638,9 @@ def _resolved_data(data: DataSettings) -> dict[str, Any]:
             out["duration_s"] = data.duration_s
         out["repetitions"] = data.repetitions
         out["gold_lag_s"] = data.gold_lag_s
+        if data.swept:
+            out["speed_scale"] = list(data.speed_scales)
+            out["amplitude_scale"] = list(data.amplitude_scales)
         return out
     if isinstance(data, UIPRMDData):
         out = {"source": "ui-prmd", "root": str(data.root)}
@@ -612,9 +678,12 @@ def find_estimator_config(name: str) -> Path:
     return CONFIGS_DIR / path
 
 
-def _load_noise(reader: _Reader, source: str, key: str) -> NoiseSpec:
+def _load_noise(reader: _Reader, source: str, key: str, allow_trained: bool = False) -> NoiseSpec:
     if source == "paper":
         return NoiseSpec("paper", NoiseModel.paper())
+    if allow_trained and source == TRAINED_NOISE:
+        # A placeholder: the planner gives each unit its fold's model (studies/crossval.py).
+        return NoiseSpec(TRAINED_NOISE, NoiseModel.paper())
     path = _find_file(source)
     try:
         model = NoiseModel.load(path)
@@ -652,7 +721,11 @@ def _parse_estimators(reader: _Reader, items: list[Any] | None) -> list[Estimato
         else:
             _check_registered(reader, name, where)
         family = label or name
-        noise = None if sec.noise is None else _load_noise(reader, sec.noise, f"{where}.noise")
+        noise = (
+            None
+            if sec.noise is None
+            else _load_noise(reader, sec.noise, f"{where}.noise", allow_trained=True)
+        )
         keys = list(sec.sweep)
         for combo in itertools.product(*(sec.sweep[k] for k in keys)) if keys else [()]:
             swept = dict(zip(keys, combo, strict=True))
@@ -877,6 +950,10 @@ class TrainingConfig:
         Supplies what the recordings do not inform.
     symmetric : bool
     min_steps : int
+    obs_source : str
+        ``"static"`` (Σy from static frames, the paper) or ``"motion-markers"`` (Σy from
+        the Kinect-minus-marker joint-centre residuals of the cyclic trials,
+        :mod:`jointbench.evaluation.training.motion_noise`).
     """
 
     path: str
@@ -886,6 +963,7 @@ class TrainingConfig:
     prior: NoiseSpec
     symmetric: bool
     min_steps: int
+    obs_source: str = "static"
 
 
 def load_training(path: str | Path, overrides: Sequence[str] = ()) -> TrainingConfig:
@@ -920,4 +998,59 @@ def load_training(path: str | Path, overrides: Sequence[str] = ()) -> TrainingCo
     if n_static is None and isinstance(static, UIPRMDData):
         n_static = DEFAULT_N_STATIC
     prior = _load_noise(reader, sec.prior, "training.prior")
-    return TrainingConfig(where, static, cyclic, n_static, prior, sec.symmetric, sec.min_steps)
+    return TrainingConfig(
+        where, static, cyclic, n_static, prior, sec.symmetric, sec.min_steps, sec.obs_source
+    )
+
+
+def _parse_study_training(
+    reader: _Reader,
+    doc: Any,
+    data: DataSettings,
+    calibration: CalibrationSettings,
+    noise: NoiseSpec,
+    estimators: Sequence[EstimatorEntry],
+) -> StudyTraining:
+    """A study's ``[training]``, checked against the estimators that ask for a model."""
+    sec = reader.table(schema.StudyTrainingSection, doc, "training")
+    asking = [e.label for e in estimators if e.trained]
+    if sec.scheme == "none":
+        if asking:
+            raise reader.error(
+                f"estimator(s) {', '.join(asking)} ask for noise = {TRAINED_NOISE!r}, which "
+                'needs [training] scheme = "leave-subject-out"',
+                "training.scheme",
+            )
+        return StudyTraining()
+    if not asking:
+        raise reader.error(
+            f"[training] scheme = {sec.scheme!r} but no estimator asks for the trained model "
+            f"(give one noise = {TRAINED_NOISE!r})",
+            "training.scheme",
+        )
+    if isinstance(data, SyntheticData):
+        raise reader.error(
+            f"[training] scheme = {sec.scheme!r} needs subjects; synthetic data have none",
+            "training.scheme",
+        )
+    if sec.config is not None:
+        tcfg = load_training(_find_file(sec.config))
+    else:
+        # The study's own selection for both, as `jointbench train STUDY` does.
+        tcfg = TrainingConfig(
+            reader.file, data, data, calibration.n_static, noise, True, 10, "static"
+        )
+    if sec.obs_source is not None:
+        tcfg = dataclasses.replace(tcfg, obs_source=sec.obs_source)
+    file = None if sec.config is None else tcfg.path
+    return StudyTraining(scheme=sec.scheme, config=tcfg, config_file=file)
+
+
+def _resolved_training(training: StudyTraining) -> dict[str, Any]:
+    if training.config is None:
+        return {"scheme": training.scheme}
+    # The keys of the schema only, so the resolved file reads back as the same study.
+    out = {"scheme": training.scheme, "obs_source": training.config.obs_source}
+    if training.config_file is not None:
+        out["config"] = training.config_file
+    return out

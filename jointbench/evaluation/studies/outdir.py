@@ -57,6 +57,27 @@ MARKER_FORMAT = 1
 
 #: What a study writes in its folder (files and folders): what ``--force`` removes, and
 #: all it removes.
+#: The tables the analysis derives from the primary ones (:mod:`.analysis`), by name.
+DERIVED_FILES = {
+    "repetitions": "repetitions.csv",
+    "repetition_means": "repetition_means.csv",
+    "repetition_tests": "repetition_tests.csv",
+    "figure2_points": "figure2_points.csv",
+    "ess": "ess.csv",
+    "estimators": "estimators.csv",
+    "repetition_metrics": "repetition_metrics.csv",
+    "subjects": "subjects.csv",
+    "agreement": "agreement.csv",
+    "verdict": "verdict.csv",
+    "effects": "effects.csv",
+    "design": "design.csv",
+    "clinical_points": "clinical_points.csv",
+    "clinical": "clinical.csv",
+    "curves": "curves.csv",
+    "ensemble": "ensemble.csv",
+    "spm": "spm.csv",
+    "spm_statistic": "spm_statistic.csv",
+}
 OUTPUT_NAMES = (
     MARKER_FILE,
     "plan.json",
@@ -73,6 +94,8 @@ OUTPUT_NAMES = (
     ".report.md.tmp",
     "figures",
     "mot",
+    "training",
+    *DERIVED_FILES.values(),
 )
 #: Entries of a folder that do not make it "non-empty" for :func:`claim`.
 _IGNORED = {LOCK_FILE, ".DS_Store"}

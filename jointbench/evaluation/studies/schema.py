@@ -14,7 +14,7 @@ from typing import Annotated, Any, Literal
 from pydantic import AfterValidator, Field
 
 from jointbench.evaluation.data.readers import uiprmd
-from jointbench.evaluation.data.synthetic import EXERCISES, STATIC
+from jointbench.evaluation.data.synthetic import EXERCISES, MAX_AMPLITUDE_SCALE, STATIC
 from jointbench.evaluation.scoring import alignment, metrics
 from jointbench.evaluation.studies import executors
 from jointbench.models.calibration import DEFAULT_N_STATIC
@@ -30,6 +30,7 @@ TRIAL_SIDES = ("right", "left", "both")
 Positive = Annotated[int, Field(gt=0)]
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
+AmplitudeScale = Annotated[float, Field(gt=0, le=MAX_AMPLITUDE_SCALE, allow_inf_nan=False)]
 #: Dataset numbers (UI-PRMD movements, subjects, repetitions), from 1.
 _NUMBERS_RULE = rule("must be numbers from 1 (e.g. [2, 5]), got {value}")
 Numbers = Annotated[
@@ -49,6 +50,7 @@ class StudyFile(Schema):
     scoring: dict[str, Any] = {}
     executor: dict[str, Any] = {}
     output: dict[str, Any] = {}
+    training: dict[str, Any] = {}
     estimators: list[Any] | None = None
 
 
@@ -75,6 +77,9 @@ class SyntheticSection(Schema):
     duration_s: PositiveFloat | None = None  # default: the generator's own
     repetitions: Positive = 1
     gold_lag_s: Finite = 0.0
+    # Issue 15's sweeps: a number, or a list (every exercise x repetition at each value).
+    speed_scale: PositiveFloat | Annotated[list[PositiveFloat], Field(min_length=1)] = 1.0
+    amplitude_scale: AmplitudeScale | Annotated[list[AmplitudeScale], Field(min_length=1)] = 1.0
 
 
 _ROOT_RULE = rule(hint="the folder of a UI-PRMD copy, e.g. --set {key}=PATH")
@@ -138,6 +143,8 @@ class EstimatorSection(Schema):
     label: str | None = None
     params: dict[str, Any] = {}
     sweep: dict[str, Annotated[list[Any], Field(min_length=1)]] = {}
+    # "paper", a noise-model file, or "trained": the model of the held-out subject's fold
+    # (needs [training] scheme = "leave-subject-out").
     noise: str | None = None
 
 
@@ -194,6 +201,12 @@ class OutputSection(Schema):
     mot: bool = False
 
 
+#: Cross-validation schemes of a study's ``[training]``.
+TRAINING_SCHEMES = ("none", "leave-subject-out")
+#: What trains Σy: static frames (the paper) or motion residuals against the marker gold.
+OBS_SOURCES = ("static", "motion-markers")
+
+
 class TrainingFile(Schema):
     """The top level of a training file."""
 
@@ -209,3 +222,14 @@ class TrainingSection(Schema):
     prior: str = "paper"
     symmetric: bool = True
     min_steps: Positive = 10
+    obs_source: Literal[OBS_SOURCES] = "static"
+
+
+class StudyTrainingSection(Schema):
+    """A study's ``[training]``: what is trained per fold, and from which file."""
+
+    scheme: Literal[TRAINING_SCHEMES] = "none"
+    # A training file (configs/training/) whose data selections are restricted per fold to
+    # the training subjects; default: the study's own [data] serves as both selections.
+    config: str | None = None
+    obs_source: Literal[OBS_SOURCES] | None = None  # default: the training file's
