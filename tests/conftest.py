@@ -11,6 +11,7 @@ from collections.abc import Iterator
 
 import pytest
 
+from jointbench.testing.processes import self_killing_registered
 from jointbench.testing.standins import registered
 
 
@@ -24,4 +25,11 @@ def standin_estimators() -> Iterator[None]:
     workers forked meanwhile see them too.
     """
     with registered():
+        yield
+
+
+@pytest.fixture(scope="module")
+def self_killing_estimator() -> Iterator[None]:
+    """Register ``test-self-killing`` (kills its worker) for the modules that ask for it."""
+    with self_killing_registered():
         yield

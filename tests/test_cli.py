@@ -10,12 +10,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_study import standin_estimators  # noqa: F401 - registers the stand-ins here
 
 from jointbench import cli
 from jointbench.evaluation.data import synthetic
 from jointbench.evaluation.data.readers.nite_csv import write_gold_csv, write_nite_csv
 from jointbench.evaluation.reporting import export
+
+pytestmark = pytest.mark.usefixtures("standin_estimators")
 
 
 def run_cli(capsys, *argv: str) -> tuple[int, str, str]:

@@ -24,15 +24,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_resume import (  # noqa: F401 - the fixture registers the self-killing stand-in
-    STUDY_TOML,
-    _wait_for_units,
-    self_killing_estimator,
-)
-from test_study import standin_estimators  # noqa: F401 - registers the stand-ins here
 
 from jointbench import cli
 from jointbench.evaluation.tables import Table
+from jointbench.testing.processes import STUDY_TOML, wait_for_units, worker_doc
+
+pytestmark = pytest.mark.usefixtures("standin_estimators", "self_killing_estimator")
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -139,7 +136,7 @@ def _busy_study(tmp_path: Path) -> subprocess.Popen:
     config = tmp_path / "slow.toml"
     config.write_text(SLOW_TOML.format(out=tmp_path / "out"))
     proc = _start_study(config)
-    _wait_for_units(tmp_path / "out" / "units", proc, at_least=1)
+    wait_for_units(tmp_path / "out" / "units", proc, at_least=1)
     assert len(_group(proc.pid)) >= 3, "the study and its two workers"
     return proc
 
@@ -200,13 +197,12 @@ def _children() -> set[int]:
 
 @pytest.mark.slow
 def test_a_crashing_worker_leaves_no_process(tmp_path):
-    from test_resume import _worker_doc
 
     from jointbench.evaluation import pipeline
     from jointbench.evaluation.studies.config import parse_study
 
     before = _children()
-    doc = _worker_doc(tmp_path / "out", tmp_path / "marker", always=True)
+    doc = worker_doc(tmp_path / "out", tmp_path / "marker", always=True)
     outcome = pipeline.run_study(parse_study(doc, "dying.toml"))
     assert outcome.failed == 4  # the self-killing units, recorded
     deadline = time.monotonic() + 5
@@ -265,7 +261,7 @@ def test_the_loser_of_two_identical_concurrent_studies_gets_the_lock_message(tmp
     config.write_text(SLOW_TOML.format(out=tmp_path / "out"))
     first = _start_study(config)
     try:
-        _wait_for_units(tmp_path / "out" / "units", first, at_least=1)
+        wait_for_units(tmp_path / "out" / "units", first, at_least=1)
         second = _start_study(config)
         _, err = second.communicate(timeout=60)
     finally:
@@ -320,7 +316,7 @@ def test_staggered_studies_report_line_points_at_its_own_run(tmp_path):
     config.write_text(SLOW_TOML.format(out=tmp_path / "out").replace("[0, 1, 2]", "[0]"))
     first = _start_study(config)
     try:
-        _wait_for_units(tmp_path / "out" / "units", first, at_least=1)
+        wait_for_units(tmp_path / "out" / "units", first, at_least=1)
         code, err = _study(tmp_path, tmp_path / "out", 7)  # the second, meanwhile
         _, first_err = first.communicate(timeout=120)
     finally:

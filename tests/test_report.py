@@ -8,7 +8,6 @@ import shutil
 import numpy as np
 import pytest
 import test_study
-from test_study import standin_estimators  # noqa: F401 - registers the stand-ins here
 
 from jointbench.evaluation import pipeline
 from jointbench.evaluation.reporting import export, report
@@ -17,6 +16,8 @@ from jointbench.evaluation.studies import runner as study
 from jointbench.evaluation.studies.config import parse_study
 from jointbench.evaluation.tables import Table
 from jointbench.models.skeleton import JOINT_SLICES, N_DOF
+
+pytestmark = pytest.mark.usefixtures("standin_estimators")
 
 
 def test_table_csv_round_trip(tmp_path):

@@ -7,13 +7,15 @@ import shutil
 import numpy as np
 import pytest
 import scipy.stats
-from test_study import standin_estimators, tiny_doc  # noqa: F401
 
 from jointbench.evaluation import pipeline
 from jointbench.evaluation.reporting import report
 from jointbench.evaluation.scoring import stats
 from jointbench.evaluation.studies.config import parse_study
 from jointbench.evaluation.tables import Table
+from jointbench.testing.standins import tiny_study_doc as tiny_doc
+
+pytestmark = pytest.mark.usefixtures("standin_estimators")
 
 
 @pytest.fixture(scope="module")

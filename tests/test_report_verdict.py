@@ -6,7 +6,6 @@ import csv
 
 import numpy as np
 import pytest
-from test_study import standin_estimators, tiny_doc  # noqa: F401 - registers the stand-ins
 
 from jointbench.estimators.registry import ConfigError
 from jointbench.evaluation import pipeline
@@ -14,6 +13,9 @@ from jointbench.evaluation.scoring import verdict
 from jointbench.evaluation.studies import analysis
 from jointbench.evaluation.studies.config import parse_study
 from jointbench.evaluation.tables import Table
+from jointbench.testing.standins import tiny_study_doc as tiny_doc
+
+pytestmark = pytest.mark.usefixtures("standin_estimators")
 
 
 @pytest.fixture(scope="module")

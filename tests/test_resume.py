@@ -16,16 +16,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
-from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from jointbench import cli
-from jointbench.estimators import registry
-from jointbench.estimators.base import Estimate, Estimator
 from jointbench.evaluation import pipeline
 from jointbench.evaluation.data import synthetic
 from jointbench.evaluation.data.readers.nite_csv import write_gold_csv, write_nite_csv
@@ -33,34 +28,11 @@ from jointbench.evaluation.studies.config import load_study, parse_study
 from jointbench.evaluation.studies.executors import ExecutorSettings
 from jointbench.evaluation.studies.units import load_unit
 from jointbench.evaluation.tables import Table
+from jointbench.testing.processes import STUDY_TOML, wait_for_units, worker_doc
 from jointbench.testing.study_outputs import assert_same_study_tables
 
-pytestmark = pytest.mark.usefixtures("standin_estimators")
+pytestmark = pytest.mark.usefixtures("standin_estimators", "self_killing_estimator")
 
-STUDY_TOML = """
-[study]
-name = "killme"
-seeds = [0, 1, 2]
-[data]
-source = "synthetic"
-seed = 4
-exercises = ["back-knee", "tandem"]
-duration_s = 1.5
-[[estimators]]
-name = "passthrough"
-[[estimators]]
-name = "pf"
-params = {{ particles = 48 }}
-[comparisons]
-baselines = ["passthrough"]
-[executor]
-name = "local"
-workers = 2
-[output]
-dir = "{out}"
-figures = false
-timeseries = 0
-"""
 N_UNITS = 2 * 2 * 3
 
 
@@ -86,14 +58,6 @@ def _start_study(config: Path, *extra: str) -> subprocess.Popen:
     )
 
 
-def _wait_for_units(units: Path, proc: subprocess.Popen, at_least: int) -> None:
-    deadline = time.monotonic() + 60
-    while len(list(units.glob("*.npz"))) < at_least:
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() < deadline, "the study saved no units in 60 s"
-        time.sleep(0.02)
-
-
 def _saved(units: Path) -> list[Path]:
     return sorted(units.glob("*.npz"))
 
@@ -103,7 +67,7 @@ def test_sigkilled_study_resumes_to_the_uninterrupted_tables(reference, tmp_path
     config.write_text(STUDY_TOML.format(out=tmp_path))
     proc = _start_study(config)
     try:
-        _wait_for_units(tmp_path / "units", proc, at_least=3)
+        wait_for_units(tmp_path / "units", proc, at_least=3)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the study and its workers, no clean-up
         proc.communicate()
@@ -129,7 +93,7 @@ def test_ctrl_c_exits_130_with_a_resume_hint_and_resumes(reference, tmp_path):
     config.write_text(STUDY_TOML.format(out=tmp_path))
     proc = _start_study(config)
     try:
-        _wait_for_units(tmp_path / "units", proc, at_least=2)
+        wait_for_units(tmp_path / "units", proc, at_least=2)
         os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole group
         _, err = proc.communicate(timeout=60)
     finally:
@@ -149,71 +113,15 @@ def test_ctrl_c_exits_130_with_a_resume_hint_and_resumes(reference, tmp_path):
 # --- a worker process that dies ------------------------------------------------------
 
 
-@dataclass(kw_only=True)
-class SelfKillingEstimator(Estimator):
-    """Test stand-in: kills the process it runs in (no exception, no clean-up).
-
-    With ``always`` false it dies only while ``marker`` does not exist (creating it
-    first), so the first attempt dies and a retry runs; otherwise it dies every time,
-    by SIGKILL (a crash from outside the interpreter).
-    """
-
-    name = "test-self-killing"
-    marker: str = ""
-    always: bool = False
-
-    def reset(self, model, calibration, noise_model, rng) -> None:
-        if self.always:
-            os.kill(os.getpid(), signal.SIGKILL)
-        marker = Path(self.marker)
-        if not marker.exists():
-            marker.write_text("died once\n")
-            os._exit(3)
-        self.theta_ = np.array(calibration.theta0, float)
-
-    def step(self, frame) -> Estimate:
-        return Estimate(state=self.theta_.copy())
-
-
-@pytest.fixture(scope="module", autouse=True)
-def self_killing_estimator():
-    registry.register(SelfKillingEstimator)  # before the pool forks its workers
-    yield
-    registry.unregister(SelfKillingEstimator.name)
-
-
-def _worker_doc(out: Path, marker: Path, always: bool = False) -> dict:
-    return {
-        "study": {"name": "dying", "seeds": [0, 1]},
-        "data": {
-            "source": "synthetic",
-            "seed": 5,
-            "exercises": ["back-knee", "side-hip"],
-            "duration_s": 1.5,
-        },
-        "estimators": [
-            {"name": "test-still"},
-            {"name": "test-jitter", "params": {"sd": 0.05}},
-            {
-                "name": "test-self-killing",
-                "params": {"marker": str(marker), "always": always},
-            },
-        ],
-        "comparisons": {"baselines": ["test-still"]},
-        "executor": {"name": "local", "workers": 2},
-        "output": {"dir": str(out), "figures": False, "timeseries": 0},
-    }
-
-
 def test_a_worker_dying_once_is_retried_and_loses_nothing(tmp_path):
     marker = tmp_path / "marker"
     marker.write_text("")  # the reference run never dies
     ref = tmp_path / "ref"
-    doc = _worker_doc(ref, marker)
+    doc = worker_doc(ref, marker)
     pipeline.run_study(parse_study(doc, "dying.toml"), executor=ExecutorSettings(name="serial"))
     marker.unlink()  # now the first unit of the self-killing estimator kills its worker
     out = tmp_path / "out"
-    outcome = pipeline.run_study(parse_study(_worker_doc(out, marker), "dying.toml"))
+    outcome = pipeline.run_study(parse_study(worker_doc(out, marker), "dying.toml"))
     assert marker.read_text() == "died once\n"  # a worker really died
     assert (outcome.total, outcome.ran, outcome.failed) == (12, 12, 0)
     assert_same_study_tables(ref, out)
@@ -221,7 +129,7 @@ def test_a_worker_dying_once_is_retried_and_loses_nothing(tmp_path):
 
 def test_a_unit_that_always_kills_its_worker_is_recorded_and_the_rest_completes(tmp_path):
     out = tmp_path / "out"
-    doc = _worker_doc(out, tmp_path / "marker", always=True)
+    doc = worker_doc(out, tmp_path / "marker", always=True)
     outcome = pipeline.run_study(parse_study(doc, "dying.toml"))
     trials = Table.read_csv(out / "trials.csv")
     dying = trials["estimator"] == "test-self-killing"

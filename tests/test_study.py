@@ -18,21 +18,11 @@ from jointbench.evaluation.studies.config import load_study, parse_study
 from jointbench.evaluation.studies.executors import ExecutorSettings
 from jointbench.evaluation.studies.units import load_unit, unit_path
 from jointbench.evaluation.tables import Table
-from jointbench.testing.standins import registered, tiny_study_doc
+from jointbench.testing.standins import tiny_study_doc
 from jointbench.testing.study_outputs import assert_same_study_tables
 
-# test_cli.py, test_report.py and test_report_diagnostics.py (owned by other engineers)
-# still import ``standin_estimators`` and ``tiny_doc`` from this module. These two names
-# keep them working; once they use the conftest fixture and jointbench.testing instead,
-# this module needs only ``pytestmark = pytest.mark.usefixtures("standin_estimators")``.
+pytestmark = pytest.mark.usefixtures("standin_estimators")
 tiny_doc = tiny_study_doc
-
-
-@pytest.fixture(autouse=True, scope="module")
-def standin_estimators():
-    """The conftest fixture of the same name, autouse for the modules importing it."""
-    with registered():
-        yield
 
 
 def tiny_config(out: Path, **changes):
