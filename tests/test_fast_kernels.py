@@ -16,7 +16,10 @@ from jointbench.models.kernels import kinematics as kinematics_kernels
 from jointbench.models.kernels import likelihood as likelihood_kernels
 from jointbench.models.kernels import manifold, pose, scalar
 from jointbench.models.kernels import matrices as matrix_kernels
+from jointbench.models.kernels import rom as rom_kernels
 from jointbench.models.skeleton import (
+    JOINT_SLICES,
+    JOINTS,
     N_DOF,
     N_OBS,
     REVOLUTE_AXES,
@@ -372,6 +375,42 @@ def test_within_box_equals_the_range_of_motion_check():
     assert 0.1 < ref.mean() < 0.9  # both outcomes are exercised
     np.testing.assert_array_equal(got, ref)
     assert not got[:5].any()
+
+
+@pytest.mark.parametrize("joint", [name for name, n in JOINTS])
+def test_within_anatomical_equals_the_range_of_motion_check_joint_by_joint(joint):
+    # Only ``joint`` moves, over (and beyond) its whole range, so that a wrong sign,
+    # mirror or axis order of any one joint's check shows up as mismatches.
+    rng = np.random.default_rng(13)
+    rom = limits.RangeOfMotion.healthy_adult()
+    s = JOINT_SLICES[joint]
+    thetas = np.zeros((4000, N_DOF))
+    n = s.stop - s.start
+    thetas[:, s] = rng.uniform(-1.0, 1.0, (4000, n)) * rng.uniform(0.0, 4.0, (4000, 1))
+    thetas[:10, s] = np.nan
+    if n == 3:
+        thetas[10:20, s] = rng.normal(0.0, 1e-7, (10, 3))  # the small-angle series
+        thetas[20:30, s] = 0.0
+        thetas[20:25, s.start] = np.pi / 2  # about x: gimbal lock of Z-X'-Y''
+        thetas[25:30, s.start] = -np.pi / 2
+    got = rom_kernels.within_anatomical(thetas, rom.anatomical_lower, rom.anatomical_upper)
+    ref = rom.within(thetas, "anatomical")
+    assert got.dtype == bool and got.shape == (4000,)
+    assert ref.sum() > 50 and (~ref[30:]).sum() > 50  # both outcomes are exercised
+    np.testing.assert_array_equal(got, ref)
+    assert not got[:10].any()
+
+
+def test_within_anatomical_equals_the_reference_on_whole_random_postures():
+    rng = np.random.default_rng(14)
+    rom = limits.RangeOfMotion.healthy_adult()
+    thetas = random_states(rng, 20000) * rng.uniform(0.0, 0.5, (20000, 1))
+    got = rom_kernels.within_anatomical(thetas, rom.anatomical_lower, rom.anatomical_upper)
+    ref = rom.within(thetas, "anatomical")
+    assert 0.1 < ref.mean() < 0.9
+    np.testing.assert_array_equal(got, ref)
+    with pytest.raises(ValueError, match="lower and upper"):
+        rom_kernels.within_anatomical(thetas, rom.anatomical_lower[:3], rom.anatomical_upper)
 
 
 # --- one state at a time: the pose solver's kernels ---------------------------------

@@ -45,7 +45,8 @@ class Backend:
         ``Σy`` (:class:`jointbench.estimators.likelihoods.GaussianLikelihood`, or the
         compiled FK fused with the whitened residual).
     attitude_box : callable
-        ``(rom) -> RangeOfMotionLike`` whose attitude-space ``within`` may be compiled.
+        ``(rom) -> RangeOfMotionLike`` whose ``within`` (attitude or anatomical space)
+        may be compiled.
     """
 
     name: str
@@ -59,18 +60,25 @@ class Backend:
 
 
 class CompiledBox:
-    """A range of motion whose attitude-space ``within`` runs compiled (same answers)."""
+    """A range of motion whose ``within`` runs compiled in either space (same answers)."""
 
     def __init__(self, rom: limits.RangeOfMotion) -> None:
-        from jointbench.models.kernels import manifold  # only the numba backend gets here
+        # only the numba backend gets here
+        from jointbench.models.kernels import manifold
+        from jointbench.models.kernels import rom as rom_kernels
 
         self.rom = rom
         self._within_box = manifold.within_box
+        self._within_anatomical = rom_kernels.within_anatomical
 
     def within(self, thetas: np.ndarray, space: str) -> np.ndarray:
         """``rom.within(thetas, space)``, shape (N,) bool."""
+        if space == "anatomical":
+            return self._within_anatomical(
+                thetas, self.rom.anatomical_lower, self.rom.anatomical_upper
+            )
         if space != "attitude":
-            return self.rom.within(thetas, space)
+            return self.rom.within(thetas, space)  # its error for an unknown space
         return self._within_box(np.ascontiguousarray(thetas), self.rom.lower, self.rom.upper)
 
     def clamp(self, thetas: np.ndarray, space: str) -> np.ndarray:
