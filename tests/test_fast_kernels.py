@@ -16,6 +16,7 @@ from jointbench.models.kernels import kinematics as kinematics_kernels
 from jointbench.models.kernels import likelihood as likelihood_kernels
 from jointbench.models.kernels import manifold, pose, scalar
 from jointbench.models.kernels import matrices as matrix_kernels
+from jointbench.models.kernels import points as points_kernels
 from jointbench.models.kernels import rom as rom_kernels
 from jointbench.models.skeleton import (
     JOINT_SLICES,
@@ -634,3 +635,32 @@ def test_no_module_calls_another_modules_private_kernel() -> None:
                 and not node.attr.startswith("__")
             ):
                 raise AssertionError(f"{path}: {node.value.id}.{node.attr}")
+
+
+@pytest.mark.parametrize("density", ["gaussian", "student-t"])
+def test_point_log_g_equals_the_summed_point_terms(density):
+    # The partitioned stages' likelihood: the reference's terms summed over a subset.
+    from jointbench.estimators.likelihoods import PointLikelihood
+
+    rng = np.random.default_rng(15)
+    sk = skeleton()
+    pl = PointLikelihood(
+        sk, full_covariance(rng), density, 3.5, forward_kinematics=kinematics.forward_kinematics
+    )
+    thetas = random_states(rng, 300) * 0.3
+    fk = kinematics.forward_kinematics(sk, thetas)
+    y = fk[0] + rng.normal(0.0, 0.05, N_OBS)
+    mask = np.ones(N_OBS, bool)
+    mask[3 * 4 : 3 * 4 + 3] = False  # point 4 untracked
+    mask[3 * 7] = False  # point 7 partly observed: left out, as the reference does
+    terms = pl.point_terms(thetas, y, mask)
+    code = points_kernels.GAUSSIAN if density == "gaussian" else points_kernels.STUDENT_T
+    for chosen in ([0, 1, 2, 3, 5, 6, 8, 9, 10, 11], [5], [9, 10, 11], []):
+        subset = np.array(chosen, dtype=np.int64)
+        got = points_kernels.point_log_g(fk, y, subset, pl.whitening, pl.log_norm, code, pl.dof)
+        ref = terms[:, subset].sum(axis=1)
+        assert got.shape == (300,)
+        np.testing.assert_allclose(got, ref, rtol=1e-13, atol=0)
+    fk[3, 0] = np.nan  # a NaN posture is impossible, not poison
+    got = points_kernels.point_log_g(fk, y, np.array([0]), pl.whitening, pl.log_norm, code, 3.5)
+    assert got[3] == -np.inf and np.isfinite(np.delete(got, 3)).all()

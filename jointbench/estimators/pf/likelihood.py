@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from jointbench.estimators.likelihoods import GaussianLikelihood, Partition, PointLikelihood
-from jointbench.models.skeleton import Skeleton
+from jointbench.models.skeleton import N_POINTS, Skeleton
 
 if TYPE_CHECKING:
     from jointbench.estimators.noise import NoiseModel
@@ -85,20 +85,44 @@ class Pointwise:
     ----------
     name : {"gaussian-blockdiag", "student-t"}
     point_likelihood : PointLikelihood
+    compiled : bool
+        Sum the stage's terms in one compiled call
+        (:func:`jointbench.models.kernels.points.point_log_g`, equal to rounding)
+        instead of the numpy ``point_terms``.
     """
 
-    def __init__(self, name: str, point_likelihood: PointLikelihood) -> None:
+    def __init__(self, name: str, point_likelihood: PointLikelihood, compiled: bool = False):
         self.name = name
         self.point_likelihood = point_likelihood
+        self.compiled = compiled
+        self._summed: dict[tuple[str, bytes], np.ndarray] = {}  # tracked points by mask
 
     def stage_log_g(
         self, partition: Partition, whole_body: bool, thetas: np.ndarray, y, mask
     ) -> np.ndarray:
         """Sum of the terms of ``partition``'s points (of every point when ``whole_body``)."""
+        if self.compiled:
+            return self._compiled_log_g(partition, whole_body, thetas, y, mask)
         if whole_body:
             return _no_nan(self.point_likelihood(thetas, y, mask))
         terms = self.point_likelihood.point_terms(thetas, y, mask)
         return _no_nan(terms[:, partition.points].sum(axis=1))
+
+    def _compiled_log_g(self, partition, whole_body, thetas, y, mask) -> np.ndarray:
+        from jointbench.models.kernels import points  # only the numba backend gets here
+
+        key = ("" if whole_body else partition.name, mask.tobytes())
+        summed = self._summed.get(key)
+        if summed is None:  # a recording has a few tracking patterns: cache them
+            tracked = np.asarray(mask, bool).reshape(N_POINTS, 3).all(axis=1)
+            chosen = np.arange(N_POINTS) if whole_body else np.asarray(partition.points)
+            summed = chosen[tracked[chosen]].astype(np.int64)  # the reference's order
+            if len(self._summed) < 256:  # bounded: memory stays flat on long recordings
+                self._summed[key] = summed
+        pl = self.point_likelihood
+        fk = pl.forward_kinematics(pl.skeleton, thetas)
+        density = points.GAUSSIAN if pl.density == "gaussian" else points.STUDENT_T
+        return points.point_log_g(fk, y, summed, pl.whitening, pl.log_norm, density, pl.dof)
 
 
 def build_likelihood(
@@ -125,4 +149,4 @@ def build_likelihood(
     point = PointLikelihood(
         skeleton, noise_model.obs_cov, density, dof, forward_kinematics=backend.forward_kinematics
     )
-    return Pointwise(name, point)
+    return Pointwise(name, point, compiled=backend.compiled)

@@ -1,0 +1,101 @@
+"""Compiled point-wise log-likelihood of a subset of points, summed, for many particles.
+
+Reference: :class:`jointbench.estimators.likelihoods.PointLikelihood`'s ``point_terms``
+summed over some points (the particle filter's partitioned stages,
+``jointbench.estimators.pf.likelihood.Pointwise``): for each tracked point ``k`` of the
+subset, the residual ``r = y_k - f_k(θ)`` whitened by ``W_k = L_k⁻¹`` (the inverse
+lower Cholesky factor of its 3×3 block of ``Σy``), ``q = |W_k r|²``, and
+
+- Gaussian: ``log_norm_k - q / 2``;
+- Student t with ``ν`` degrees of freedom: ``log_norm_k - (ν + 3) / 2 · log1p(q / ν)``.
+
+One call replaces the reference's dozen numpy calls per stage (fancy indexing, a
+batched matmul, reductions) and the (N, 12) terms array; the sums are accumulated in
+point order, so they equal the reference's to rounding (about 1e-15 relative), not
+bit for bit (numpy's reductions and its matmul order the additions differently).
+A NaN sum becomes ``-inf``, as the reference's ``_no_nan``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from jointbench.models.kernels.scalar import CACHE
+from jointbench.models.skeleton import N_OBS, N_POINTS
+
+#: ``density`` codes of :func:`point_log_g`.
+GAUSSIAN, STUDENT_T = 0, 1
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _point_log_g_kernel(fk, y, points, whitening, log_norm, density, nu, out) -> None:
+    half_nu3 = 0.5 * (nu + 3.0)
+    for i in range(fk.shape[0]):
+        total = 0.0
+        for p in range(points.shape[0]):
+            k = points[p]
+            r0 = y[3 * k] - fk[i, 3 * k]
+            r1 = y[3 * k + 1] - fk[i, 3 * k + 1]
+            r2 = y[3 * k + 2] - fk[i, 3 * k + 2]
+            q = 0.0
+            for j in range(3):  # W is lower triangular; its zeros cost nothing here
+                w = whitening[k, j, 0] * r0 + whitening[k, j, 1] * r1 + whitening[k, j, 2] * r2
+                q += w * w
+            if density == 0:
+                total += log_norm[k] - 0.5 * q
+            else:
+                total += log_norm[k] - half_nu3 * math.log1p(q / nu)
+        out[i] = -np.inf if math.isnan(total) else total
+
+
+def point_log_g(
+    fk: np.ndarray,
+    y: np.ndarray,
+    points: np.ndarray,
+    whitening: np.ndarray,
+    log_norm: np.ndarray,
+    density: int,
+    nu: float,
+) -> np.ndarray:
+    """``Σ_k log g_k(y_k | θ_i)`` over ``points`` for every particle, NaN made ``-inf``.
+
+    Parameters
+    ----------
+    fk : array, shape (N, 36)
+        The particles' forward kinematics, metres.
+    y : array, shape (36,)
+        The observation, metres.
+    points : array of int, shape (k,)
+        The points summed (indices into the 12), every one tracked.
+    whitening : array, shape (12, 3, 3)
+        ``L_k⁻¹`` per point, 1/m.
+    log_norm : array, shape (12,)
+        The densities' log normalisers.
+    density : {GAUSSIAN, STUDENT_T}
+    nu : float
+        Student t degrees of freedom (ignored by the Gaussian).
+
+    Returns
+    -------
+    array, shape (N,)
+    """
+    fk = np.ascontiguousarray(fk, dtype=np.float64)
+    if fk.ndim != 2 or fk.shape[1] != N_OBS:
+        raise ValueError(f"fk must have shape (N, {N_OBS}), got {fk.shape}")
+    if whitening.shape != (N_POINTS, 3, 3) or log_norm.shape != (N_POINTS,):
+        raise ValueError("whitening must have shape (12, 3, 3) and log_norm (12,)")
+    out = np.empty(fk.shape[0])
+    _point_log_g_kernel(
+        fk,
+        np.ascontiguousarray(y, dtype=np.float64),
+        np.ascontiguousarray(points, dtype=np.int64),
+        np.ascontiguousarray(whitening, dtype=np.float64),
+        np.ascontiguousarray(log_norm, dtype=np.float64),
+        int(density),
+        float(nu),
+        out,
+    )
+    return out
