@@ -664,3 +664,20 @@ def test_point_log_g_equals_the_summed_point_terms(density):
     fk[3, 0] = np.nan  # a NaN posture is impossible, not poison
     got = points_kernels.point_log_g(fk, y, np.array([0]), pl.whitening, pl.log_norm, code, 3.5)
     assert got[3] == -np.inf and np.isfinite(np.delete(got, 3)).all()
+
+
+def test_random_walk_on_some_joints_equals_the_merged_full_walk_bit_for_bit():
+    # Partitioned sampling's restricted walk: the moved joints as the full walk's, the
+    # others untouched, the generator advanced alike.
+    step_sd = NoiseModel.paper().step_sd
+    thetas = random_states(np.random.default_rng(16), 200) * 0.5
+    for dofs in (np.r_[0:3], np.r_[3:7], np.r_[11:15, 6], np.arange(N_DOF)):
+        rng_full, rng_some = np.random.default_rng(5), np.random.default_rng(5)
+        full = manifold.random_walk(thetas, step_sd, rng_full)
+        some = manifold.random_walk(thetas, step_sd, rng_some, dofs=dofs)
+        want = thetas.copy()
+        want[:, dofs] = full[:, dofs]
+        np.testing.assert_array_equal(some, want)
+        assert rng_full.random() == rng_some.random()
+    with pytest.raises(ValueError, match="whole joints"):
+        manifold.random_walk(thetas, step_sd, np.random.default_rng(5), dofs=np.r_[0:2])

@@ -546,7 +546,11 @@ def test_every_shipped_config_and_variant_gives_the_recorded_trajectories() -> N
     problems, _rounding = reference.compare(got, want)
     assert problems == []
     assert len(got) == len(want) > 100
-    # The compiled paths' states did not change by a bit.
+    # The compiled paths' states did not change by a bit, but for the point-wise
+    # likelihoods (partitioned sampling's "gaussian", Student t): since issue 16 their
+    # compiled sum (models.kernels.points) adds the terms in another order than numpy's
+    # matmul and reductions, so those agree to rounding (compare's 1e-12 above).
+    pointwise = ("pf-partitioned/", "pf-real/", "pf-anneal-partitioned/", "pf-student-t/")
     for key in want:
-        if key.endswith("/states") and "numpy" not in key:
+        if key.endswith("/states") and "numpy" not in key and not key.startswith(pointwise):
             np.testing.assert_array_equal(got[key], want[key], err_msg=key)

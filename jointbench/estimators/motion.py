@@ -112,13 +112,25 @@ def _integrate(params: MotionParams, thetas: np.ndarray, deltas: np.ndarray) -> 
 
 
 class MotionModel(NamedTuple):
-    """A motion model as three pure functions (see the module docstring)."""
+    """A motion model as three pure functions (see the module docstring).
+
+    ``propagate_some``, optional, is ``propagate`` moving only some DOFs (its last
+    argument), equal to ``restricted``'s merge of a full step but without computing the
+    DOFs it then discards (issue 16: partitioned sampling's stages).
+    """
 
     initial: Callable[[np.ndarray, int], ParticleState]
     propagate: Callable[
         [ParticleState, np.random.Generator, NoiseModel, MotionParams], ParticleState
     ]
     moved_to: Callable[[ParticleState, ParticleState, np.ndarray], ParticleState]
+    propagate_some: (
+        Callable[
+            [ParticleState, np.random.Generator, NoiseModel, MotionParams, np.ndarray],
+            ParticleState,
+        ]
+        | None
+    ) = None
 
 
 def _tangent_noise(n: int, rng: np.random.Generator, noise_model: NoiseModel) -> np.ndarray:
@@ -146,6 +158,28 @@ def random_walk(
         return ParticleState(manifold.random_walk(state.thetas, noise_model.step_sd, rng))
     step = _tangent_noise(len(state), rng, noise_model)
     return ParticleState(_integrate(params, state.thetas, step))
+
+
+def random_walk_some(
+    state: ParticleState,
+    rng: np.random.Generator,
+    noise_model: NoiseModel,
+    params: MotionParams,
+    dofs: np.ndarray,
+) -> ParticleState:
+    """:func:`random_walk` moving only ``dofs`` (whole joints); the others kept bit for bit.
+
+    The same draws as :func:`random_walk` (all 19 per particle), so the generator
+    advances alike; compiled it integrates only the moved joints, in numpy it merges.
+    """
+    if params.compiled:
+        from jointbench.models.kernels import manifold
+
+        moved = manifold.random_walk(state.thetas, noise_model.step_sd, rng, dofs=dofs)
+        return ParticleState(moved)
+    thetas = state.thetas.copy()
+    thetas[:, dofs] = random_walk(state, rng, noise_model, params).thetas[:, dofs]
+    return ParticleState(thetas)
 
 
 def random_walk_moved_to(
@@ -183,7 +217,9 @@ def constant_velocity_moved_to(
 
 
 MOTION_MODELS: dict[str, MotionModel] = {
-    "random-walk": MotionModel(random_walk_initial, random_walk, random_walk_moved_to),
+    "random-walk": MotionModel(
+        random_walk_initial, random_walk, random_walk_moved_to, random_walk_some
+    ),
     "constant-velocity": MotionModel(
         constant_velocity_initial, constant_velocity, constant_velocity_moved_to
     ),
@@ -383,6 +419,8 @@ def restricted(motion: MotionModel, dofs: np.ndarray) -> MotionModel:
         noise_model: NoiseModel,
         params: MotionParams,
     ) -> ParticleState:
+        if motion.propagate_some is not None:
+            return motion.propagate_some(state, rng, noise_model, params, dofs)
         return _merge(state, motion.propagate(state, rng, noise_model, params))
 
     def moved_to(

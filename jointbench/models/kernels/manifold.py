@@ -85,6 +85,49 @@ def _integrate_kernel(thetas, deltas, scale, out):
         store_block(result, start, count, out)
 
 
+@njit(cache=CACHE, fastmath=False, error_model="numpy")
+def _integrate_some_block(states, steps, count, result, moved) -> None:
+    """``_integrate_block`` on the joints whose flag in ``moved`` (9,) is set; the others
+    are copied (a zero step is not the identity to the last bit). Joint order: the 3-DOF
+    joints at ``SPH``, then the 1-DOF ones at ``REV``."""
+    b = BLOCK
+    for k in range(5):
+        s = SPH[k]
+        if moved[k]:
+            for i in range(count):
+                _compose_into(states, steps, result, i, s)
+        else:
+            for j in range(s * b, (s + 3) * b):
+                result[j] = states[j]
+    for k in range(4):
+        r = REV[k]
+        if moved[5 + k]:
+            for i in range(count):
+                result[r * b + i] = states[r * b + i] + steps[r * b + i]
+        else:
+            for i in range(count):
+                result[r * b + i] = states[r * b + i]
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _integrate_some_kernel(thetas, deltas, scale, moved, out):
+    """``_integrate_kernel`` moving only the joints flagged in ``moved`` (9,)."""
+    states = np.empty(19 * BLOCK)
+    steps = np.empty(19 * BLOCK)
+    result = np.empty(19 * BLOCK)
+    n = thetas.shape[0]
+    for start in range(0, n, BLOCK):
+        count = min(BLOCK, n - start)
+        load_block(thetas, start, count, states)
+        load_block(deltas, start, count, steps)
+        for j in range(19):
+            scale_j = scale[j]
+            for i in range(count):
+                steps[j * BLOCK + i] *= scale_j
+        _integrate_some_block(states, steps, count, result, moved)
+        store_block(result, start, count, out)
+
+
 @njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
 def _accumulate_moments(work, i: int, w_i: float, j: int, s: int, p: int) -> None:
     """Add ``w q q^T`` of joint j (state rows s..s+2) to its partial sums at row ``p``."""
@@ -390,11 +433,15 @@ def random_walk(
     step_sd: np.ndarray,
     rng: np.random.Generator,
     out: np.ndarray | None = None,
+    dofs: np.ndarray | None = None,
 ) -> np.ndarray:
     """One step of the random walk in the tangent space, for every particle.
 
     Equal to ``rotations.integrate(thetas, step_sd * rng.standard_normal(thetas.shape))``
-    with the same generator state (the same draws, in the same order).
+    with the same generator state (the same draws, in the same order). With ``dofs``
+    only those joints move, the others keep their values bit for bit (the partitioned
+    stages' restricted walk, ``motion.restricted``); all 19 normals are still drawn,
+    so the generator advances as without it.
 
     Parameters
     ----------
@@ -404,6 +451,8 @@ def random_walk(
     rng : numpy.random.Generator
     out : array, shape (N, 19), optional
         May be ``thetas`` itself (in-place step).
+    dofs : array of int, optional
+        State indices that move, whole joints only (default: all).
 
     Returns
     -------
@@ -415,8 +464,28 @@ def random_walk(
         raise ValueError(f"step_sd must have shape ({N_DOF},), got {step_sd.shape}")
     out = checked_out(out, thetas.shape)
     normals = rng.standard_normal(thetas.shape)
-    _integrate_kernel(thetas, normals, step_sd, out)
+    if dofs is None:
+        _integrate_kernel(thetas, normals, step_sd, out)
+    else:
+        _integrate_some_kernel(thetas, normals, step_sd, moved_joints(dofs), out)
     return out
+
+
+def moved_joints(dofs: np.ndarray) -> np.ndarray:
+    """Flags (9,) of the joints ``dofs`` covers, 3-DOF joints (``SPH``) then 1-DOF (``REV``).
+
+    Raises ``ValueError`` unless ``dofs`` is a union of whole joints.
+    """
+    chosen = np.zeros(N_DOF, dtype=bool)
+    chosen[np.asarray(dofs, dtype=np.int64)] = True
+    flags = np.empty(9, dtype=np.bool_)
+    for k, s in enumerate(SPH):
+        if chosen[s : s + 3].any() and not chosen[s : s + 3].all():
+            raise ValueError(f"dofs must cover whole joints; got part of DOFs {s}..{s + 2}")
+        flags[k] = chosen[s]
+    for k, r in enumerate(REV):
+        flags[5 + k] = chosen[r]
+    return flags
 
 
 def weighted_mean(thetas: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
