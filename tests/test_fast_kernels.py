@@ -394,7 +394,7 @@ def test_within_anatomical_equals_the_range_of_motion_check_joint_by_joint(joint
         thetas[20:30, s] = 0.0
         thetas[20:25, s.start] = np.pi / 2  # about x: gimbal lock of Z-X'-Y''
         thetas[25:30, s.start] = -np.pi / 2
-    got = rom_kernels.within_anatomical(thetas, rom.anatomical_lower, rom.anatomical_upper)
+    got = rom_kernels.within_anatomical(thetas, rom)
     ref = rom.within(thetas, "anatomical")
     assert got.dtype == bool and got.shape == (4000,)
     assert ref.sum() > 50 and (~ref[30:]).sum() > 50  # both outcomes are exercised
@@ -406,12 +406,12 @@ def test_within_anatomical_equals_the_reference_on_whole_random_postures():
     rng = np.random.default_rng(14)
     rom = limits.RangeOfMotion.healthy_adult()
     thetas = random_states(rng, 20000) * rng.uniform(0.0, 0.5, (20000, 1))
-    got = rom_kernels.within_anatomical(thetas, rom.anatomical_lower, rom.anatomical_upper)
+    got = rom_kernels.within_anatomical(thetas, rom)
     ref = rom.within(thetas, "anatomical")
     assert 0.1 < ref.mean() < 0.9
     np.testing.assert_array_equal(got, ref)
-    with pytest.raises(ValueError, match="lower and upper"):
-        rom_kernels.within_anatomical(thetas, rom.anatomical_lower[:3], rom.anatomical_upper)
+    with pytest.raises(ValueError, match="thetas must have shape"):
+        rom_kernels.within_anatomical(thetas[:, :18], rom)
 
 
 # --- one state at a time: the pose solver's kernels ---------------------------------
@@ -681,3 +681,29 @@ def test_random_walk_on_some_joints_equals_the_merged_full_walk_bit_for_bit():
         assert rng_full.random() == rng_some.random()
     with pytest.raises(ValueError, match="whole joints"):
         manifold.random_walk(thetas, step_sd, np.random.default_rng(5), dofs=np.r_[0:2])
+
+
+@pytest.mark.parametrize("joint", ["trunk", "r_hip", "l_hip"])
+def test_within_anatomical_decides_as_the_reference_on_the_bounds(joint):
+    # The kernel's polynomial path hands states near a bound to its exact (libm) path;
+    # postures a hair (1e-13 rad) inside, on and outside every bound must be decided as
+    # the reference decides them.
+    rng = np.random.default_rng(17)
+    rom = limits.RangeOfMotion.healthy_adult()
+    s = JOINT_SLICES[joint]
+    side = "left" if joint.startswith("l_") else "right"
+    lo, hi = rom.anatomical_lower[s], rom.anatomical_upper[s]
+    rows = []
+    for col in range(3):
+        for bound in (lo[col], hi[col]):
+            for nudge in (-1e-13, 0.0, 1e-13, 2e-9):
+                angles = rng.uniform(lo + 0.1, hi - 0.1, (20, 3))
+                angles[:, col] = bound + nudge
+                rows.append(angles)
+    angles = np.concatenate(rows)
+    thetas = np.zeros((len(angles), N_DOF))
+    thetas[:, s] = rotations.log(rotations.from_anatomical(angles, side))
+    got = rom_kernels.within_anatomical(thetas, rom)
+    ref = rom.within(thetas, "anatomical")
+    assert ref.sum() > 50 and (~ref).sum() > 50
+    np.testing.assert_array_equal(got, ref)

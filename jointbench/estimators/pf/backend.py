@@ -74,9 +74,7 @@ class CompiledBox:
     def within(self, thetas: np.ndarray, space: str) -> np.ndarray:
         """``rom.within(thetas, space)``, shape (N,) bool."""
         if space == "anatomical":
-            return self._within_anatomical(
-                thetas, self.rom.anatomical_lower, self.rom.anatomical_upper
-            )
+            return self._within_anatomical(thetas, self.rom)
         if space != "attitude":
             return self.rom.within(thetas, space)  # its error for an unknown space
         return self._within_box(np.ascontiguousarray(thetas), self.rom.lower, self.rom.upper)

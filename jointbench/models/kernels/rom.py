@@ -7,12 +7,14 @@ angles (``limits.zxy_angles``, the left hip mirrored first), the shoulders keep 
 attitude components, the 1-DOF joints their angle; every value is compared with
 ``rom.anatomical_lower`` / ``rom.anatomical_upper``. NaN is outside.
 
-Unlike the vectorised kernels of :mod:`jointbench.models.kernels` this one calls libm
-(``math.sin``, ``atan2``, ``hypot``) in the same order of operations as the numpy
-reference, so its decisions equal the reference's (a state within an ulp of a bound is
-the only one that could be decided differently); the check is a handful of scalar
-operations per joint, and the cost it removes is numpy's per-call overhead, about 40
-array operations per call on (N, 3) slices.
+The decisions must be the reference's (a flipped one redraws a particle and changes
+the random stream from there on). Blocks of 64 states are checked branch-free with the
+libm-free polynomials of :mod:`jointbench.models.kernels.scalar`, which LLVM
+vectorises (a first version calling libm's ``atan2``, ``sin`` and ``cos`` per state
+spent 80% of its time there, and still differed from numpy's SIMD functions by an ulp
+on a bound). A state with an angle within ``_UNSURE`` of a bound or of the +-pi seam,
+an attitude beyond 3 rad or below 1e-5 rad, or near gimbal lock is left undecided and
+handed to the numpy reference, so every decision is the reference's.
 """
 
 from __future__ import annotations
@@ -22,128 +24,173 @@ import math
 import numpy as np
 from numba import njit
 
-from jointbench.models.kernels.scalar import CACHE, as_states
-from jointbench.models.skeleton import JOINT_SLICES, JOINTS, N_DOF
+from jointbench.models.kernels.scalar import (
+    BLOCK,
+    CACHE,
+    as_states,
+    atan2_nonneg,
+    load_block,
+    rodrigues_coefficients,
+    select_float,
+)
+from jointbench.models.limits import RangeOfMotion
 
-#: How each joint is checked: 0 its components as they are (1-DOF joints, shoulders),
-#: 1 Z-X'-Y'' angles of the right side, 2 of the left side (mirrored).
-PLAIN, ZXY_RIGHT, ZXY_LEFT = 0, 1, 2
-
-
-def joint_modes() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The joints' (start, size, mode) in state order, as the kernel reads them.
-
-    Returns
-    -------
-    starts, sizes, modes : arrays of int64, shape (9,)
-    """
-    starts, sizes, modes = [], [], []
-    for name, n in JOINTS:
-        starts.append(JOINT_SLICES[name].start)
-        sizes.append(n)
-        kind = name.removeprefix("r_").removeprefix("l_")
-        if n == 1 or kind == "shoulder":  # as limits.RangeOfMotion._anatomical_values
-            modes.append(PLAIN)
-        else:
-            modes.append(ZXY_LEFT if name.startswith("l_") else ZXY_RIGHT)
-    return (np.array(starts, np.int64), np.array(sizes, np.int64), np.array(modes, np.int64))
+#: Radians: a polynomial angle this close to a bound is left to the reference. The
+#: polynomials' angles are within about 1e-15 rad of libm's and numpy's, so a margin a
+#: million times larger cannot let a decision differ.
+_UNSURE = 1e-9
+#: The kernel's codes per state.
+OUTSIDE, INSIDE, UNDECIDED = 0, 1, 2
 
 
-_STARTS, _SIZES, _MODES = joint_modes()
+@njit(cache=CACHE, fastmath=False, error_model="numpy", forceinline=True)
+def _atan2(y: float, x: float) -> float:
+    """``atan2`` from the polynomial ``atan2_nonneg``, branch-free (NaN for (0, 0))."""
+    a = atan2_nonneg(abs(y), abs(x))
+    a = select_float(x < 0.0, math.pi - a, a)
+    return select_float(y < 0.0, -a, a)
 
 
-@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
-def _inside(value: float, lo: float, hi: float) -> bool:
-    return (value >= lo) and (value <= hi)  # False for NaN
-
-
-@njit(cache=CACHE, fastmath=False, error_model="numpy")
-def _zxy_inside(x, y, z, lower, upper, s: int) -> bool:
-    """``limits.zxy_angles`` of (x, y, z) inside [lower, upper][s:s+3], term for term."""
-    t2 = x * x + y * y + z * z
-    t = math.sqrt(t2)
-    if t < 1e-6:
-        a = 1.0 - t2 / 6.0
-        b = 0.5 - t2 / 24.0
-    else:
-        a = math.sin(t) / t
-        b = (1.0 - math.cos(t)) / t2
-    diag = 1.0 - b * t2
-    r00 = diag + b * x * x
-    r01 = -a * z + b * x * y
-    r10 = a * z + b * x * y
-    r11 = diag + b * y * y
-    r20 = -a * y + b * z * x
-    r21 = a * x + b * z * y
-    r22 = diag + b * z * z
-    cos_d = math.hypot(r01, r11)
-    adduction = math.atan2(r21, cos_d)
-    if cos_d < 1e-9:  # gimbal lock: scipy's choice, rotation 0
-        flexion = math.atan2(r10, r00)
-        rotation = 0.0
-    else:
-        flexion = math.atan2(-r01, r11)
-        rotation = math.atan2(-r20, r22)
+@njit(cache=CACHE, fastmath=False, error_model="numpy", forceinline=True)
+def _far(value: float, lo: float, hi: float) -> bool:
+    """Whether an approximate angle is farther than ``_UNSURE`` from both bounds and
+    from the +-pi seam where atan2 jumps (False for NaN)."""
     return (
-        _inside(flexion, lower[s], upper[s])
-        and _inside(adduction, lower[s + 1], upper[s + 1])
-        and _inside(rotation, lower[s + 2], upper[s + 2])
+        (abs(value - lo) > _UNSURE)
+        & (abs(value - hi) > _UNSURE)
+        & (abs(abs(value) - math.pi) > _UNSURE)
     )
 
 
+@njit(cache=CACHE, fastmath=False, error_model="numpy", forceinline=True)
+def _fast_zxy(states, i: int, s: int, sign: float, lower, upper):
+    """(inside, sure) of joint s..s+2 of block row i, polynomials only (vectorisable).
+
+    ``sure`` is False where the exact path must decide: an angle beyond 3 rad (its
+    canonical wrap), below 1e-5 rad (the reference's series), near gimbal lock, or an
+    anatomical angle near a bound or the seam.
+    """
+    b = BLOCK
+    x = states[s * b + i] * sign
+    y = states[(s + 1) * b + i] * sign
+    z = states[(s + 2) * b + i]
+    t2 = x * x + y * y + z * z
+    a, c = rodrigues_coefficients(t2)
+    diag = 1.0 - c * t2
+    r01 = -a * z + c * x * y
+    r11 = diag + c * y * y
+    r20 = -a * y + c * z * x
+    r21 = a * x + c * z * y
+    r22 = diag + c * z * z
+    cos_d = math.sqrt(r01 * r01 + r11 * r11)
+    flexion = _atan2(-r01, r11)
+    adduction = _atan2(r21, cos_d)
+    rotation = _atan2(-r20, r22)
+    sure = (
+        (t2 > 1e-10)
+        & (t2 < 9.0)
+        & (cos_d > 1e-6)
+        & _far(flexion, lower[s], upper[s])
+        & _far(adduction, lower[s + 1], upper[s + 1])
+        & _far(rotation, lower[s + 2], upper[s + 2])
+    )
+    inside = (
+        (flexion >= lower[s])
+        & (flexion <= upper[s])
+        & (adduction >= lower[s + 1])
+        & (adduction <= upper[s + 1])
+        & (rotation >= lower[s + 2])
+        & (rotation <= upper[s + 2])
+    )
+    return inside, sure
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", forceinline=True)
+def _fast_box3(states, i: int, s: int, lower, upper):
+    """(inside, sure) of a shoulder's attitude components; unsure beyond 3 rad (wrap)."""
+    b = BLOCK
+    v0 = states[s * b + i]
+    v1 = states[(s + 1) * b + i]
+    v2 = states[(s + 2) * b + i]
+    sure = v0 * v0 + v1 * v1 + v2 * v2 < 9.0
+    inside = (
+        (v0 >= lower[s])
+        & (v0 <= upper[s])
+        & (v1 >= lower[s + 1])
+        & (v1 <= upper[s + 1])
+        & (v2 >= lower[s + 2])
+        & (v2 <= upper[s + 2])
+    )
+    return inside, sure
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", forceinline=True)
+def _fast_range1(states, i: int, r: int, lower, upper) -> bool:
+    v = states[r * BLOCK + i]
+    return (v >= lower[r]) & (v <= upper[r])
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy")
+def _fast_block(states, count: int, lower, upper, inside, sure) -> None:
+    """``inside``/``sure`` (1.0 or 0.0) of the block's rows, branch-free per row.
+
+    The layout is spelled out (trunk and hips Z-X'-Y'', the left hip mirrored,
+    shoulders as boxes, the 1-DOF joints as ranges; ``kernels.scalar`` guards it).
+    """
+    for i in range(count):
+        in_t, ok_t = _fast_zxy(states, i, 0, 1.0, lower, upper)
+        in_rs, ok_rs = _fast_box3(states, i, 3, lower, upper)
+        in_ls, ok_ls = _fast_box3(states, i, 7, lower, upper)
+        in_rh, ok_rh = _fast_zxy(states, i, 11, 1.0, lower, upper)
+        in_lh, ok_lh = _fast_zxy(states, i, 15, -1.0, lower, upper)
+        ones = (
+            _fast_range1(states, i, 6, lower, upper)
+            & _fast_range1(states, i, 10, lower, upper)
+            & _fast_range1(states, i, 14, lower, upper)
+            & _fast_range1(states, i, 18, lower, upper)
+        )
+        inside[i] = select_float(in_t & in_rs & in_ls & in_rh & in_lh & ones, 1.0, 0.0)
+        sure[i] = select_float(ok_t & ok_rs & ok_ls & ok_rh & ok_lh, 1.0, 0.0)
+
+
 @njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
-def _within_anatomical_kernel(thetas, lower, upper, starts, sizes, modes, out) -> None:
-    two_pi = 2.0 * math.pi
-    for i in range(thetas.shape[0]):
-        ok = True
-        for j in range(starts.shape[0]):
-            s = starts[j]
-            if sizes[j] == 1:
-                ok = _inside(thetas[i, s], lower[s], upper[s])
-            else:
-                v0, v1, v2 = thetas[i, s], thetas[i, s + 1], thetas[i, s + 2]
-                # limits.canonical_attitude: wrap an angle beyond pi into [-pi, pi)
-                angle = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-                if angle > math.pi:
-                    scale = (((angle + math.pi) % two_pi) - math.pi) / angle
-                    v0, v1, v2 = v0 * scale, v1 * scale, v2 * scale
-                if modes[j] == PLAIN:
-                    ok = (
-                        _inside(v0, lower[s], upper[s])
-                        and _inside(v1, lower[s + 1], upper[s + 1])
-                        and _inside(v2, lower[s + 2], upper[s + 2])
-                    )
-                elif modes[j] == ZXY_RIGHT:
-                    ok = _zxy_inside(v0, v1, v2, lower, upper, s)
-                else:  # the sagittal mirror of exp(v) is exp((-vx, -vy, vz))
-                    ok = _zxy_inside(v0 * -1.0, v1 * -1.0, v2 * 1.0, lower, upper, s)
-            if not ok:
-                break
-        out[i] = ok
+def _anatomical_codes_kernel(thetas, lower, upper, out) -> None:
+    states = np.empty(19 * BLOCK)
+    inside = np.empty(BLOCK)
+    sure = np.empty(BLOCK)
+    n = thetas.shape[0]
+    for start in range(0, n, BLOCK):
+        count = min(BLOCK, n - start)
+        load_block(thetas, start, count, states)
+        _fast_block(states, count, lower, upper, inside, sure)
+        for i in range(count):
+            code = INSIDE if inside[i] != 0.0 else OUTSIDE
+            out[start + i] = code if sure[i] != 0.0 else UNDECIDED
 
 
-def within_anatomical(thetas: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+def within_anatomical(thetas: np.ndarray, rom: RangeOfMotion) -> np.ndarray:
     """Whether each state is inside the ranges of motion in the anatomical space.
 
-    The compiled ``RangeOfMotion.within(thetas, "anatomical")`` with
-    ``lower = rom.anatomical_lower`` and ``upper = rom.anatomical_upper``.
+    ``rom.within(thetas, "anatomical")``, compiled: the states the polynomial path
+    leaves undecided (module docstring; a few in a thousand near the limits) are
+    decided by ``rom.within`` itself.
 
     Parameters
     ----------
     thetas : array, shape (N, 19)
         States, radians.
-    lower, upper : array, shape (19,)
-        Bounds in the layout of ``limits.ANATOMICAL_DOF_NAMES``, radians.
+    rom : RangeOfMotion
+        Its ``anatomical_lower`` / ``anatomical_upper`` (19,), radians.
 
     Returns
     -------
     array of bool, shape (N,)
     """
     thetas = as_states(thetas)
-    lower = np.ascontiguousarray(lower, dtype=np.float64)
-    upper = np.ascontiguousarray(upper, dtype=np.float64)
-    if lower.shape != (N_DOF,) or upper.shape != (N_DOF,):
-        raise ValueError(f"lower and upper must have shape ({N_DOF},)")
-    out = np.empty(thetas.shape[0], dtype=np.bool_)
-    _within_anatomical_kernel(thetas, lower, upper, _STARTS, _SIZES, _MODES, out)
+    codes = np.empty(thetas.shape[0], dtype=np.int8)
+    _anatomical_codes_kernel(thetas, rom.anatomical_lower, rom.anatomical_upper, codes)
+    out = codes == INSIDE
+    undecided = np.flatnonzero(codes == UNDECIDED)
+    if len(undecided):
+        out[undecided] = rom.within(thetas[undecided], "anatomical")
     return out

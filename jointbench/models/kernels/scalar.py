@@ -215,6 +215,10 @@ def _rodrigues_coefficients(angle2: float) -> tuple[float, float]:
     return a, b
 
 
+#: Public name of ``_rodrigues_coefficients`` (the range-of-motion kernel uses it).
+rodrigues_coefficients = _rodrigues_coefficients
+
+
 @njit(cache=CACHE, fastmath=False, error_model="numpy", forceinline=True)
 def rotmat(v0: float, v1: float, v2: float):
     """Rotation matrix of a rotation vector, row-major 9-tuple (``kinematics.rodrigues``)."""
