@@ -467,8 +467,17 @@ def random_walk(
     if dofs is None:
         _integrate_kernel(thetas, normals, step_sd, out)
     else:
-        _integrate_some_kernel(thetas, normals, step_sd, moved_joints(dofs), out)
+        key = np.asarray(dofs, dtype=np.int64).tobytes()
+        flags = _MOVED_JOINTS.get(key)
+        if flags is None:  # a handful of partitions per run: cached, bounded
+            flags = moved_joints(dofs)
+            if len(_MOVED_JOINTS) < 64:
+                _MOVED_JOINTS[key] = flags
+        _integrate_some_kernel(thetas, normals, step_sd, flags, out)
     return out
+
+
+_MOVED_JOINTS: dict[bytes, np.ndarray] = {}
 
 
 def moved_joints(dofs: np.ndarray) -> np.ndarray:
