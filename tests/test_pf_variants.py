@@ -547,7 +547,7 @@ def test_every_shipped_config_and_variant_gives_the_recorded_trajectories() -> N
     assert problems == []
     assert len(got) == len(want) > 100
     # The compiled paths' states did not change by a bit, but for the point-wise
-    # likelihoods (partitioned sampling's "gaussian", Student t): since issue 16 their
+    # likelihoods (partitioned sampling's "gaussian", Student t): their
     # compiled sum (models.kernels.points) adds the terms in another order than numpy's
     # matmul and reductions, so those agree to rounding (compare's 1e-12 above).
     pointwise = ("pf-partitioned/", "pf-real/", "pf-anneal-partitioned/", "pf-student-t/")

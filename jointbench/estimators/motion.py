@@ -116,7 +116,7 @@ class MotionModel(NamedTuple):
 
     ``propagate_some``, optional, is ``propagate`` moving only some DOFs (its last
     argument), equal to ``restricted``'s merge of a full step but without computing the
-    DOFs it then discards (issue 16: partitioned sampling's stages).
+    DOFs it then discards (partitioned sampling's stages, where most DOFs stay).
     """
 
     initial: Callable[[np.ndarray, int], ParticleState]

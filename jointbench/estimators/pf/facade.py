@@ -395,7 +395,7 @@ class ParticleFilter(Estimator):
         motion = motion_models.get_motion_model(self.motion)
         motion_params = motion_models.MotionParams(damping=self.damping, compiled=self.compiled)
         rom = None if self.rom_trimming == "none" else motion_models.load_range_of_motion()
-        if rom is not None:  # issue 16: the compiled backend checks either space compiled
+        if rom is not None:  # the compiled backend checks either space compiled
             rom = backend.attitude_box(rom)
         trimming = RomTrimming(
             motion_models.get_trimming(self.rom_trimming), rom, self.rom_space, self.rom_redraws
