@@ -16,7 +16,11 @@ from jointbench.models.kernels import kinematics as kinematics_kernels
 from jointbench.models.kernels import likelihood as likelihood_kernels
 from jointbench.models.kernels import manifold, pose, scalar
 from jointbench.models.kernels import matrices as matrix_kernels
+from jointbench.models.kernels import points as points_kernels
+from jointbench.models.kernels import rom as rom_kernels
 from jointbench.models.skeleton import (
+    JOINT_SLICES,
+    JOINTS,
     N_DOF,
     N_OBS,
     REVOLUTE_AXES,
@@ -374,6 +378,42 @@ def test_within_box_equals_the_range_of_motion_check():
     assert not got[:5].any()
 
 
+@pytest.mark.parametrize("joint", [name for name, n in JOINTS])
+def test_within_anatomical_equals_the_range_of_motion_check_joint_by_joint(joint):
+    # Only ``joint`` moves, over (and beyond) its whole range, so that a wrong sign,
+    # mirror or axis order of any one joint's check shows up as mismatches.
+    rng = np.random.default_rng(13)
+    rom = limits.RangeOfMotion.healthy_adult()
+    s = JOINT_SLICES[joint]
+    thetas = np.zeros((4000, N_DOF))
+    n = s.stop - s.start
+    thetas[:, s] = rng.uniform(-1.0, 1.0, (4000, n)) * rng.uniform(0.0, 4.0, (4000, 1))
+    thetas[:10, s] = np.nan
+    if n == 3:
+        thetas[10:20, s] = rng.normal(0.0, 1e-7, (10, 3))  # the small-angle series
+        thetas[20:30, s] = 0.0
+        thetas[20:25, s.start] = np.pi / 2  # about x: gimbal lock of Z-X'-Y''
+        thetas[25:30, s.start] = -np.pi / 2
+    got = rom_kernels.within_anatomical(thetas, rom)
+    ref = rom.within(thetas, "anatomical")
+    assert got.dtype == bool and got.shape == (4000,)
+    assert ref.sum() > 50 and (~ref[30:]).sum() > 50  # both outcomes are exercised
+    np.testing.assert_array_equal(got, ref)
+    assert not got[:10].any()
+
+
+def test_within_anatomical_equals_the_reference_on_whole_random_postures():
+    rng = np.random.default_rng(14)
+    rom = limits.RangeOfMotion.healthy_adult()
+    thetas = random_states(rng, 20000) * rng.uniform(0.0, 0.5, (20000, 1))
+    got = rom_kernels.within_anatomical(thetas, rom)
+    ref = rom.within(thetas, "anatomical")
+    assert 0.1 < ref.mean() < 0.9
+    np.testing.assert_array_equal(got, ref)
+    with pytest.raises(ValueError, match="thetas must have shape"):
+        rom_kernels.within_anatomical(thetas[:, :18], rom)
+
+
 # --- one state at a time: the pose solver's kernels ---------------------------------
 
 
@@ -595,3 +635,75 @@ def test_no_module_calls_another_modules_private_kernel() -> None:
                 and not node.attr.startswith("__")
             ):
                 raise AssertionError(f"{path}: {node.value.id}.{node.attr}")
+
+
+@pytest.mark.parametrize("density", ["gaussian", "student-t"])
+def test_point_log_g_equals_the_summed_point_terms(density):
+    # The partitioned stages' likelihood: the reference's terms summed over a subset.
+    from jointbench.estimators.likelihoods import PointLikelihood
+
+    rng = np.random.default_rng(15)
+    sk = skeleton()
+    pl = PointLikelihood(
+        sk, full_covariance(rng), density, 3.5, forward_kinematics=kinematics.forward_kinematics
+    )
+    thetas = random_states(rng, 300) * 0.3
+    fk = kinematics.forward_kinematics(sk, thetas)
+    y = fk[0] + rng.normal(0.0, 0.05, N_OBS)
+    mask = np.ones(N_OBS, bool)
+    mask[3 * 4 : 3 * 4 + 3] = False  # point 4 untracked
+    mask[3 * 7] = False  # point 7 partly observed: left out, as the reference does
+    terms = pl.point_terms(thetas, y, mask)
+    code = points_kernels.GAUSSIAN if density == "gaussian" else points_kernels.STUDENT_T
+    for chosen in ([0, 1, 2, 3, 5, 6, 8, 9, 10, 11], [5], [9, 10, 11], []):
+        subset = np.array(chosen, dtype=np.int64)
+        got = points_kernels.point_log_g(fk, y, subset, pl.whitening, pl.log_norm, code, pl.dof)
+        ref = terms[:, subset].sum(axis=1)
+        assert got.shape == (300,)
+        np.testing.assert_allclose(got, ref, rtol=1e-13, atol=0)
+    fk[3, 0] = np.nan  # a NaN posture is impossible, not poison
+    got = points_kernels.point_log_g(fk, y, np.array([0]), pl.whitening, pl.log_norm, code, 3.5)
+    assert got[3] == -np.inf and np.isfinite(np.delete(got, 3)).all()
+
+
+def test_random_walk_on_some_joints_equals_the_merged_full_walk_bit_for_bit():
+    # Partitioned sampling's restricted walk: the moved joints as the full walk's, the
+    # others untouched, the generator advanced alike.
+    step_sd = NoiseModel.paper().step_sd
+    thetas = random_states(np.random.default_rng(16), 200) * 0.5
+    for dofs in (np.r_[0:3], np.r_[3:7], np.r_[11:15, 6], np.arange(N_DOF)):
+        rng_full, rng_some = np.random.default_rng(5), np.random.default_rng(5)
+        full = manifold.random_walk(thetas, step_sd, rng_full)
+        some = manifold.random_walk(thetas, step_sd, rng_some, dofs=dofs)
+        want = thetas.copy()
+        want[:, dofs] = full[:, dofs]
+        np.testing.assert_array_equal(some, want)
+        assert rng_full.random() == rng_some.random()
+    with pytest.raises(ValueError, match="whole joints"):
+        manifold.random_walk(thetas, step_sd, np.random.default_rng(5), dofs=np.r_[0:2])
+
+
+@pytest.mark.parametrize("joint", ["trunk", "r_hip", "l_hip"])
+def test_within_anatomical_decides_as_the_reference_on_the_bounds(joint):
+    # The kernel's polynomial path hands states near a bound to its exact (libm) path;
+    # postures a hair (1e-13 rad) inside, on and outside every bound must be decided as
+    # the reference decides them.
+    rng = np.random.default_rng(17)
+    rom = limits.RangeOfMotion.healthy_adult()
+    s = JOINT_SLICES[joint]
+    side = "left" if joint.startswith("l_") else "right"
+    lo, hi = rom.anatomical_lower[s], rom.anatomical_upper[s]
+    rows = []
+    for col in range(3):
+        for bound in (lo[col], hi[col]):
+            for nudge in (-1e-13, 0.0, 1e-13, 2e-9):
+                angles = rng.uniform(lo + 0.1, hi - 0.1, (20, 3))
+                angles[:, col] = bound + nudge
+                rows.append(angles)
+    angles = np.concatenate(rows)
+    thetas = np.zeros((len(angles), N_DOF))
+    thetas[:, s] = rotations.log(rotations.from_anatomical(angles, side))
+    got = rom_kernels.within_anatomical(thetas, rom)
+    ref = rom.within(thetas, "anatomical")
+    assert ref.sum() > 50 and (~ref).sum() > 50
+    np.testing.assert_array_equal(got, ref)
