@@ -441,12 +441,10 @@ def _direct_errors(stream, gold) -> dict[str, np.ndarray]:
 
 
 def test_new_lab_every_format_through_a_study(capsys, tmp_path):
-    import lab_formats as lf
-    from test_readers_formats import _centres, _gold_angles
-
     from jointbench.evaluation.data.joint_centres import angles_from_joint_centres
     from jointbench.evaluation.data.readers.opensim import POSE2SIM_NAMES
     from jointbench.evaluation.studies.units import load_unit
+    from jointbench.testing import lab_formats as lf
 
     artefacts = synthetic.SensorArtefacts(lost_rate_per_min=0.0)  # Kinect v1: every bone
     trial = synthetic.make_trial("step", 21, duration=4.0, artefacts=artefacts)
@@ -460,12 +458,12 @@ def test_new_lab_every_format_through_a_study(capsys, tmp_path):
         "azure": (d / "azure.json", lf.write_azure_json(d / "azure.json", trial.sensor, 0)),
         "mediapipe": (d / "mp.csv", lf.write_mediapipe_csv(d / "mp.csv", trial.sensor)),
     }
-    angles = _gold_angles(trial.gold)
+    angles = lf.gold_angles(trial.gold)
     # What a .mot holds: a knee has flexion only.
     mot_angles = {j: a.copy() for j, a in angles.items()}
     for j in ("r_knee", "l_knee"):
         mot_angles[j][:, 1:] = np.nan
-    centres = _centres(trial)
+    centres = lf.joint_centres_of(trial)
     write_gold_csv(d / "gold.csv", trial.gold)
     lf.write_mot(d / "gold.mot", trial.gold, angles)
     lf.write_trc(

@@ -13,57 +13,16 @@ from jointbench.estimators.base import Frame, Observations, run
 from jointbench.estimators.noise import NoiseModel
 from jointbench.estimators.pf import GaussianLikelihood, ParticleFilter
 from jointbench.models import rotations
-from jointbench.models.calibration import Calibration
 from jointbench.models.kinematics import forward_kinematics
 from jointbench.models.limits import RangeOfMotion
 from jointbench.models.skeleton import JOINT_SLICES, N_DOF, N_OBS, N_POINTS, Skeleton
-
-RATE_HZ = 30.0
-LEG_DOFS = np.r_[11:19]
-
-
-def smooth_states(n_frames: int, period_s: float = 6.0) -> np.ndarray:
-    """A smooth θ(t) (T, 19) around a bent posture, slow against Table 1's random walk."""
-    t = np.arange(n_frames) / RATE_HZ
-    s = np.sin(2 * np.pi * t / period_s)
-    d = np.deg2rad
-    theta = np.zeros((n_frames, N_DOF))
-    theta[:, JOINT_SLICES["trunk"]] = np.stack([d(2) * s, d(4) * s, d(3) * s], -1)
-    for side, sign in (("r", 1.0), ("l", -1.0)):
-        theta[:, JOINT_SLICES[f"{side}_shoulder"]] = np.stack(
-            [d(5) * s, sign * d(30) + d(5) * s, d(-20) + d(5) * s], -1
-        )
-        theta[:, JOINT_SLICES[f"{side}_elbow"].start] = d(50) + d(10) * s
-        theta[:, JOINT_SLICES[f"{side}_hip"]] = np.stack(
-            [d(3) * s, sign * d(3) * s, d(25) + d(10) * s], -1
-        )
-        theta[:, JOINT_SLICES[f"{side}_knee"].start] = d(35) + d(10) * s
-    return theta
-
-
-def recording(truth: np.ndarray, skeleton: Skeleton | None = None):
-    """Noiseless observations of ``truth`` and a calibration starting at its first frame."""
-    skeleton = skeleton or Skeleton.default()
-    n = len(truth)
-    obs = Observations(
-        time=np.arange(n) / RATE_HZ,
-        points=forward_kinematics(skeleton, truth).reshape(n, N_POINTS, 3),
-        tracked=np.ones((n, N_POINTS), bool),
-    )
-    cal = Calibration(skeleton=skeleton, theta0=truth[0].copy(), body_R_sensor=np.eye(3))
-    return obs, cal
-
-
-def rms_deg(states: np.ndarray, truth: np.ndarray, dofs=slice(None)) -> float:
-    return float(np.rad2deg(np.sqrt(np.mean(rotations.difference(truth, states)[:, dofs] ** 2))))
-
-
-def holed(obs: Observations, frames: slice, points: list[int] | None) -> Observations:
-    pts, tracked = obs.points.copy(), obs.tracked.copy()
-    idx = slice(None) if points is None else points
-    pts[frames, idx] = np.nan
-    tracked[frames, idx] = False
-    return Observations(obs.time, pts, tracked)
+from jointbench.testing.recordings import (
+    LEG_DOFS,
+    rms_deg,
+    smooth_states,
+)
+from jointbench.testing.recordings import bent_recording as recording
+from jointbench.testing.recordings import with_missing as holed
 
 
 @pytest.fixture(scope="module")

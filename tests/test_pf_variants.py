@@ -8,8 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conformance import noiseless_recording
-from test_pf import smooth_states  # the PF suite's smooth, bent-limb motion
 
 from jointbench.estimators import motion, registry
 from jointbench.estimators.base import Observations, run, stream
@@ -20,6 +18,7 @@ from jointbench.models import rotations
 from jointbench.models.calibration import Calibration
 from jointbench.models.kinematics import forward_kinematics
 from jointbench.models.skeleton import JOINT_SLICES, N_DOF, N_OBS, N_POINTS, Skeleton
+from jointbench.testing.recordings import noiseless_recording, rms_deg, smooth_states
 
 RATE_HZ = 30.0
 REPO = Path(__file__).resolve().parents[1]
@@ -70,10 +69,6 @@ def recording(truth: np.ndarray, noise_sd: float = 0.0, seed: int = 0):
     obs = Observations(np.arange(n) / RATE_HZ, points, np.ones((n, N_POINTS), bool))
     cal = Calibration(skeleton=skeleton, theta0=truth[0].copy(), body_R_sensor=np.eye(3))
     return obs, cal
-
-
-def rms_deg(states: np.ndarray, truth: np.ndarray, dofs=slice(None)) -> float:
-    return float(np.rad2deg(np.sqrt(np.mean(rotations.difference(truth, states)[:, dofs] ** 2))))
 
 
 @pytest.fixture(scope="module")

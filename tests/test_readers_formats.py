@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 
-import lab_formats as lf
 import numpy as np
 import pytest
 
@@ -26,10 +25,8 @@ from jointbench.evaluation.data.readers.kinect_sdk_csv import (
 )
 from jointbench.evaluation.data.readers.mediapipe import read_mediapipe_csv
 from jointbench.evaluation.data.readers.opensim import POSE2SIM_NAMES, read_mot, read_trc_gold
-from jointbench.evaluation.scoring import metrics
-from jointbench.models import kinematics
 from jointbench.models.sensors import model_points, sensor_segment_rotations
-from jointbench.types.layout import POINTS
+from jointbench.testing import lab_formats as lf
 from jointbench.types.recordings import RecordingError
 
 
@@ -165,12 +162,8 @@ def test_unknown_csv_is_refused_naming_the_formats(tmp_path):
 # --- gold standards -----------------------------------------------------------------------
 
 
-def _gold_angles(gold):
-    return {j: metrics.joint_angles(j, gold.rotations[j]) for j in metrics.DEFAULT_JOINTS}
-
-
 def test_mot_round_trip(tmp_path, trial):
-    angles = _gold_angles(trial.gold)
+    angles = lf.gold_angles(trial.gold)
     path = tmp_path / "g.mot"
     lf.write_mot(path, trial.gold, angles)
     gold = read_mot(path)
@@ -194,19 +187,12 @@ def test_mot_errors(tmp_path):
         read_mot(path)
 
 
-def _centres(trial):
-    """Joint centres (Tg, 3) of the gold standard's own motion, metres, OpenSim-like frame."""
-    states = lf.gold_states(trial.gold)
-    pts = kinematics.forward_kinematics(trial.truth.skeleton, states).reshape(len(states), 12, 3)
-    return {name: pts[:, i] + [0.5, 1.0, 0.2] for i, name in enumerate(POINTS)}
-
-
 def test_joint_centres_give_the_gold_angles(trial):
     # Against the angles of the gold's own rotations: hip flexion and adduction (as the
     # Z-X'-Y'' angles), knee and elbow flexion. Tolerance: the trunk frame from points
     # equals the model's only up to its attachments' asymmetry.
-    result = angles_from_joint_centres(trial.gold.time, _centres(trial))
-    ref = _gold_angles(trial.gold)
+    result = angles_from_joint_centres(trial.gold.time, lf.joint_centres_of(trial))
+    ref = lf.gold_angles(trial.gold)
     attach = trial.truth.skeleton.attachments
     tilt = abs(
         np.arctan2(
@@ -229,7 +215,7 @@ def test_joint_centres_give_the_gold_angles(trial):
 
 
 def test_joint_centres_mask_a_glitch(trial):
-    centres = _centres(trial)
+    centres = lf.joint_centres_of(trial)
     centres["r_knee"] = centres["r_knee"].copy()
     centres["r_knee"][40] += [0.0, 0.15, 0.0]  # the knee jumps 15 cm for one frame
     result = angles_from_joint_centres(trial.gold.time, centres)
@@ -240,7 +226,7 @@ def test_joint_centres_mask_a_glitch(trial):
 
 
 def test_trc_joint_centres_round_trip(tmp_path, trial):
-    centres = _centres(trial)
+    centres = lf.joint_centres_of(trial)
     markers = {POSE2SIM_NAMES[k]: v for k, v in centres.items()}
     markers["RHeel"] = centres["r_foot"] + 0.05  # an extra marker is kept, not used
     path = tmp_path / "g.trc"
@@ -254,7 +240,7 @@ def test_trc_joint_centres_round_trip(tmp_path, trial):
 
 
 def test_trc_without_the_trunk_centres_says_which(tmp_path, trial):
-    centres = _centres(trial)
+    centres = lf.joint_centres_of(trial)
     markers = {POSE2SIM_NAMES[k]: v for k, v in centres.items() if k != "l_hip"}
     path = tmp_path / "g.trc"
     lf.write_trc(path, trial.gold.time, markers)
@@ -263,9 +249,9 @@ def test_trc_without_the_trunk_centres_says_which(tmp_path, trial):
 
 
 def test_c3d_round_trip_written_by_ezc3d(tmp_path, trial):
-    angles = _gold_angles(trial.gold)
+    angles = lf.gold_angles(trial.gold)
     gold_in = replace(trial.gold, rotations={}, angles=angles, convention="plug-in-gait")
-    markers = {"RASI": _centres(trial)["r_hip"] + 0.1}
+    markers = {"RASI": lf.joint_centres_of(trial)["r_hip"] + 0.1}
     path = tmp_path / "g.c3d"
     lf.write_c3d(path, gold_in, markers)
     gold = read_c3d_gold(path)

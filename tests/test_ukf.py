@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
-from test_pf import LEG_DOFS, holed, recording, rms_deg, smooth_states
 
 from jointbench.estimators import motion, registry
 from jointbench.estimators.base import Frame, run
@@ -25,6 +24,14 @@ from jointbench.models import rotations
 from jointbench.models.kinematics import forward_kinematics
 from jointbench.models.limits import RangeOfMotion
 from jointbench.models.skeleton import JOINT_SLICES, N_DOF, N_OBS, N_POINTS, Skeleton
+from jointbench.testing.recordings import (
+    LEG_DOFS,
+    noiseless_recording,
+    rms_deg,
+    smooth_states,
+)
+from jointbench.testing.recordings import bent_recording as recording
+from jointbench.testing.recordings import with_missing as holed
 
 
 @pytest.fixture(scope="module")
@@ -318,7 +325,6 @@ def test_load_range_of_motion_is_the_healthy_adult_one() -> None:
 
 def test_compiled_and_reference_kinematic_models_agree() -> None:
     """The compiled kernels change the speed of the UKF, not its numbers."""
-    from conformance import noiseless_recording
 
     from jointbench.estimators.base import run as run_estimator
 

@@ -19,9 +19,10 @@ from jointbench.evaluation.data.readers.kinect_sdk_csv import (
     V2_ORIENTATION_FIELDS,
 )
 from jointbench.evaluation.data.readers.mediapipe import LANDMARKS
-from jointbench.models import rotations
-from jointbench.types.layout import MODEL_POINTS, SEGMENT_NAMES
-from jointbench.types.recordings import GoldStandard, SensorStream
+from jointbench.evaluation.scoring import metrics
+from jointbench.models import kinematics, rotations
+from jointbench.types.layout import MODEL_POINTS, POINTS, SEGMENT_NAMES
+from jointbench.types.recordings import GoldStandard, SensorStream, Trial
 from jointbench.types.sensors import (
     AZURE_KINECT,
     KINECT_V1,
@@ -278,3 +279,15 @@ def gold_states(gold: GoldStandard) -> np.ndarray:
         else:
             states[:, JOINT_SLICES[joint].start] = rotations.revolute_angle(joint, r)
     return states
+
+
+def gold_angles(gold: GoldStandard) -> dict[str, np.ndarray]:
+    """The gold standard's anatomical angles (T, 3) of the paper's joints, radians."""
+    return {j: metrics.joint_angles(j, gold.rotations[j]) for j in metrics.DEFAULT_JOINTS}
+
+
+def joint_centres_of(trial: Trial) -> dict[str, np.ndarray]:
+    """Joint centres (Tg, 3) of the gold standard's own motion, metres, OpenSim-like frame."""
+    states = gold_states(trial.gold)
+    pts = kinematics.forward_kinematics(trial.truth.skeleton, states).reshape(len(states), 12, 3)
+    return {name: pts[:, i] + [0.5, 1.0, 0.2] for i, name in enumerate(POINTS)}
