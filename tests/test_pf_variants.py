@@ -157,17 +157,15 @@ def test_inapplicable_parameters_at_their_defaults_still_load() -> None:
 
 @pytest.mark.parametrize("path", sorted((CONFIGS / "estimators").glob("pf*.toml")), ids=str)
 def test_shipped_pf_configs_load_and_build(path) -> None:
-    """Each shipped config loads; only the partitioned ones warn (their "gaussian" is the
-    point-wise one), and nothing else does."""
+    """Each shipped config loads without a warning: the partitioned ones name the
+    point-wise likelihood they use (``"gaussian-blockdiag"``) rather than imply it."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         est = registry.from_config(path)
     assert isinstance(est, ParticleFilter)
-    messages = [str(w.message) for w in caught]
+    assert [str(w.message) for w in caught] == []
     if est.sampling == "partitioned":
-        assert messages and all("gaussian-blockdiag" in m for m in messages)
-    else:
-        assert messages == []
+        assert est.likelihood == "gaussian-blockdiag"
 
 
 def test_gaussian_under_partitioned_sampling_is_the_blockdiag_likelihood_said_aloud(
