@@ -42,6 +42,7 @@ import numpy as np
 
 from jointbench.evaluation.reporting import figures as plots
 from jointbench.evaluation.reporting import provenance, verdict_md
+from jointbench.evaluation.reporting.verdict_md import num, pval
 from jointbench.evaluation.scoring import metrics
 from jointbench.evaluation.studies import analysis
 from jointbench.evaluation.studies.analysis import (
@@ -338,24 +339,6 @@ def _spread_trials(frames: Table) -> list[str]:
 # --- markdown ---------------------------------------------------------------------------
 
 
-def _num(value: Any, digits: int = 1) -> str:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return "—"
-    return "—" if not math.isfinite(v) else f"{v:.{digits}f}"
-
-
-def _p(value: Any) -> str:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return "—"
-    if not math.isfinite(v):
-        return "—"
-    return "<1e-300" if v == 0 else (f"{v:.3f}" if v >= 0.001 else f"{v:.1e}")
-
-
 def _index(table: Table, keys: Sequence[str]) -> dict[tuple, dict]:
     return {tuple(r[k] for k in keys): r for r in table.rows()}
 
@@ -390,11 +373,11 @@ def table2(summary: Table, comparisons: Table, baseline: str, estimator: str) ->
                 for joint, comp, _title in TABLE2_COLUMNS:
                     if comp == "module":
                         r = c.get((baseline, estimator, exercise, side, joint, comp))
-                        row.append(_num(r[delta_stat]) if r else "—")
+                        row.append(num(r[delta_stat]) if r else "—")
                     else:
                         for who in (baseline, estimator):
                             r = s.get((who, exercise, side, joint, comp))
-                            row.append(_num(r[stat]) if r else "—")
+                            row.append(num(r[stat]) if r else "—")
                 rows.append(row)
     return _md_table(header, rows)
 
@@ -411,7 +394,7 @@ def _overview(summary: Table, side: str) -> list[str]:
         cells = [est]
         for joint, comp in cols:
             r = idx.get((est, joint, comp))
-            cells.append(f"{_num(r['mean'])} ({_num(r['p25'])}–{_num(r['p75'])})" if r else "—")
+            cells.append(f"{num(r['mean'])} ({num(r['p25'])}–{num(r['p75'])})" if r else "—")
         n = max((idx[(est, j, c)]["n"] for j, c in cols if (est, j, c) in idx), default=0)
         out.append([*cells, str(n)])
     return _md_table(["estimator", *[f"{j} {c}" for j, c in cols], "n"], out)
@@ -448,12 +431,12 @@ def _comparisons_md(comparisons: Table) -> list[str]:
             r["side"],
             r["joint"],
             r["component"],
-            _num(r["mean_delta"]),
-            _num(r["p25"]),
-            _num(r["p75"]),
-            _num(r["se"], 2),
-            _num(r["statistic"], 2),
-            _p(r["p_value"]),
+            num(r["mean_delta"]),
+            num(r["p25"]),
+            num(r["p75"]),
+            num(r["se"], 2),
+            num(r["statistic"], 2),
+            pval(r["p_value"]),
             str(r["n"]),
         ]
         for r in rows.rows()
@@ -492,7 +475,7 @@ def _trials_md(trials: Table, estimators: Table | None) -> list[str]:
                     r["estimator"],
                     str(r["units"]),
                     str(r["failed"]),
-                    _num(r["median_frames_per_s"], 0),
+                    num(r["median_frames_per_s"], 0),
                     ", ".join(diags) or "—",
                 ]
             )
@@ -506,7 +489,7 @@ def _trials_md(trials: Table, estimators: Table | None) -> list[str]:
         for trial in ok.unique("trial"):
             r = ok.take(ok["trial"] == trial)
             lag_rows.append(
-                [trial, r["exercise"][0], _num(r["lag_s"][0], 3), _num(r["lag_corr"][0], 2)]
+                [trial, r["exercise"][0], num(r["lag_s"][0], 3), num(r["lag_corr"][0], 2)]
             )
         lines += _md_table(["trial", "exercise", "lag (s)", "correlation"], lag_rows)
     offset_cols = (
@@ -517,7 +500,7 @@ def _trials_md(trials: Table, estimators: Table | None) -> list[str]:
         if np.any(np.nan_to_num(means) != 0):
             lines += ["", "Mean offset removed per estimator (degrees):", ""]
             orows = [
-                [est, *[_num(v) for v in means[i]]]
+                [est, *[num(v) for v in means[i]]]
                 for i, est in enumerate(estimators["estimator"].tolist())
                 if np.any(estimators["estimator"][i] == ok["estimator"])
             ]
@@ -695,7 +678,7 @@ def _repetitions_md(derived: dict[str, Table], has_pairs: bool) -> list[str]:
         "",
     ]
     rows = [
-        [r["estimator"], _num(r["hip_flexion"]), _num(r["knee_flexion"]), str(r["repetitions"])]
+        [r["estimator"], num(r["hip_flexion"]), num(r["knee_flexion"]), str(r["repetitions"])]
         for r in means.rows()
     ]
     lines += _md_table(["estimator", "hip flexion", "knee flexion", "repetitions"], rows)
@@ -715,11 +698,11 @@ def _repetitions_md(derived: dict[str, Table], has_pairs: bool) -> list[str]:
                 r["baseline"],
                 r["estimator"],
                 f"{r['joint']} {r['component']}",
-                _num(r["mae_baseline"]),
-                _num(r["mae_estimator"]),
-                _num(r["delta"]),
-                _num(r["statistic"], 1),
-                _p(r["p_value"]),
+                num(r["mae_baseline"]),
+                num(r["mae_estimator"]),
+                num(r["delta"]),
+                num(r["statistic"], 1),
+                pval(r["p_value"]),
                 str(r["n"]),
             ]
             for r in tests.rows()
@@ -750,11 +733,11 @@ def _diagnostics_md(ess: Table | None) -> list[str]:
     rows = [
         [
             r["estimator"],
-            *[_num(r[b]) for b in bins],
-            _num(r["mean"]),
-            _num(r["particles"], 0),
-            _num(100 * float(r["ess_fraction"]), 1) if "ess_fraction" in ess else "—",
-            _num(r["frames_per_s"], 0),
+            *[num(r[b]) for b in bins],
+            num(r["mean"]),
+            num(r["particles"], 0),
+            num(100 * float(r["ess_fraction"]), 1) if "ess_fraction" in ess else "—",
+            num(r["frames_per_s"], 0),
             str(r["units"]),
         ]
         for r in ess.rows()
