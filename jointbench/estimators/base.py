@@ -20,10 +20,19 @@ from jointbench.estimators.noise import NoiseModel
 from jointbench.estimators.params import check_params
 from jointbench.models.calibration import Calibration
 from jointbench.models.skeleton import Skeleton
-from jointbench.types.contract import Estimate, Frame, Observations, Trajectory
+from jointbench.types.contract import Estimate, Frame, IntervalMap, Observations, Trajectory
 
 # The contract types are defined in jointbench.types.contract; estimators import them from here.
-__all__ = ["Estimate", "Estimator", "Frame", "Observations", "Trajectory", "run", "stream"]
+__all__ = [
+    "Estimate",
+    "Estimator",
+    "Frame",
+    "IntervalMap",
+    "Observations",
+    "Trajectory",
+    "run",
+    "stream",
+]
 
 
 class Estimator(ABC):
@@ -46,6 +55,9 @@ class Estimator(ABC):
     expected_failures: ClassVar[Mapping[str, str]] = {}
     #: Whether the estimator reads ``Frame.segment_rotations`` (the sensor's orientations).
     needs_orientations: ClassVar[bool] = False
+    #: Run state set by :func:`stream` after ``reset``: the angles a filter reports its
+    #: intervals in (None: report none). Deterministic estimators ignore it.
+    interval_map_: IntervalMap | None = None
 
     def get_params(self) -> dict[str, Any]:
         """The hyperparameters, as given."""
@@ -90,10 +102,17 @@ def stream(
     calibration: Calibration,
     noise_model: NoiseModel,
     rng: np.random.Generator,
+    interval_map: IntervalMap | None = None,
 ) -> Iterator[Estimate]:
-    """Reset ``estimator`` and yield one estimate per frame (online use, flat memory)."""
+    """Reset ``estimator`` and yield one estimate per frame (online use, flat memory).
+
+    ``interval_map``: the joints and anatomical-angle map a filter reports its intervals
+    in (``Estimate.intervals``); None, none. The map is set after ``reset`` and does not
+    change the states.
+    """
     estimator.check_params()
     estimator.reset(calibration.skeleton, calibration, noise_model, rng)
+    estimator.interval_map_ = interval_map
     for frame in frames:
         yield estimator.step(frame)
 
@@ -104,13 +123,18 @@ def run(
     calibration: Calibration,
     noise_model: NoiseModel,
     rng: np.random.Generator,
+    interval_map: IntervalMap | None = None,
 ) -> Trajectory:
     """Run ``estimator`` over a whole recording: the one generic batch loop.
 
     The trajectory holds the streamed estimates with the estimator's
-    :meth:`Estimator.revisions` (e.g. fixed-lag smoothed states) in their place.
+    :meth:`Estimator.revisions` (e.g. fixed-lag smoothed states) in their place; a
+    revision without intervals leaves that frame's intervals NaN (the filtered interval
+    does not describe the smoothed state). ``interval_map``: see :func:`stream`.
     """
-    estimates = list(stream(estimator, observations.frames(), calibration, noise_model, rng))
+    estimates = list(
+        stream(estimator, observations.frames(), calibration, noise_model, rng, interval_map)
+    )
     for index, revised in estimator.revisions().items():
         estimates[index] = revised
     return Trajectory.from_estimates(observations.time, estimates)

@@ -33,6 +33,7 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from jointbench.estimators import motion as motion_models
 from jointbench.estimators.base import Estimate, Estimator, Frame
+from jointbench.estimators.intervals import covariance_interval
 from jointbench.estimators.params import AppliesWhen, Doc, Interval, check_params, documented
 from jointbench.models import rotations
 from jointbench.models.kernels import kinematics as fk_kernels
@@ -653,9 +654,17 @@ class UnscentedKalman(Estimator):
         y = np.asarray(frame.observation, dtype=float).reshape(N_OBS)
         mask = np.repeat(np.asarray(frame.tracked, bool), 3) & np.isfinite(y)
         result = filter_step(self.filter_, self.model_, y, mask)
+        # --- interval hook (issue 15): the covariance mapped to anatomical angles.
+        imap = self.interval_map_
+        intervals = (
+            None if imap is None else covariance_interval(self.filter_.x, self.filter_.P, imap)
+        )
+        # --- end interval hook
         return Estimate(
             state=self.filter_.x.copy(),
             covariance=self.filter_.P.copy(),
+            intervals=intervals,
+            interval_joints=() if imap is None else imap.joints,
             valid=bool(np.all(np.isfinite(self.filter_.x))),
             partial=not bool(mask.all()),
             diagnostics={

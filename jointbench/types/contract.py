@@ -8,12 +8,39 @@ joint); :class:`Frame` is one of its frames; :class:`Estimate` is one step's res
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from jointbench.types.layout import N_DOF, N_OBS, N_POINTS, SEGMENT_NAMES
+
+#: The level of the per-angle intervals every filter reports (issue 15, honest uncertainty).
+INTERVAL_LEVEL = 0.90
+
+
+@dataclass(frozen=True)
+class IntervalMap:
+    """The anatomical angles an estimator reports intervals for, handed to it by the harness.
+
+    The anatomical-angle conventions belong to the scoring layer; an estimator only applies
+    this map to what it believes (its particles, or its mean and covariance), so that the
+    intervals are in exactly the angles the harness scores.
+
+    Attributes
+    ----------
+    joints : tuple of str
+        The joints, in the order of the intervals' first axis.
+    angles : callable, (N, 19) -> (N, J, 3)
+        Joint relative attitude vectors (radians) to each joint's flexion, abduction and
+        rotation (radians, the report's signs); NaN rows for NaN states.
+    level : float
+        Central probability of each interval.
+    """
+
+    joints: tuple[str, ...]
+    angles: Callable[[np.ndarray], np.ndarray]
+    level: float = INTERVAL_LEVEL
 
 
 @dataclass(frozen=True)
@@ -123,6 +150,14 @@ class Estimate:
     diagnostics : Mapping[str, float]
         Estimator-specific numbers (ESS, log-likelihood, iterations, residual...).
         Each estimator always reports the same keys.
+    intervals : array, shape (J, 3, 2), or None
+        Per joint of ``interval_joints``, per anatomical angle (flexion, abduction,
+        rotation), the central :data:`INTERVAL_LEVEL` interval (lower, upper), radians,
+        the report's signs; ``upper - lower`` is the width (the bounds may pass ±π).
+        None from estimators that report no uncertainty, or when no
+        :class:`IntervalMap` was given.
+    interval_joints : tuple of str
+        The joints of ``intervals`` (empty when there are none).
     """
 
     state: np.ndarray
@@ -130,11 +165,18 @@ class Estimate:
     valid: bool = True
     partial: bool = False
     diagnostics: Mapping[str, float] = field(default_factory=dict)
+    intervals: np.ndarray | None = None
+    interval_joints: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
 class Trajectory:
-    """Estimates stacked time first: the only thing the harness reads from a run."""
+    """Estimates stacked time first: the only thing the harness reads from a run.
+
+    ``intervals`` (T, J, 3, 2) stacks the estimates' intervals (radians) for
+    ``interval_joints``; a frame whose estimate has none (e.g. a smoothed revision) is NaN
+    there. None when no estimate has intervals.
+    """
 
     time: np.ndarray  # (T,)
     states: np.ndarray  # (T, 19)
@@ -142,6 +184,8 @@ class Trajectory:
     valid: np.ndarray  # (T,) bool
     partial: np.ndarray  # (T,) bool
     diagnostics: dict[str, np.ndarray]  # each (T,)
+    intervals: np.ndarray | None = None  # (T, J, 3, 2) or None
+    interval_joints: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return len(self.time)
@@ -156,6 +200,8 @@ class Trajectory:
         covs = np.full((n, N_DOF, N_DOF), np.nan) if has_cov else None
         keys = sorted({k for e in estimates for k in e.diagnostics})
         diags = {k: np.full(n, np.nan) for k in keys}
+        joints = next((e.interval_joints for e in estimates if e.intervals is not None), ())
+        intervals = np.full((n, len(joints), 3, 2), np.nan) if joints else None
         for i, e in enumerate(estimates):
             states[i] = e.state
             valid[i] = e.valid
@@ -164,4 +210,11 @@ class Trajectory:
                 covs[i] = e.covariance
             for k, v in e.diagnostics.items():
                 diags[k][i] = v
-        return cls(np.asarray(times, float), states, covs, valid, partial, diags)
+            if intervals is not None and e.intervals is not None:
+                if e.interval_joints != joints:
+                    raise ValueError(
+                        f"estimate {i} has intervals for {e.interval_joints}, "
+                        f"the others for {joints}"
+                    )
+                intervals[i] = e.intervals
+        return cls(np.asarray(times, float), states, covs, valid, partial, diags, intervals, joints)

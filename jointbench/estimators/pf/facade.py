@@ -20,6 +20,7 @@ import numpy as np
 from jointbench.estimators import motion as motion_models
 from jointbench.estimators import resampling
 from jointbench.estimators.base import Estimate, Estimator, Frame
+from jointbench.estimators.intervals import cloud_intervals
 from jointbench.estimators.likelihoods import Partition, body_partitions
 from jointbench.estimators.params import (
     AppliesAbove,
@@ -472,12 +473,22 @@ class ParticleFilter(Estimator):
         )
         self.cloud_ = result.cloud
         self.last_estimate_ = result.mean
+        # --- interval hook (issue 15): weighted quantiles of the particles' angles.
+        imap = self.interval_map_
+        intervals = (
+            None
+            if imap is None
+            else cloud_intervals(result.weighted.particles.thetas, result.weighted.weights(), imap)
+        )
+        # --- end interval hook
         estimate = Estimate(
             state=np.array(result.mean, dtype=float),
             covariance=result.covariance,
             valid=True,
             partial=not bool(mask.all()),
             diagnostics=result.diagnostics,
+            intervals=intervals,
+            interval_joints=() if imap is None else imap.joints,
         )
         self.components_.smoother.emitted(self.frame_, estimate)
         self.frame_ += 1

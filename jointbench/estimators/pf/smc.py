@@ -45,6 +45,9 @@ class FrameResult(NamedTuple):
     mean: np.ndarray
     covariance: np.ndarray | None
     diagnostics: dict[str, float]
+    #: The weighted cloud ``mean`` was computed from (before the frame's last resampling):
+    #: the posterior the per-angle intervals describe.
+    weighted: Cloud | None = None
 
 
 @dataclass(frozen=True)
@@ -123,6 +126,7 @@ def smc_step(
     mean = c.backend.weighted_mean(thetas, weights)
     cov = c.backend.tangent_covariance(thetas, mean, weights) if c.covariance else None
     c.smoother.revise(frame, cloud, weights)
+    weighted = cloud
     if observed and c.resampler.due(weights):
         cloud = c.resampler.resample(cloud, rng)
         resampled = True
@@ -133,4 +137,4 @@ def smc_step(
         diagnostics["ess_min"] = ess if not np.isfinite(ess_min) else min(ess_min, ess)
         diagnostics["layers"] = layers
         diagnostics["fit_injected"] = injected
-    return FrameResult(cloud, mean, cov, diagnostics)
+    return FrameResult(cloud, mean, cov, diagnostics, weighted)

@@ -40,8 +40,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from jointbench.evaluation.reporting import coverage_md, provenance, verdict_md
 from jointbench.evaluation.reporting import figures as plots
-from jointbench.evaluation.reporting import provenance, verdict_md
 from jointbench.evaluation.scoring import metrics
 from jointbench.evaluation.studies import analysis
 from jointbench.evaluation.studies.analysis import (
@@ -618,6 +618,7 @@ def _markdown(
     lines += verdict_md.agreement_md(derived)
     lines += verdict_md.clinical_md(derived)
     lines += verdict_md.spm_md(derived)
+    lines += coverage_md.coverage_md(derived)
     if figures:
         lines += ["## Figures", ""]
         for title, rel in figures:

@@ -18,6 +18,9 @@ estimator carries its intervals:
   over subjects with each subject weighing the same (the subject is the independent
   unit; issue 12), next to the frame-pooled fraction.
 
+The interval builders live in :mod:`jointbench.estimators.intervals` (the filters use
+them on their own beliefs) and are re-exported here.
+
 Angles are radians everywhere here; an interval array has shape ``(T, C, 2)`` (lower,
 upper) with ``C`` the components (flexion, abduction, rotation of one joint, or any
 angle vector). A NaN bound or gold value leaves the frame unscored for that angle.
@@ -29,67 +32,14 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
+from jointbench.estimators.intervals import angle_jacobian, gaussian_intervals, particle_intervals
 from jointbench.evaluation.tables import Table
-from jointbench.models import rotations
+from jointbench.types.contract import INTERVAL_LEVEL
 
 #: The level the issue asks every filter to report.
-DEFAULT_LEVEL = 0.90
+DEFAULT_LEVEL = INTERVAL_LEVEL
 COMPONENTS = ("flexion", "abduction", "rotation")
-
-
-def _z(level: float) -> float:
-    if not 0.0 < level < 1.0:
-        raise ValueError(f"interval level must be in (0, 1), got {level}")
-    return float(stats.norm.ppf(0.5 + level / 2.0))
-
-
-def gaussian_intervals(mean: np.ndarray, sd: np.ndarray, level: float = DEFAULT_LEVEL):
-    """Central Gaussian intervals ``mean ± z·sd``.
-
-    Parameters
-    ----------
-    mean, sd : array, shape (T, C)
-        Radians.
-    level : float
-
-    Returns
-    -------
-    array, shape (T, C, 2)
-        (lower, upper), radians; NaN where ``mean`` or ``sd`` is.
-    """
-    mean = np.asarray(mean, float)
-    half = _z(level) * np.asarray(sd, float)
-    return np.stack([mean - half, mean + half], axis=-1)
-
-
-def angle_jacobian(
-    angle_fn: Callable[[np.ndarray], np.ndarray], state: np.ndarray, step: float = 1e-6
-) -> np.ndarray:
-    """Central finite-difference Jacobian of an angle map in the state's tangent space.
-
-    Parameters
-    ----------
-    angle_fn : callable, (N, 19) -> (N, K)
-        E.g. a joint's anatomical angles of each state (radians).
-    state : array, shape (19,)
-    step : float
-        Tangent step, radians.
-
-    Returns
-    -------
-    array, shape (K, 19)
-        ``d angles / d delta`` at ``delta = 0``, with ``state ⊕ delta``
-        (:func:`jointbench.models.rotations.integrate`); angle differences wrapped.
-    """
-    state = np.asarray(state, float)
-    n = state.shape[-1]
-    deltas = np.concatenate([np.eye(n) * step, -np.eye(n) * step])
-    moved = rotations.integrate(np.broadcast_to(state, deltas.shape), deltas)
-    values = np.asarray(angle_fn(moved), float)
-    diff = rotations.wrap_angle(values[:n] - values[n:])
-    return (diff / (2.0 * step)).T
 
 
 def covariance_intervals(
@@ -126,43 +76,6 @@ def covariance_intervals(
         var = np.einsum("ki,ij,kj->k", jac, covariances[t], jac)
         sd[t] = np.sqrt(np.maximum(var, 0.0))
     return gaussian_intervals(centre, sd, level)
-
-
-def particle_intervals(
-    angles: np.ndarray, weights: np.ndarray, level: float = DEFAULT_LEVEL
-) -> np.ndarray:
-    """Equal-tailed weighted quantile intervals of one frame's particle angles.
-
-    Parameters
-    ----------
-    angles : array, shape (N, K)
-        Each particle's angles, radians.
-    weights : array, shape (N,)
-        Non-negative, any positive sum.
-    level : float
-
-    Returns
-    -------
-    array, shape (K, 2)
-        Radians; the bounds are the circular mean plus the weighted quantiles of the
-        wrapped differences from it.
-    """
-    angles = np.asarray(angles, float)
-    w = np.asarray(weights, float)
-    if w.sum() <= 0 or not np.isfinite(w).all():
-        return np.full((angles.shape[1], 2), np.nan)
-    w = w / w.sum()
-    centre = np.angle(w @ np.exp(1j * angles))
-    diff = rotations.wrap_angle(angles - centre)
-    tail = (1.0 - level) / 2.0
-    out = np.empty((angles.shape[1], 2))
-    for k in range(angles.shape[1]):
-        order = np.argsort(diff[:, k])
-        cdf = np.cumsum(w[order])
-        lo = diff[order, k][np.searchsorted(cdf, tail, side="left")]
-        hi = diff[order, k][min(np.searchsorted(cdf, 1.0 - tail, side="left"), len(cdf) - 1)]
-        out[k] = (centre[k] + lo, centre[k] + hi)
-    return out
 
 
 def interval_hits(
@@ -224,49 +137,110 @@ def coverage_table(
     Returns
     -------
     Table
-        Columns ``estimator, joint, component, subject, n_frames, coverage, nominal``;
-        ``subject = "all"`` rows hold the mean of the subjects' coverages (each subject
-        weighs the same) and ``coverage_frames``, the fraction over all their frames.
-        Coverage NaN where nothing was counted.
+        Columns ``estimator, joint, component, subject, n_frames, coverage,
+        coverage_frames, width_deg, nominal``; ``subject = "all"`` rows hold the mean of
+        the subjects' coverages (each subject weighs the same) and ``coverage_frames``,
+        the fraction over all their frames. Coverage NaN where nothing was counted;
+        ``width_deg`` (mean interval width) NaN here (records carry no widths; see
+        :func:`coverage_from_frames`).
     """
-    sums: dict[tuple[str, str, str, str], list[int]] = {}
+    sums: dict[tuple[str, str, str, str], list[float]] = {}
     for r in records:
         inside = np.asarray(r.inside, bool)
         counted = np.asarray(r.counted, bool)
         for c, comp in enumerate(components[: inside.shape[1]]):
-            key = (r.estimator, r.joint, comp, r.subject)
-            acc = sums.setdefault(key, [0, 0])
+            acc = sums.setdefault((r.estimator, r.joint, comp, r.subject), [0, 0, np.nan])
             acc[0] += int(inside[:, c].sum())
             acc[1] += int(counted[:, c].sum())
-    rows: dict[str, list] = {
-        k: []
-        for k in (
-            "estimator",
-            "joint",
-            "component",
-            "subject",
-            "n_frames",
-            "coverage",
-            "coverage_frames",
-            "nominal",
-        )
-    }
+    return _table(sums, level)
 
-    def add(est, joint, comp, subject, n, cov, cov_frames):
-        for k, v in zip(rows, (est, joint, comp, subject, n, cov, cov_frames, level), strict=True):
+
+def coverage_from_frames(frames: Table, level: float = DEFAULT_LEVEL) -> Table:
+    """The coverage table of a study's per-frame table (``frames.csv``).
+
+    Parameters
+    ----------
+    frames : Table
+        Columns ``subject, estimator, side, joint, component, gold, lower, upper``
+        (degrees, as :func:`jointbench.evaluation.studies.results.unit_frames` writes
+        them). Sides, seeds and repetitions of a subject are pooled frame by frame;
+        rows of the ``module`` component and of estimators that report no interval at
+        all are left out.
+    level : float
+        The nominal level written next to the coverage.
+
+    Returns
+    -------
+    Table
+        As :func:`coverage_table`, with ``joint`` the joint kind (hip, knee...) and
+        ``width_deg`` the mean interval width over the counted frames, degrees.
+    """
+    if len(frames) == 0 or "lower" not in frames.columns:
+        return _table({}, level)
+    comp = np.asarray(frames["component"], dtype=object)
+    lower = np.deg2rad(np.asarray(frames["lower"], float))
+    upper = np.deg2rad(np.asarray(frames["upper"], float))
+    gold = np.deg2rad(np.asarray(frames["gold"], float))
+    inside, counted = interval_hits(gold[:, None], np.stack([lower, upper], axis=-1)[:, None, :])
+    inside, counted = inside[:, 0], counted[:, 0] & np.isin(comp, COMPONENTS)
+    width = np.where(counted, np.rad2deg(upper - lower), 0.0)
+    estimators = np.asarray(frames["estimator"], dtype=object)
+    reporting = {e for e in set(estimators) if np.isfinite(lower[estimators == e]).any()}
+    keys = zip(
+        estimators,
+        np.asarray(frames["joint"], dtype=object),
+        comp,
+        np.asarray(frames["subject"], dtype=object),
+        strict=True,
+    )
+    sums: dict[tuple[str, str, str, str], list[float]] = {}
+    for i, key in enumerate(keys):
+        if key[0] not in reporting or key[2] not in COMPONENTS:
+            continue
+        acc = sums.setdefault(tuple(str(k) for k in key), [0, 0, 0.0])
+        acc[0] += int(inside[i])
+        acc[1] += int(counted[i])
+        acc[2] += float(width[i])
+    return _table(sums, level)
+
+
+_COLUMNS = (
+    "estimator",
+    "joint",
+    "component",
+    "subject",
+    "n_frames",
+    "coverage",
+    "coverage_frames",
+    "width_deg",
+    "nominal",
+)
+
+
+def _table(sums: dict[tuple[str, str, str, str], list[float]], level: float) -> Table:
+    """Rows per subject, then the subjects' ``all`` row, per estimator × joint × component.
+
+    ``sums`` maps (estimator, joint, component, subject) to [inside, counted, width sum]
+    (width sum NaN: widths unknown).
+    """
+    rows: dict[str, list] = {k: [] for k in _COLUMNS}
+
+    def add(*values):
+        for k, v in zip(_COLUMNS, (*values, level), strict=True):
             rows[k].append(v)
 
-    groups: dict[tuple[str, str, str], list[tuple[str, int, int]]] = {}
-    for (est, joint, comp, subject), (hit, n) in sums.items():
-        groups.setdefault((est, joint, comp), []).append((subject, hit, n))
+    groups: dict[tuple[str, str, str], list[tuple[str, int, int, float]]] = {}
+    for (est, joint, comp, subject), (hit, n, wsum) in sums.items():
+        groups.setdefault((est, joint, comp), []).append((subject, hit, n, wsum))
     for (est, joint, comp), per_subject in groups.items():
         fractions = []
-        for subject, hit, n in sorted(per_subject):
+        for subject, hit, n, wsum in sorted(per_subject):
             frac = hit / n if n else float("nan")
             fractions.append(frac)
-            add(est, joint, comp, subject, n, frac, frac)
-        hits = sum(h for _, h, _ in per_subject)
-        total = sum(n for _, _, n in per_subject)
+            add(est, joint, comp, subject, n, frac, frac, wsum / n if n else float("nan"))
+        hits = sum(p[1] for p in per_subject)
+        total = sum(p[2] for p in per_subject)
+        wsum = sum(p[3] for p in per_subject)
         finite = [f for f in fractions if np.isfinite(f)]
         add(
             est,
@@ -276,6 +250,7 @@ def coverage_table(
             total,
             float(np.mean(finite)) if finite else float("nan"),
             hits / total if total else float("nan"),
+            wsum / total if total else float("nan"),
         )
     return Table({k: np.asarray(v) for k, v in rows.items()})
 
@@ -285,6 +260,7 @@ __all__ = [
     "DEFAULT_LEVEL",
     "CoverageRecord",
     "angle_jacobian",
+    "coverage_from_frames",
     "coverage_table",
     "covariance_intervals",
     "gaussian_intervals",

@@ -13,11 +13,12 @@ The explicit, ordered pipeline of a unit's scoring (each step a pure function of
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
-from jointbench.estimators.base import Observations, Trajectory
+from jointbench.estimators.base import IntervalMap, Observations, Trajectory
 from jointbench.evaluation.scoring import alignment, metrics
 from jointbench.evaluation.scoring.alignment import AlignmentSettings, LagEstimate
 from jointbench.models import rotations
@@ -43,6 +44,11 @@ class ScoredTrajectory:
         rotation), radians; zeros under policy ``none``.
     kind : str
         ``"rotations"`` or ``"angles"``: what the gold standard gave.
+    intervals : dict[str, array, shape (T, 3, 2)]
+        Per scored joint the estimator reported intervals for, its per-angle intervals
+        (lower, upper), radians, on the same frames as ``scores[joint].estimate``; the
+        gold there is already offset into the estimate's frame, so coverage compares
+        ``scores[joint].gold`` with these directly. Empty for estimators with none.
     """
 
     time: np.ndarray
@@ -50,6 +56,35 @@ class ScoredTrajectory:
     lag: LagEstimate
     offsets: dict[str, np.ndarray]
     kind: str
+    intervals: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+
+
+def interval_map(joints: tuple[str, ...]) -> IntervalMap:
+    """The map an estimator reports its intervals through: the scored joints' angles.
+
+    Parameters
+    ----------
+    joints : tuple of str
+        Keys of :data:`metrics.SCORABLE_JOINTS`.
+
+    Returns
+    -------
+    IntervalMap
+        ``angles`` maps states (N, 19) to (N, J, 3) anatomical angles (radians), exactly
+        as :func:`score_trajectory` computes the estimate's angles.
+    """
+    joints = tuple(joints)
+    for joint in joints:
+        metrics.joint_kind(joint)  # an unscorable joint fails here, named
+
+    def angles(states: np.ndarray) -> np.ndarray:
+        states = np.atleast_2d(np.asarray(states, float))
+        return np.stack(
+            [metrics.joint_angles(j, metrics.estimated_rotations(states, j)) for j in joints],
+            axis=1,
+        )
+
+    return IntervalMap(joints=joints, angles=angles)
 
 
 def gold_angles_of(gold: GoldStandard, joint: str, unverified: bool = False) -> np.ndarray:
@@ -197,10 +232,16 @@ def score_trajectory(
             gold_a = alignment.apply_angle_offset(gold_a, off)
             offsets[joint] = off
             scores[joint] = metrics.score_angles(joint, estimate, gold_a)
+    intervals = {}
+    if trajectory.intervals is not None:
+        for joint in present:
+            if joint in trajectory.interval_joints:
+                intervals[joint] = trajectory.intervals[:, trajectory.interval_joints.index(joint)]
     return ScoredTrajectory(
         time=np.asarray(observations.time, float),
         scores=scores,
         lag=lag,
         offsets=offsets,
         kind=kind,
+        intervals=intervals,
     )

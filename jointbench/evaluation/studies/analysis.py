@@ -26,6 +26,9 @@ beyond them is computed here and saved as CSV next to them, so that
     curves.csv              flexion per repetition normalised to 101 points, seeds averaged
     ensemble.csv            mean ± SD of those curves per exercise × side × joint
     spm.csv, spm_statistic.csv  SPM1D paired t tests of |error| curves per pair × joint
+    coverage.csv            per filter × joint × component × subject (and "all"): the
+                            fraction of scored frames whose gold angle is inside the
+                            filter's 90% interval, and the intervals' mean width
 
 :func:`analyse_folder` rebuilds them from a folder's saved tables (and ``diagnostics.csv``
 from its unit files when an older folder lacks it), which is what ``jointbench report
@@ -37,7 +40,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from jointbench.evaluation.scoring import clinical, curves, stats, verdict
+from jointbench.evaluation.scoring import clinical, coverage, curves, stats, verdict
 from jointbench.evaluation.studies import outdir, results
 from jointbench.evaluation.studies.outdir import DERIVED_FILES
 from jointbench.evaluation.tables import Table
@@ -65,6 +68,7 @@ DERIVED_TEXT: dict[str, tuple[str, ...]] = {
     "ensemble": ("exercise", "side", "joint", "component", "estimator"),
     "spm": ("baseline", "estimator", "joint", "component", "unit", "clusters"),
     "spm_statistic": ("baseline", "estimator", "joint", "component"),
+    "coverage": ("estimator", "joint", "component", "subject"),
 }
 DIAGNOSTICS_TEXT = ("trial", "estimator", "params", "key")
 
@@ -195,6 +199,9 @@ def analyse(
         out["spm"], out["spm_statistic"] = curves.spm_tables(
             out["curves"], verdict.one_direction(pairs)
         )
+        cover = coverage.coverage_from_frames(frames)
+        if len(cover):  # no filter in the study: no coverage table
+            out["coverage"] = cover
     if diagnostics is not None:
         out["ess"] = results.ess_table(diagnostics, trials, particles=particles)
     return out

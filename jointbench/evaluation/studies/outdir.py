@@ -77,6 +77,7 @@ DERIVED_FILES = {
     "ensemble": "ensemble.csv",
     "spm": "spm.csv",
     "spm_statistic": "spm_statistic.csv",
+    "coverage": "coverage.csv",
 }
 OUTPUT_NAMES = (
     MARKER_FILE,

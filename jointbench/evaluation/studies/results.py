@@ -46,6 +46,12 @@ def unit_frames(result: UnitResult) -> Table:
         cols["estimate"] = np.rad2deg(estimate.T.ravel())
         cols["gold"] = np.rad2deg(gold.T.ravel())
         cols["error"] = np.rad2deg(score.error.T.ravel())
+        # The estimator's interval of each angle (NaN: none reported, and for the module).
+        bounds = np.full((t, n_comp, 2), np.nan)
+        if joint in result.intervals:
+            bounds[:, :3] = result.intervals[joint]
+        cols["lower"] = np.rad2deg(bounds[..., 0].T.ravel())
+        cols["upper"] = np.rad2deg(bounds[..., 1].T.ravel())
         parts.append(Table(cols))
     return Table.concat(parts)
 
@@ -60,6 +66,8 @@ FRAME_COLUMNS = (
     "estimate",
     "gold",
     "error",
+    "lower",
+    "upper",
 )
 
 
@@ -71,7 +79,7 @@ def frames_table(results: Sequence[UnitResult]) -> Table:
         return Table(
             {
                 c: np.zeros(0, numeric.get(c, float))
-                if c in numeric or c in ("time", "estimate", "gold", "error")
+                if c in numeric or c in ("time", "estimate", "gold", "error", "lower", "upper")
                 else np.zeros(0, object)
                 for c in FRAME_COLUMNS
             }

@@ -31,7 +31,7 @@ import numpy as np
 from jointbench.estimators import base, registry
 from jointbench.evaluation.data import sanity
 from jointbench.evaluation.scoring import alignment
-from jointbench.evaluation.scoring.score import score_trajectory
+from jointbench.evaluation.scoring.score import interval_map, score_trajectory
 from jointbench.evaluation.scoring.stats import comparison_table, summary_table
 from jointbench.evaluation.studies import crossval, outdir, sources
 from jointbench.evaluation.studies.calibration import apply_offset_policy
@@ -168,7 +168,9 @@ def run_unit(spec: UnitSpec) -> UnitResult:
         )
         rng = unit_rng(spec)
         run_started = time.perf_counter()
-        trajectory = base.run(estimator, observations, calibration, spec.noise.model, rng)
+        trajectory = base.run(
+            estimator, observations, calibration, spec.noise.model, rng, interval_map(spec.joints)
+        )
         run_s = time.perf_counter() - run_started
         # a lag file's lag for this trial; lag warnings recorded.
         settings = alignment.settings_for_trial(spec.alignment, trial.id)
@@ -216,6 +218,7 @@ def run_unit(spec: UnitSpec) -> UnitResult:
         partial=trajectory.partial,
         diagnostics=dict(trajectory.diagnostics),
         scores=scored.scores,
+        intervals=scored.intervals,
     )
 
 

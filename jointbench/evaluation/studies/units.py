@@ -144,6 +144,9 @@ class UnitResult:
     valid, partial : array of bool, shape (T,)
     diagnostics : dict[str, array, shape (T,)]
     scores : dict[str, JointScore]
+    intervals : dict[str, array, shape (T, 3, 2)]
+        Per scored joint, the estimator's per-angle intervals (radians), stored next to
+        its scores; empty for estimators that report none (files without them load so).
     """
 
     unit_id: str
@@ -157,6 +160,7 @@ class UnitResult:
     partial: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
     scores: dict[str, JointScore] = field(default_factory=dict)
+    intervals: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -180,6 +184,7 @@ def save_unit(folder: str | Path, result: UnitResult) -> Path:
         "diagnostics_mean": result.diagnostics_mean,
         "diagnostic_keys": sorted(result.diagnostics),
         "joints": list(result.scores),
+        "interval_joints": list(result.intervals),
     }
     arrays = {
         "header": np.array(json.dumps(header, default=_json_default)),
@@ -194,6 +199,8 @@ def save_unit(folder: str | Path, result: UnitResult) -> Path:
         arrays[f"score.{joint}.estimate"] = s.estimate
         arrays[f"score.{joint}.gold"] = s.gold
         arrays[f"score.{joint}.error"] = s.error
+    for joint, bounds in result.intervals.items():
+        arrays[f"interval.{joint}"] = bounds
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     path = unit_path(folder, result.unit_id)
@@ -243,4 +250,6 @@ def load_unit(path: str | Path) -> UnitResult:
                 )
                 for j in header["joints"]
             },
+            # Absent from files written before intervals existed: none, not an error.
+            intervals={j: z[f"interval.{j}"] for j in header.get("interval_joints", [])},
         )

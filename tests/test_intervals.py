@@ -1,0 +1,161 @@
+"""Per-angle intervals: the filters report them without changing their states, and the
+harness scores their coverage (issue 15, honest uncertainty)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jointbench.estimators import intervals, registry
+from jointbench.estimators.base import run
+from jointbench.estimators.noise import NoiseModel
+from jointbench.evaluation.scoring import coverage, metrics
+from jointbench.evaluation.scoring.score import interval_map
+from jointbench.evaluation.studies.units import UnitResult, load_unit, save_unit
+from jointbench.evaluation.tables import Table
+from jointbench.testing.recordings import noiseless_recording
+from jointbench.types.contract import INTERVAL_LEVEL, IntervalMap
+
+JOINTS = ("r_hip", "r_knee")
+
+
+def _noisy(n_frames: int = 25, sd: float = 0.02, seed: int = 3):
+    obs, cal, truth = noiseless_recording(n_frames)
+    rng = np.random.default_rng(seed)
+    noisy = type(obs)(
+        time=obs.time,
+        points=obs.points + rng.normal(0.0, sd, obs.points.shape),
+        tracked=obs.tracked,
+        segment_rotations=obs.segment_rotations,
+    )
+    return noisy, cal, truth
+
+
+def _run(name: str, params: dict, imap: IntervalMap | None, seed: int = 0):
+    obs, cal, truth = _noisy()
+    est = registry.build(name, params)
+    return run(est, obs, cal, NoiseModel.paper(), np.random.default_rng(seed), imap), truth
+
+
+FILTERS = [("pf", {"particles": 128}), ("ukf", {})]
+
+
+@pytest.mark.parametrize(("name", "params"), FILTERS)
+def test_intervals_are_additions_the_states_do_not_change(name, params):
+    with_iv, _ = _run(name, params, interval_map(JOINTS))
+    without, _ = _run(name, params, None)
+    np.testing.assert_array_equal(with_iv.states, without.states)
+    assert without.intervals is None
+    assert with_iv.interval_joints == JOINTS
+    assert with_iv.intervals.shape == (len(with_iv), len(JOINTS), 3, 2)
+
+
+@pytest.mark.parametrize(("name", "params"), FILTERS)
+def test_filter_intervals_are_ordered_and_hold_the_filter_estimate(name, params):
+    traj, _ = _run(name, params, interval_map(JOINTS))
+    bounds = traj.intervals
+    assert np.isfinite(bounds).all()
+    width = bounds[..., 1] - bounds[..., 0]
+    assert (width >= 0).all() and (width < 2 * np.pi).all()
+    # The knee is a 1-DOF joint: its abduction and rotation are certain (zero width).
+    np.testing.assert_array_equal(width[:, 1, 1:], 0.0)
+    moving = width[:, [0, 0, 0, 1], [0, 1, 2, 0]]
+    if name == "ukf":
+        assert (moving > 0).all()  # a Gaussian belief is never a point
+    else:
+        # The PF collapses to one particle at some frames (ESS about 1 under this noise:
+        # an honest zero width), but not at all of them.
+        assert (moving > 0).mean() > 0.3
+    # The estimate's own angles sit inside its interval (the mean of a unimodal belief),
+    # up to 0.5°: when one particle holds over 95% of the weight the equal-tailed interval
+    # is that particle alone and the weighted mean sits a fraction of a degree off it.
+    # A wrong sign or joint would put it tens of degrees out.
+    for j, joint in enumerate(JOINTS):
+        est = metrics.joint_angles(joint, metrics.estimated_rotations(traj.states, joint))
+        padded = bounds[:, j] + np.deg2rad([-0.5, 0.5])
+        inside, counted = coverage.interval_hits(est, padded)
+        assert counted.all()
+        assert inside.all(), (joint, inside.mean())
+
+
+def test_deterministic_estimators_report_no_interval():
+    traj, _ = _run("geometric", {}, interval_map(JOINTS))
+    assert traj.intervals is None
+
+
+def test_covariance_interval_is_mean_plus_minus_z_sd_for_a_linear_map():
+    # At the zero state the tangent step is the state change: the Jacobian of the first
+    # three coordinates is the identity, so the interval is x ± z·sqrt(diag P).
+    imap = IntervalMap(joints=("a",), angles=lambda s: np.asarray(s)[:, None, :3])
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(19, 19))
+    cov = a @ a.T * 1e-3
+    out = intervals.covariance_interval(np.zeros(19), cov, imap)
+    half = 1.6448536 * np.sqrt(np.diag(cov)[:3])
+    np.testing.assert_allclose(out[0, :, 0], -half, rtol=1e-5)
+    np.testing.assert_allclose(out[0, :, 1], half, rtol=1e-5)
+
+
+def test_particle_intervals_are_weighted_quantiles():
+    values = np.linspace(0.0, 1.0, 1001)[:, None]
+    out = intervals.particle_intervals(values, np.ones(1001))
+    np.testing.assert_allclose(out[0], [0.05, 0.95], atol=2e-3)
+    # Weight on the upper half only: the interval moves there.
+    out = intervals.particle_intervals(values, (values[:, 0] >= 0.5).astype(float))
+    np.testing.assert_allclose(out[0], [0.525, 0.975], atol=2e-3)
+
+
+def test_particle_intervals_span_the_wrap_the_short_way():
+    rng = np.random.default_rng(1)
+    angles = np.angle(np.exp(1j * (np.pi + rng.normal(0.0, 0.05, (500, 1)))))
+    lo, hi = intervals.particle_intervals(angles, np.ones(500))[0]
+    assert hi - lo < 0.3  # not the whole circle the long way round
+    inside, _ = coverage.interval_hits(
+        np.array([[-np.pi + 0.01], [0.0]]), np.array([[[lo, hi]]] * 2)
+    )
+    assert inside[:, 0].tolist() == [True, False]
+
+
+def test_unit_files_store_the_intervals(tmp_path):
+    bounds = np.arange(5 * 3 * 2, dtype=float).reshape(5, 3, 2)
+    result = UnitResult(unit_id="u", status="ok", meta={}, intervals={"r_knee": bounds})
+    back = load_unit(save_unit(tmp_path, result))
+    np.testing.assert_array_equal(back.intervals["r_knee"], bounds)
+    assert load_unit(save_unit(tmp_path, UnitResult("v", "ok", {}))).intervals == {}
+
+
+def _frames(subject: str, estimator: str, inside: list[bool]) -> Table:
+    n = len(inside)
+    gold = np.where(inside, 5.0, 50.0)
+    has = estimator != "geometric"
+    return Table(
+        {
+            "subject": np.full(n, subject, dtype=object),
+            "estimator": np.full(n, estimator, dtype=object),
+            "side": np.full(n, "right", dtype=object),
+            "joint": np.full(n, "knee", dtype=object),
+            "component": np.full(n, "flexion", dtype=object),
+            "gold": gold,
+            "lower": np.full(n, 0.0 if has else np.nan),
+            "upper": np.full(n, 10.0 if has else np.nan),
+        }
+    )
+
+
+def test_coverage_from_frames_weighs_subjects_equally():
+    frames = Table.concat(
+        [
+            _frames("s1", "pf", [True] * 9 + [False]),
+            _frames("s2", "pf", [True] * 15 + [False] * 15),
+            _frames("s1", "geometric", [True] * 4),
+        ]
+    )
+    table = coverage.coverage_from_frames(frames)
+    assert set(table["estimator"].tolist()) == {"pf"}  # no interval, no coverage row
+    rows = {s: i for i, s in enumerate(table["subject"].tolist())}
+    assert table["coverage"][rows["s1"]] == pytest.approx(0.9)
+    assert table["coverage"][rows["s2"]] == pytest.approx(0.5)
+    assert table["coverage"][rows["all"]] == pytest.approx(0.7)
+    assert table["coverage_frames"][rows["all"]] == pytest.approx(24 / 40)
+    assert table["width_deg"][rows["all"]] == pytest.approx(10.0)
+    assert table["nominal"][0] == INTERVAL_LEVEL
