@@ -124,7 +124,9 @@ def test_unit_files_store_the_intervals(tmp_path):
     assert load_unit(save_unit(tmp_path, UnitResult("v", "ok", {}))).intervals == {}
 
 
-def _frames(subject: str, estimator: str, inside: list[bool]) -> Table:
+def _frames(
+    subject: str, estimator: str, inside: list[bool], component: str = "flexion", width=10.0
+) -> Table:
     n = len(inside)
     gold = np.where(inside, 5.0, 50.0)
     has = estimator != "geometric"
@@ -134,10 +136,10 @@ def _frames(subject: str, estimator: str, inside: list[bool]) -> Table:
             "estimator": np.full(n, estimator, dtype=object),
             "side": np.full(n, "right", dtype=object),
             "joint": np.full(n, "knee", dtype=object),
-            "component": np.full(n, "flexion", dtype=object),
+            "component": np.full(n, component, dtype=object),
             "gold": gold,
             "lower": np.full(n, 0.0 if has else np.nan),
-            "upper": np.full(n, 10.0 if has else np.nan),
+            "upper": np.full(n, width if has else np.nan),
         }
     )
 
@@ -148,10 +150,13 @@ def test_coverage_from_frames_weighs_subjects_equally():
             _frames("s1", "pf", [True] * 9 + [False]),
             _frames("s2", "pf", [True] * 15 + [False] * 15),
             _frames("s1", "geometric", [True] * 4),
+            # the knee's abduction is fixed by the model: zero width, no coverage row
+            _frames("s1", "pf", [False] * 5, component="abduction", width=0.0),
         ]
     )
     table = coverage.coverage_from_frames(frames)
     assert set(table["estimator"].tolist()) == {"pf"}  # no interval, no coverage row
+    assert set(table["component"].tolist()) == {"flexion"}
     rows = {s: i for i, s in enumerate(table["subject"].tolist())}
     assert table["coverage"][rows["s1"]] == pytest.approx(0.9)
     assert table["coverage"][rows["s2"]] == pytest.approx(0.5)
@@ -159,3 +164,18 @@ def test_coverage_from_frames_weighs_subjects_equally():
     assert table["coverage_frames"][rows["all"]] == pytest.approx(24 / 40)
     assert table["width_deg"][rows["all"]] == pytest.approx(10.0)
     assert table["nominal"][0] == INTERVAL_LEVEL
+
+
+def test_report_section_flags_an_overconfident_filter():
+    from jointbench.evaluation.reporting.coverage_md import coverage_md
+
+    frames = Table.concat(
+        [_frames("s1", "pf", [True] * 6 + [False] * 4), _frames("s1", "ukf", [True] * 10)]
+    )
+    lines = coverage_md({"coverage": coverage.coverage_from_frames(frames)})
+    text = "\n".join(lines)
+    assert "| pf | knee | flexion | 60% | 10 | 10.0 |" in text
+    assert "| ukf | knee | flexion | 100% | 10 | 10.0 |" in text
+    flagged = [line for line in lines if line.startswith("Overconfident")]
+    assert flagged == ["Overconfident (coverage below 80%): pf knee flexion (60%)."]
+    assert coverage_md({}) == []

@@ -164,8 +164,9 @@ def coverage_from_frames(frames: Table, level: float = DEFAULT_LEVEL) -> Table:
         Columns ``subject, estimator, side, joint, component, gold, lower, upper``
         (degrees, as :func:`jointbench.evaluation.studies.results.unit_frames` writes
         them). Sides, seeds and repetitions of a subject are pooled frame by frame;
-        rows of the ``module`` component and of estimators that report no interval at
-        all are left out.
+        rows of the ``module`` component, of estimators that report no interval at
+        all, and of angles whose interval has zero width everywhere (angles the model
+        fixes, e.g. a knee's abduction) are left out.
     level : float
         The nominal level written next to the coverage.
 
@@ -201,6 +202,11 @@ def coverage_from_frames(frames: Table, level: float = DEFAULT_LEVEL) -> Table:
         acc[0] += int(inside[i])
         acc[1] += int(counted[i])
         acc[2] += float(width[i])
+    # An angle whose interval has zero width in every frame of every subject is one the
+    # model does not move (a 1-DOF joint's abduction and rotation): a constraint, not a
+    # belief, so it has no coverage to report.
+    fixed = {k[:3] for k in sums} - {k[:3] for k, acc in sums.items() if acc[2] > 0}
+    sums = {k: acc for k, acc in sums.items() if k[:3] not in fixed}
     return _table(sums, level)
 
 
