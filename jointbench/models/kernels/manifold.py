@@ -66,25 +66,6 @@ def _integrate_block(states, steps, count, result) -> None:
         result[18 * b + i] = states[18 * b + i] + steps[18 * b + i]
 
 
-@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
-def _integrate_kernel(thetas, deltas, scale, out):
-    """``out = thetas ⊕ (scale * deltas)``, scale per DOF (19,); ``out`` may be ``thetas``."""
-    states = np.empty(19 * BLOCK)
-    steps = np.empty(19 * BLOCK)
-    result = np.empty(19 * BLOCK)
-    n = thetas.shape[0]
-    for start in range(0, n, BLOCK):
-        count = min(BLOCK, n - start)
-        load_block(thetas, start, count, states)
-        load_block(deltas, start, count, steps)
-        for j in range(19):
-            scale_j = scale[j]
-            for i in range(count):
-                steps[j * BLOCK + i] *= scale_j
-        _integrate_block(states, steps, count, result)
-        store_block(result, start, count, out)
-
-
 @njit(cache=CACHE, fastmath=False, error_model="numpy")
 def _integrate_some_block(states, steps, count, result, moved) -> None:
     """``_integrate_block`` on the joints whose flag in ``moved`` (9,) is set; the others
@@ -110,8 +91,10 @@ def _integrate_some_block(states, steps, count, result, moved) -> None:
 
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
-def _integrate_some_kernel(thetas, deltas, scale, moved, out):
-    """``_integrate_kernel`` moving only the joints flagged in ``moved`` (9,)."""
+def _integrate_blocks(thetas, deltas, scale, moved, everything, out):
+    """``out = thetas ⊕ (scale * deltas)`` block by block, scale per DOF (19,); with
+    ``everything`` false only the joints flagged in ``moved`` (9,) move. ``out`` may be
+    ``thetas``."""
     states = np.empty(19 * BLOCK)
     steps = np.empty(19 * BLOCK)
     result = np.empty(19 * BLOCK)
@@ -124,8 +107,26 @@ def _integrate_some_kernel(thetas, deltas, scale, moved, out):
             scale_j = scale[j]
             for i in range(count):
                 steps[j * BLOCK + i] *= scale_j
-        _integrate_some_block(states, steps, count, result, moved)
+        if everything:
+            _integrate_block(states, steps, count, result)
+        else:
+            _integrate_some_block(states, steps, count, result, moved)
         store_block(result, start, count, out)
+
+
+_ALL_JOINTS = np.ones(9, dtype=np.bool_)
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _integrate_kernel(thetas, deltas, scale, out):
+    """``out = thetas ⊕ (scale * deltas)``, scale per DOF (19,); ``out`` may be ``thetas``."""
+    _integrate_blocks(thetas, deltas, scale, _ALL_JOINTS, True, out)
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _integrate_some_kernel(thetas, deltas, scale, moved, out):
+    """``_integrate_kernel`` moving only the joints flagged in ``moved`` (9,)."""
+    _integrate_blocks(thetas, deltas, scale, moved, False, out)
 
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
