@@ -165,6 +165,55 @@ HEALTHY_ADULT_ROM_DEG: Mapping[str, Mapping[str, Bound]] = MappingProxyType(
 )
 
 
+def range_centre(kind: str) -> np.ndarray:
+    """The middle of a joint kind's range of motion, per anatomical column.
+
+    Parameters
+    ----------
+    kind : str
+        A key of :data:`HEALTHY_ADULT_ROM_DEG` (``"hip"``, ``"knee"``, ``"elbow"``...).
+
+    Returns
+    -------
+    array, shape (3,)
+        Radians, columns flexion, abduction, rotation; a column the table does not bound
+        (a hinge's abduction and rotation) is centred on 0. The margin widens both bounds
+        alike, so it does not move the centre.
+    """
+    try:
+        bounds = HEALTHY_ADULT_ROM_DEG[kind]
+    except KeyError:
+        raise ValueError(
+            f"no range of motion for joint kind {kind!r}; known: {', '.join(HEALTHY_ADULT_ROM_DEG)}"
+        ) from None
+    centre = np.zeros(3)
+    for i, col in enumerate(rotations.ANATOMICAL_COMPONENTS):
+        if col in bounds:
+            centre[i] = np.deg2rad(0.5 * (bounds[col].lower_deg + bounds[col].upper_deg))
+    return centre
+
+
+def wrap_to_range(kind: str, angles: np.ndarray) -> np.ndarray:
+    """Anatomical angles wrapped into the 360° window centred on the joint's range of motion.
+
+    A knee flexed 179° then 181° reads 179°, 181° (not 179°, -179°): every angle that a
+    joint can take lies inside its window, so a movement never jumps by 360° inside it.
+
+    Parameters
+    ----------
+    kind : str
+        Joint kind (:data:`HEALTHY_ADULT_ROM_DEG`).
+    angles : array, shape (..., 3)
+        Flexion, abduction, rotation, radians (jointbench's signs); NaN stays NaN.
+
+    Returns
+    -------
+    array, shape (..., 3)
+        Each column in ``[centre - pi, centre + pi)`` (:func:`range_centre`).
+    """
+    return rotations.wrap_about(angles, range_centre(kind))
+
+
 def _anatomical_to_attitude_sign(side: str) -> np.ndarray:
     """Sign of attitude components (x, y, z) relative to (adduction, rotation, flexion)."""
     return np.array([-1.0, -1.0, 1.0]) if side == "left" else np.ones(3)

@@ -100,6 +100,30 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
     return (np.asarray(angle, float) + np.pi) % (2 * np.pi) - np.pi
 
 
+def wrap_about(angle: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Angles wrapped into the 360° window centred on ``centre``: [centre - pi, centre + pi).
+
+    Parameters
+    ----------
+    angle : array, shape (...)
+        Radians; NaN stays NaN.
+    centre : array, broadcastable to ``angle``
+        Radians, e.g. the middle of a joint's range of motion.
+
+    Returns
+    -------
+    array, shape of the broadcast
+        ``angle`` plus the multiple of 2π that brings it into the window: the same
+        rotation, only its branch changes.
+    """
+    angle = np.asarray(angle, float)
+    centre = np.asarray(centre, float)
+    # Whole turns to remove; an angle already inside is returned bit for bit (no
+    # centre + (angle - centre) rounding), so wrapping never perturbs the tables.
+    turns = np.floor((angle - centre + np.pi) / (2 * np.pi))
+    return angle - turns * (2 * np.pi)
+
+
 def axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Rotation matrices about one fixed unit axis, shape (...,) -> (..., 3, 3)."""
     angle = np.asarray(angle, float)

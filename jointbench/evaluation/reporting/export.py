@@ -2,13 +2,28 @@
 
 OpenSim motion files (``.mot``, the Storage format biomechanists load into OpenSim) are
 tab-separated text with a header ending in ``endheader``, a ``time`` column and one
-column per model coordinate, here in degrees (``inDegrees=yes``). Coordinates are named
-as in the OpenSim full-body models of Rajagopal et al. (2016) and gait2392 —
-``hip_flexion_r``, ``hip_adduction_r``, ``hip_rotation_r``, ``knee_angle_r`` and the
-``_l`` twins — with jointbench's signs (CONVENTIONS.md): hip flexion, adduction and
-internal rotation positive, and **knee flexion positive** as in Rajagopal's model
-(gait2392's ``knee_angle`` is negative in flexion: negate it for that model). Frames
-with no valid estimate are left out of a ``.mot`` file (OpenSim has no missing value).
+column per model coordinate, here in degrees (``inDegrees=yes``). Every joint angle
+jointbench estimates is exported, whether a study scored it or not:
+
+- hips and knees are named as in the OpenSim full-body models of Rajagopal et al. (2016)
+  and gait2392 — ``hip_flexion_r``, ``hip_adduction_r``, ``hip_rotation_r``,
+  ``knee_angle_r`` and the ``_l`` twins — with jointbench's signs (CONVENTIONS.md): hip
+  flexion, adduction and internal rotation positive, and **knee flexion positive** as in
+  Rajagopal's model (gait2392's ``knee_angle`` is negative in flexion: negate it for that
+  model);
+- elbows as Rajagopal's ``elbow_flex_r``/``_l`` (flexion positive, 0 straight);
+- shoulders as ``shoulder_flexion_r``, ``shoulder_abduction_r``, ``shoulder_rotation_r``
+  (and ``_l``): jointbench's own columns, in model terms relative to the T-posture
+  (CONVENTIONS.md, ``models/limits.py``: ``flexion`` is axial rotation, external positive;
+  ``abduction`` lowers the arm from horizontal; ``rotation`` swings it forward). They are
+  **not** OpenSim's ``arm_flex``/``arm_add``/``arm_rot``, which OpenSim would read with
+  another meaning, hence the different names.
+
+Knees and elbows are hinges in the model: only their flexion is an estimate. Every angle
+is wrapped into the 360° window centred on the middle of its range of motion
+(:func:`jointbench.models.limits.wrap_to_range`), so a flexion past 180° does not jump to
+-180°. Frames with no valid estimate are left out of a ``.mot`` file (OpenSim has no
+missing value).
 """
 
 from __future__ import annotations
@@ -21,9 +36,10 @@ from pathlib import Path
 import numpy as np
 
 from jointbench.evaluation.scoring import metrics
+from jointbench.models import limits
 from jointbench.models.skeleton import DOF_NAMES
 
-#: OpenSim coordinate of each (joint, component) exported.
+#: OpenSim coordinate of each (joint, component) exported, in column order.
 MOT_COORDINATES: dict[tuple[str, str], str] = {
     ("r_hip", "flexion"): "hip_flexion_r",
     ("r_hip", "abduction"): "hip_adduction_r",
@@ -33,15 +49,48 @@ MOT_COORDINATES: dict[tuple[str, str], str] = {
     ("l_hip", "abduction"): "hip_adduction_l",
     ("l_hip", "rotation"): "hip_rotation_l",
     ("l_knee", "flexion"): "knee_angle_l",
+    ("r_shoulder", "flexion"): "shoulder_flexion_r",
+    ("r_shoulder", "abduction"): "shoulder_abduction_r",
+    ("r_shoulder", "rotation"): "shoulder_rotation_r",
+    ("r_elbow", "flexion"): "elbow_flex_r",
+    ("l_shoulder", "flexion"): "shoulder_flexion_l",
+    ("l_shoulder", "abduction"): "shoulder_abduction_l",
+    ("l_shoulder", "rotation"): "shoulder_rotation_l",
+    ("l_elbow", "flexion"): "elbow_flex_l",
 }
+#: Joints whose model is a hinge: only flexion is an estimate.
+HINGES = ("r_knee", "l_knee", "r_elbow", "l_elbow")
+
+
+def estimated_angles(
+    states: np.ndarray, joints: Sequence[str] = tuple(metrics.SCORABLE_JOINTS)
+) -> dict[str, np.ndarray]:
+    """Anatomical angles of estimated states, wrapped to each joint's range of motion.
+
+    Parameters
+    ----------
+    states : array, shape (T, 19)
+        Estimated states; NaN rows give NaN angles.
+    joints : sequence of str
+        Keys of :data:`metrics.SCORABLE_JOINTS` (default: all eight).
+
+    Returns
+    -------
+    dict
+        joint -> array, shape (T, 3): flexion, abduction, rotation, radians, jointbench's
+        signs, each in the 360° window centred on its range of motion.
+    """
+    out = {}
+    for joint in joints:
+        _side, kind = metrics.joint_kind(joint)
+        angles = metrics.joint_angles(joint, metrics.estimated_rotations(states, joint))
+        out[joint] = limits.wrap_to_range(kind, angles)
+    return out
 
 
 def lower_limb_angles(states: np.ndarray) -> dict[str, np.ndarray]:
-    """Hip and knee anatomical angles of estimated states, (T, 19) -> joint -> (T, 3) rad."""
-    return {
-        joint: metrics.joint_angles(joint, metrics.estimated_rotations(states, joint))
-        for joint in ("r_hip", "l_hip", "r_knee", "l_knee")
-    }
+    """Hip and knee angles of estimated states, (T, 19) -> joint -> (T, 3) rad (wrapped)."""
+    return estimated_angles(states, ("r_hip", "l_hip", "r_knee", "l_knee"))
 
 
 def _atomic_write(path: Path, text: str) -> None:
@@ -52,7 +101,10 @@ def _atomic_write(path: Path, text: str) -> None:
 
 
 def write_mot(path: str | Path, time: np.ndarray, states: np.ndarray, name: str = "") -> Path:
-    """Write estimated hip and knee angles as an OpenSim ``.mot`` file (degrees).
+    """Write every estimated joint angle as an OpenSim ``.mot`` file (degrees).
+
+    Columns ``time`` then :data:`MOT_COORDINATES` (see the module doc for their names and
+    signs), each angle wrapped to its joint's range of motion.
 
     Parameters
     ----------
@@ -65,7 +117,7 @@ def write_mot(path: str | Path, time: np.ndarray, states: np.ndarray, name: str 
         The header's first line (OpenSim shows it as the motion's name).
     """
     path = Path(path)
-    angles = lower_limb_angles(states)
+    angles = estimated_angles(states)
     columns = [
         np.rad2deg(angles[joint][:, metrics.COMPONENTS.index(comp)])
         for (joint, comp) in MOT_COORDINATES
@@ -80,7 +132,8 @@ def write_mot(path: str | Path, time: np.ndarray, states: np.ndarray, name: str 
         "inDegrees=yes",
         "",
         "Joint angles estimated by jointbench (hip flexion, adduction, internal rotation",
-        "and knee flexion positive).",
+        "and knee and elbow flexion positive; shoulder_* are jointbench's model terms",
+        "relative to the T-posture, not OpenSim's arm_* coordinates).",
         "endheader",
         "\t".join(["time", *MOT_COORDINATES.values()]),
     ]
@@ -108,18 +161,20 @@ def write_angles_csv(
 ) -> Path:
     """Per-frame estimated angles as CSV.
 
-    Columns: ``time_s, valid, partial``, then ``<joint>_<component>_deg`` for hips and
-    knees, then the 19 state values ``<dof>_rad`` (``skeleton.DOF_NAMES``), then any
-    ``extra`` columns (e.g. diagnostics). Empty cells are missing values.
+    Columns: ``time_s, valid, partial``, then ``<joint>_<component>_deg`` for every
+    joint of :data:`metrics.SCORABLE_JOINTS` (hinges: flexion only; wrapped to the joint's
+    range of motion, as in :func:`estimated_angles`), then the 19 state values
+    ``<dof>_rad`` (``skeleton.DOF_NAMES``), then any ``extra`` columns (e.g.
+    diagnostics). Empty cells are missing values.
     """
     path = Path(path)
-    angles = lower_limb_angles(states)
+    angles = estimated_angles(states)
     names: list[str] = ["time_s", "valid", "partial"]
     cols: list[Sequence] = [time, valid, partial]
     for joint, a in angles.items():
         for k, comp in enumerate(metrics.COMPONENTS):
-            if joint.endswith("knee") and comp != "flexion":
-                continue  # the model's knee is a hinge: only flexion is an estimate
+            if joint in HINGES and comp != "flexion":
+                continue  # the model's knees and elbows are hinges: only flexion is estimated
             names.append(f"{joint}_{comp}_deg")
             cols.append(np.rad2deg(a[:, k]))
     for i, dof in enumerate(DOF_NAMES):

@@ -44,7 +44,7 @@ from jointbench.evaluation.reporting import coverage_md, provenance, verdict_md
 from jointbench.evaluation.reporting import figures as plots
 from jointbench.evaluation.reporting.verdict_md import num, pval
 from jointbench.evaluation.scoring import metrics
-from jointbench.evaluation.studies import analysis
+from jointbench.evaluation.studies import analysis, results
 from jointbench.evaluation.studies.analysis import (
     DIAGNOSTICS_FILE,
     DIAGNOSTICS_TEXT,
@@ -105,7 +105,8 @@ def write_study(
     )
     if config.output.mot:
         _write_mot_files(out_dir, specs)
-    frames = tables.frames if len(tables.frames) else None
+    # Analysis and figures see the scored rows only (frames.csv keeps every estimate).
+    frames = results.scored_frames(tables.frames) if len(tables.frames) else None
     derived = analysis.analyse(
         frames,
         tables.trials,

@@ -109,6 +109,9 @@ STUDY_TABLE_FILES = tuple(REQUIRED_COLUMNS)
 def read_tables(out_dir: Path) -> dict[str, Table | None]:
     """The saved primary tables of a study folder (``frames`` None if it was not written).
 
+    ``frames`` holds its scored rows only (:func:`.results.scored_frames`): estimate-only
+    rows are in ``frames.csv`` for the user, not for any statistic.
+
     Raises
     ------
     StudyFolderError
@@ -132,6 +135,13 @@ def read_tables(out_dir: Path) -> dict[str, Table | None]:
             found[name] = Table.read_csv(path, text=TEXT_COLUMNS[name])
         except ValueError as e:
             raise StudyFolderError(str(e)) from None
+    if found.get("frames") is not None:
+        # Estimate-only rows (joints the gold does not score) stop here: nothing read
+        # for analysis or rendering sees them.
+        try:
+            found["frames"] = results.scored_frames(found["frames"])
+        except ValueError as e:
+            raise StudyFolderError(f"{out_dir / TABLE_FILES['frames']}: {e}") from None
     return found
 
 
@@ -160,7 +170,9 @@ def analyse(
     Parameters
     ----------
     frames : Table or None
-        The per-frame table (None: ``output.frames = false``, no per-frame tables).
+        The per-frame table (None: ``output.frames = false``, no per-frame tables); its
+        estimate-only rows (``scored = false``) are dropped first
+        (:func:`.results.scored_frames`).
     trials, comparisons : Table
     diagnostics : Table or None
         The per-frame diagnostics (None: no ESS table).
@@ -173,6 +185,8 @@ def analyse(
         text (overrides and sweeps only) does not name it.
     """
     pairs = comparison_pairs(comparisons)
+    if frames is not None:
+        frames = results.scored_frames(frames)  # no statistic sees estimate-only rows
     out: dict[str, Table] = {
         "estimators": results.estimator_units_table(trials),
         "design": results.design_table(trials),

@@ -2,9 +2,21 @@
 
 ``frames``: one row per unit × joint × component × frame, with provenance columns
 (trial, subject, exercise, estimator, family, params, seed), the joint's ``side`` and
-anatomical ``joint`` name, ``frame`` (index on the sensor time base), ``time`` (s) and
-``estimate``, ``gold``, ``error`` in **degrees**. For ``component = module`` the error is
-``|ε|`` and estimate and gold are empty. Failed units contribute no rows.
+anatomical ``joint`` name, ``frame`` (index on the sensor time base), ``time`` (s),
+``scored`` and ``estimate``, ``gold``, ``error``, ``lower``, ``upper`` in **degrees**.
+
+- ``scored = true``: a joint the gold standard scores. For ``component = module`` the
+  error is ``|ε|`` and estimate and gold are empty.
+- ``scored = false``: an estimated joint the gold standard does not score (no such
+  joint in the gold, or not in ``scoring.joints``): estimate-only rows of flexion,
+  abduction and rotation, with ``gold``, ``error``, ``lower`` and ``upper`` empty.
+  Every statistic reads the table through :func:`scored_frames`, which drops them.
+
+Estimated and gold angles are wrapped into the 360° window centred on the middle of the
+joint's range of motion (:func:`jointbench.models.limits.wrap_to_range`), so a knee or an
+elbow flexed past 180° does not jump to -180°; an interval moves with its estimate.
+Errors are the shortest differences computed at scoring, untouched here.
+Failed units contribute no rows.
 
 ``trials``: one row per unit (trial × estimator × params × seed) with its status, error,
 lag, offsets, frame counts, run time and mean diagnostics.
@@ -19,40 +31,110 @@ import numpy as np
 from jointbench.evaluation.scoring import metrics
 from jointbench.evaluation.studies.units import UnitResult
 from jointbench.evaluation.tables import Table
+from jointbench.models import limits
 
 IDENTITY_COLUMNS = ("trial", "subject", "exercise", "estimator", "family", "params", "seed")
 
 
+def _joint_rows(
+    result: UnitResult,
+    joint: str,
+    components: Sequence[str],
+    scored: bool,
+    estimate: np.ndarray,
+    gold: np.ndarray,
+    error: np.ndarray,
+    bounds: np.ndarray,
+) -> Table:
+    """Rows of one joint of one unit, component-major (all frames of flexion, then ...).
+
+    ``estimate``, ``gold``, ``error`` have shape (T, C) and ``bounds`` (T, C, 2), radians,
+    C = ``len(components)``.
+    """
+    t = len(result.time)
+    side, kind = metrics.joint_kind(joint)
+    n_comp = len(components)
+    n = t * n_comp
+    cols = {name: np.full(n, result.meta[name], dtype=object) for name in IDENTITY_COLUMNS}
+    cols["seed"] = np.full(n, int(result.meta["seed"]), dtype=np.int64)
+    cols["side"] = np.full(n, side, dtype=object)
+    cols["joint"] = np.full(n, kind, dtype=object)
+    cols["component"] = np.repeat(np.array(components, dtype=object), t)
+    cols["frame"] = np.tile(np.arange(t, dtype=np.int64), n_comp)
+    cols["time"] = np.tile(result.time, n_comp)
+    cols["scored"] = np.full(n, scored, dtype=bool)
+    cols["estimate"] = np.rad2deg(estimate.T.ravel())
+    cols["gold"] = np.rad2deg(gold.T.ravel())
+    cols["error"] = np.rad2deg(error.T.ravel())
+    cols["lower"] = np.rad2deg(bounds[..., 0].T.ravel())
+    cols["upper"] = np.rad2deg(bounds[..., 1].T.ravel())
+    return Table(cols)
+
+
+def _wrapped(kind: str, estimate: np.ndarray, bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(estimate, bounds) in the joint's anatomical window, bounds moved with the estimate.
+
+    ``estimate`` (T, 3) and ``bounds`` (T, 3, 2), radians. The bounds get the estimate's
+    own shift (a multiple of 2π), so an interval stays an interval around its estimate;
+    where the estimate is missing they are left as they are.
+    """
+    wrapped = limits.wrap_to_range(kind, estimate)
+    shift = np.nan_to_num(wrapped - estimate, nan=0.0)
+    return wrapped, bounds + shift[..., None]
+
+
 def unit_frames(result: UnitResult) -> Table:
-    """The per-frame rows of one unit (empty for a failed unit)."""
-    if not result.ok or not result.scores:
+    """The per-frame rows of one unit (empty for a failed unit): see the module doc.
+
+    Scored joints first, in scoring order, then the estimate-only rows of every other
+    joint of :data:`metrics.SCORABLE_JOINTS`, in that table's order.
+    """
+    if not result.ok or len(result.time) == 0:
         return Table()
     t = len(result.time)
     n_comp = len(metrics.ERROR_COMPONENTS)
     parts = []
     for joint, score in result.scores.items():
-        side, kind = metrics.joint_kind(joint)
-        estimate = np.column_stack([score.estimate, np.full(t, np.nan)])
-        gold = np.column_stack([score.gold, np.full(t, np.nan)])
-        n = t * n_comp
-        cols = {name: np.full(n, result.meta[name], dtype=object) for name in IDENTITY_COLUMNS}
-        cols["seed"] = np.full(n, int(result.meta["seed"]), dtype=np.int64)
-        cols["side"] = np.full(n, side, dtype=object)
-        cols["joint"] = np.full(n, kind, dtype=object)
-        # Component-major: all frames of flexion, then abduction...
-        cols["component"] = np.repeat(np.array(metrics.ERROR_COMPONENTS, dtype=object), t)
-        cols["frame"] = np.tile(np.arange(t, dtype=np.int64), n_comp)
-        cols["time"] = np.tile(result.time, n_comp)
-        cols["estimate"] = np.rad2deg(estimate.T.ravel())
-        cols["gold"] = np.rad2deg(gold.T.ravel())
-        cols["error"] = np.rad2deg(score.error.T.ravel())
+        _side, kind = metrics.joint_kind(joint)
         # The estimator's interval of each angle (NaN: none reported, and for the module).
         bounds = np.full((t, n_comp, 2), np.nan)
         if joint in result.intervals:
             bounds[:, :3] = result.intervals[joint]
-        cols["lower"] = np.rad2deg(bounds[..., 0].T.ravel())
-        cols["upper"] = np.rad2deg(bounds[..., 1].T.ravel())
-        parts.append(Table(cols))
+        estimate, bounds[:, :3] = _wrapped(kind, np.asarray(score.estimate, float), bounds[:, :3])
+        gold = limits.wrap_to_range(kind, np.asarray(score.gold, float))
+        parts.append(
+            _joint_rows(
+                result,
+                joint,
+                metrics.ERROR_COMPONENTS,
+                True,
+                np.column_stack([estimate, np.full(t, np.nan)]),
+                np.column_stack([gold, np.full(t, np.nan)]),
+                np.asarray(score.error, float),
+                bounds,
+            )
+        )
+    states = np.asarray(result.states, float)
+    if states.shape[0] == t:  # a unit file always has one state per frame
+        n3 = len(metrics.COMPONENTS)
+        for joint in metrics.SCORABLE_JOINTS:
+            if joint in result.scores:
+                continue
+            _side, kind = metrics.joint_kind(joint)
+            angles = metrics.joint_angles(joint, metrics.estimated_rotations(states, joint))
+            missing = np.full((t, n3), np.nan)
+            parts.append(
+                _joint_rows(
+                    result,
+                    joint,
+                    metrics.COMPONENTS,
+                    False,
+                    limits.wrap_to_range(kind, angles),
+                    missing,
+                    missing,
+                    np.full((t, n3, 2), np.nan),
+                )
+            )
     return Table.concat(parts)
 
 
@@ -63,6 +145,7 @@ FRAME_COLUMNS = (
     "component",
     "frame",
     "time",
+    "scored",
     "estimate",
     "gold",
     "error",
@@ -72,10 +155,14 @@ FRAME_COLUMNS = (
 
 
 def frames_table(results: Sequence[UnitResult]) -> Table:
-    """The long-form per-frame table of a study, units in the given order."""
+    """The long-form per-frame table of a study, units in the given order.
+
+    Scored and estimate-only rows alike (column ``scored``): what ``frames.csv`` holds.
+    Statistics take :func:`scored_frames` of it.
+    """
     table = Table.concat([unit_frames(r) for r in results])
     if len(table.columns) == 0:  # no unit succeeded: the schema, no rows
-        numeric = {"seed": np.int64, "frame": np.int64}
+        numeric = {"seed": np.int64, "frame": np.int64, "scored": bool}
         return Table(
             {
                 c: np.zeros(0, numeric.get(c, float))
@@ -85,6 +172,33 @@ def frames_table(results: Sequence[UnitResult]) -> Table:
             }
         )
     return table
+
+
+def scored_frames(frames: Table) -> Table:
+    """The rows of a per-frame table that statistics may see: ``scored`` ones only.
+
+    The one filter between ``frames.csv`` (which also holds estimate-only rows of joints
+    the gold standard does not score) and every statistic, table and figure computed from
+    it. A table without the column (written before it existed) is all scored.
+
+    Parameters
+    ----------
+    frames : Table
+        A per-frame table (:func:`frames_table`, or ``frames.csv`` read back).
+
+    Returns
+    -------
+    Table
+        The same columns, estimate-only rows dropped (the input itself if none).
+    """
+    if "scored" not in frames.columns or len(frames) == 0:
+        return frames
+    scored = np.asarray(frames["scored"])
+    if scored.dtype.kind != "b":
+        raise ValueError(
+            f"frames table: column 'scored' must be true/false, got values like {scored[:1]}"
+        )
+    return frames if scored.all() else frames.take(scored)
 
 
 def trials_table(results: Sequence[UnitResult]) -> Table:

@@ -42,7 +42,12 @@ from jointbench.evaluation.studies.executors import (
     UnitLost,
     make_executor,
 )
-from jointbench.evaluation.studies.results import diagnostics_table, frames_table, trials_table
+from jointbench.evaluation.studies.results import (
+    diagnostics_table,
+    frames_table,
+    scored_frames,
+    trials_table,
+)
 from jointbench.evaluation.studies.sources import TrialKey
 from jointbench.evaluation.studies.units import (
     UnitResult,
@@ -337,11 +342,12 @@ def build_tables(specs: list[UnitSpec], out_dir: Path, config: StudyConfig) -> S
     # Cross-trial offset policies: calibration units set the others' offsets.
     results = apply_offset_policy(results, config.alignment)
     frames = frames_table(results)
+    scored = scored_frames(frames)  # statistics never see the estimate-only rows
     return StudyTables(
         frames=frames,
         trials=trials_table(results),
-        summary=summary_table(frames),
-        comparisons=comparison_table(frames, list(config.comparisons)),
+        summary=summary_table(scored),
+        comparisons=comparison_table(scored, list(config.comparisons)),
         diagnostics=diagnostics_table(results),
     )
 
