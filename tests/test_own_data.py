@@ -491,6 +491,20 @@ def test_new_lab_every_format_through_a_study(capsys, tmp_path):
     )
     code, _, err = run_cli(capsys, "study", str(config), "--out", str(d / "out"), "--quiet")
     assert code == 0, err
+    # The Method section describes the conventions the files declared, and only those:
+    # the C3D's Plug-in-Gait and the other files' jointbench.
+    report_md = (d / "out" / "report.md").read_text()
+    method = report_md.split("## Method")[1].split("## Provenance")[0]
+    assert "the lab's own gold files" in method
+    assert "`jointbench` (declared by the data)" in method
+    assert "`plug-in-gait` (declared by the data)" in method
+    with (d / "out" / "trials.csv").open() as f:
+        declared = {r["trial"]: r["gold_convention"] for r in csv.DictReader(f)}
+    assert {t for t, c in declared.items() if c == "plug-in-gait"} == {"nite-c3d"}
+    # Unscored joints' estimates are in frames.csv too, as estimate-only rows.
+    with (d / "out" / "frames.csv").open() as f:
+        unscored = {r["joint"] for r in csv.DictReader(f) if r["scored"] == "false"}
+    assert unscored == {"shoulder", "elbow"}
     units = {u.meta["trial"]: u for u in map(load_unit, (d / "out" / "units").glob("*.npz"))}
     assert set(units) == {f"{s}-{g}" for s, g in pairs}
     reference = _direct_errors(trial.sensor, trial.gold)  # the in-memory trial

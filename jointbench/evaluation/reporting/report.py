@@ -98,6 +98,7 @@ def write_study(
     prov["resolved_config"] = config.resolved
     prov["alignment_note"] = _alignment_note(config)
     prov["gold_kinds"] = _gold_kinds(tables.trials)
+    prov["gold_conventions"] = _gold_conventions(tables.trials)
     (out_dir / "provenance.json").write_text(json.dumps(prov, indent=1, default=str) + "\n")
     (out_dir / "config.resolved.toml").write_text(
         f"# {config.name}: the study config as run (jointbench study this-file)\n"
@@ -167,6 +168,15 @@ def _gold_kinds(trials: Table) -> list[str]:
     """What the gold standards gave: ``rotations`` and/or ``angles``."""
     kinds = set(trials["gold_kind"].tolist()) if "gold_kind" in trials else set()
     return sorted(k for k in kinds if isinstance(k, str) and k)
+
+
+def _gold_conventions(trials: Table) -> list[str]:
+    """The angle conventions the scored units' gold standards declared, sorted."""
+    if "gold_convention" not in trials or len(trials) == 0:
+        return []
+    ok = trials["status"] == "ok"
+    names = set(trials["gold_convention"][ok].tolist())
+    return sorted(n for n in names if isinstance(n, str) and n)
 
 
 # --- reading back -----------------------------------------------------------------
@@ -383,12 +393,20 @@ def table2(summary: Table, comparisons: Table, baseline: str, estimator: str) ->
     return _md_table(header, rows)
 
 
-def _overview(summary: Table, side: str) -> list[str]:
+def overview_md(summary: Table, side: str) -> list[str]:
+    """Per estimator, each shown joint component's mean (p25–p75), then per joint its n.
+
+    ``n`` is per joint (``n hip``, ``n knee``...): frames differ between joints (a joint
+    lost by the sensor, a gold standard that lacks one), so one shared count would show
+    one joint's number for all. A joint's n is the largest of its shown components'
+    (summary.csv has each one's).
+    """
     rows = summary.take((summary["exercise"] == "all") & (summary["side"] == side))
     if len(rows) == 0:
         return []
     cols = [(j, c) for j in ("hip", "knee", "shoulder", "elbow") for c in metrics.ERROR_COMPONENTS]
     cols = [jc for jc in cols if not _identically_zero(rows, *jc)]
+    joints = list(dict.fromkeys(j for j, _c in cols))
     idx = _index(rows, ["estimator", "joint", "component"])
     out = []
     for est in rows.unique("estimator"):
@@ -396,9 +414,14 @@ def _overview(summary: Table, side: str) -> list[str]:
         for joint, comp in cols:
             r = idx.get((est, joint, comp))
             cells.append(f"{num(r['mean'])} ({num(r['p25'])}–{num(r['p75'])})" if r else "—")
-        n = max((idx[(est, j, c)]["n"] for j, c in cols if (est, j, c) in idx), default=0)
-        out.append([*cells, str(n)])
-    return _md_table(["estimator", *[f"{j} {c}" for j, c in cols], "n"], out)
+        for joint in joints:
+            counts = [
+                int(idx[(est, j, c)]["n"]) for j, c in cols if j == joint and (est, j, c) in idx
+            ]
+            cells.append(str(max(counts)) if counts else "—")
+        out.append(cells)
+    header = ["estimator", *[f"{j} {c}" for j, c in cols], *[f"n {j}" for j in joints]]
+    return _md_table(header, out)
 
 
 def _identically_zero(rows: Table, joint: str, component: str) -> bool:
@@ -576,11 +599,12 @@ def _markdown(
     lines += [
         "## All estimators, all measures",
         "",
-        "Mean absolute error (25th–75th percentile) over every exercise.",
+        "Mean absolute error (25th–75th percentile) over every exercise; n: scored "
+        "frames of each joint.",
         "",
     ]
     for side in ("right", "left"):
-        overview = _overview(summary, side)
+        overview = overview_md(summary, side)
         if overview:
             lines += [f"**{side.capitalize()}-hand side**", "", *overview, ""]
     if pairs:
@@ -617,7 +641,7 @@ def _markdown(
     lines += list(extra)
     estimators = derived.get("estimators")
     lines += ["## Trials", "", *_trials_md(trials, estimators), ""] if n_units else []
-    lines += _method_md(prov)
+    lines += method_md(prov)
     lines += ["## Provenance", ""]
     lines += [
         f"- config file: `{prov.get('config_file', '?')}`",
@@ -637,28 +661,105 @@ def _markdown(
     return "\n".join(lines)
 
 
-def _method_md(prov: dict) -> list[str]:
+#: What each gold kind is, as the Method section says it.
+_GOLD_KIND_TEXT = {
+    "rotations": (
+        "full joint rotations: error components are the Z-X'-Y'' Cardan angles of "
+        "E = R_goldᵀ R_estimate (left side mirrored), the module |ε| its angle"
+    ),
+    "angles": (
+        "anatomical angles only: each component is the estimated angle minus the gold "
+        "angle (shortest difference), the module that of the rotation rebuilt from the "
+        "three gold angles"
+    ),
+}
+
+
+def gold_source(resolved: dict) -> str:
+    """Where a study's gold standard came from, in words, from its resolved config."""
+    data = resolved.get("data", {})
+    source = data.get("source")
+    if source == "ui-prmd":
+        if data.get("gold", "plug-in-gait") == "markers":
+            return (
+                "UI-PRMD's Vicon markers through the model's own kinematic chain "
+                "(data.gold = markers; docs/marker-gold.md)"
+            )
+        return "UI-PRMD's Vicon Plug-in-Gait angle files (data.gold = plug-in-gait)"
+    if source == "csv":
+        return (
+            "the lab's own gold files (data.trials), each in the convention it declares "
+            "(a CSV's `# convention:` line, `jointbench` if none; docs/own-data.md)"
+        )
+    if source == "synthetic":
+        return "the synthetic generator's true joint rotations"
+    return "not recorded"
+
+
+def gold_conventions(prov: dict) -> list[str]:
+    """The angle conventions the gold standards declared (``provenance.json``).
+
+    A folder written before they were recorded falls back on what its config implies:
+    UI-PRMD's Plug-in-Gait files declare ``plug-in-gait``; otherwise none is known (empty).
+    """
+    if "gold_conventions" in prov:
+        return [str(c) for c in prov["gold_conventions"]]
+    data = prov.get("resolved_config", {}).get("data", {})
+    if data.get("source") == "ui-prmd" and data.get("gold", "plug-in-gait") == "plug-in-gait":
+        return ["plug-in-gait"]
+    return []
+
+
+def method_md(prov: dict) -> list[str]:
+    """The report's Method section, from what the data declared (``provenance.json``).
+
+    The gold standard's kind (rotations or angles), its source and the angle convention
+    its files declared (``gold_conventions``: a trial's ``GoldStandard.convention``, listed
+    per unit in trials.csv) decide the text: a convention is described only when the data
+    declared it, so Plug-in-Gait is never described for gold that is not Plug-in-Gait.
+    """
+    resolved = prov.get("resolved_config", {})
     lines = ["## Method", ""]
     if prov.get("alignment_note"):
         lines += [f"- Alignment: {prov['alignment_note']}."]
-    lines += [
-        "- Full gold rotations: error components are the Z-X'-Y'' Cardan angles of "
-        "E = R_goldᵀ R_estimate (left side mirrored). Gold anatomical angles only: each "
-        "component is the estimated angle minus the gold angle (wrapped), the module that "
-        "of the rotation rebuilt from the three gold angles.",
-        "- Summaries: mean and percentiles (linear interpolation) over finite values; "
-        "frames without an estimate or a gold value are left out (n counts the rest).",
-    ]
-    kinds = prov.get("gold_kinds", [])
+    kinds = [k for k in prov.get("gold_kinds", []) if k in _GOLD_KIND_TEXT]
+    lines.append(f"- Gold standard: {gold_source(resolved)}.")
+    for kind in kinds:
+        lines.append(f"- Gold {_GOLD_KIND_TEXT[kind]}.")
     if "angles" in kinds:
-        unverified = prov.get("resolved_config", {}).get("scoring", {}).get("unverified")
-        for conv in metrics.GOLD_CONVENTIONS.values():
-            if conv.name != "jointbench":
-                lines.append(f"- Gold convention `{conv.name}`: {conv.note}")
-        lines.append(
-            "- Unverified gold components were "
-            + ("compared as given." if unverified else "left out (scoring.unverified = false).")
-        )
+        declared = gold_conventions(prov)
+        for name in declared:
+            conv = metrics.GOLD_CONVENTIONS.get(name)
+            if conv is None:
+                lines.append(f"- Gold convention `{name}` (declared by the data): unknown.")
+            elif name == "jointbench":
+                lines.append(
+                    "- Gold convention `jointbench` (declared by the data): the angles are "
+                    f"in jointbench's own convention and compared as given ({conv.note})"
+                )
+            else:
+                lines.append(f"- Gold convention `{name}` (declared by the data): {conv.note}")
+        if not declared:
+            lines.append(
+                "- Gold convention: not recorded in this folder (written before it was); "
+                "see the gold files."
+            )
+        partial = [
+            n
+            for n in declared
+            if n in metrics.GOLD_CONVENTIONS
+            and not all(all(v) for v in metrics.GOLD_CONVENTIONS[n].verified.values())
+        ]
+        if partial:
+            unverified = resolved.get("scoring", {}).get("unverified")
+            lines.append(
+                f"- Unverified gold components ({', '.join(f'`{n}`' for n in partial)}) were "
+                + ("compared as given." if unverified else "left out (scoring.unverified = false).")
+            )
+    lines.append(
+        "- Summaries: mean and percentiles (linear interpolation) over finite values; "
+        "frames without an estimate or a gold value are left out (n counts the rest)."
+    )
     return [*lines, ""]
 
 

@@ -86,7 +86,15 @@ TEXT_COLUMNS: dict[str, tuple[str, ...]] = {
     "frames": (*_LABELS, "side", "joint", "component"),
     "summary": (*_LABELS, "side", "joint", "component"),
     "comparisons": ("baseline", *_LABELS, "side", "joint", "component"),
-    "trials": ("unit", *_LABELS, "exercise_side", "status", "error", "gold_kind"),
+    "trials": (
+        "unit",
+        *_LABELS,
+        "exercise_side",
+        "status",
+        "error",
+        "gold_kind",
+        "gold_convention",
+    ),
 }
 
 

@@ -222,6 +222,7 @@ def trials_table(results: Sequence[UnitResult]) -> Table:
             "role",  # "calibration" (sets offsets, in no table) or "scored"
             "error",
             "gold_kind",
+            "gold_convention",  # the angle convention the gold standard declared
             "lag_s",
             "lag_corr",
             "warnings",  # lag at the window's edge, low correlation
@@ -253,6 +254,7 @@ def trials_table(results: Sequence[UnitResult]) -> Table:
             "role": m.get("role", "scored"),
             "error": m.get("error", ""),
             "gold_kind": m.get("gold_kind", ""),
+            "gold_convention": m.get("gold_convention", ""),
             "lag_s": float(m.get("lag_s", np.nan)),
             "lag_corr": float(m.get("lag_corr", np.nan)),
             "warnings": m.get("warnings", ""),
@@ -287,6 +289,7 @@ _TEXT = (
     "role",
     "error",
     "gold_kind",
+    "gold_convention",
     "warnings",
 )
 

@@ -199,6 +199,7 @@ def run_unit(spec: UnitSpec) -> UnitResult:
     meta.update(
         error="",
         gold_kind=scored.kind,
+        gold_convention=trial.gold.convention,  # what the data declared (report's Method)
         lag_s=scored.lag.lag_s,
         lag_corr=scored.lag.correlation,
         warnings="; ".join(warnings),
