@@ -410,8 +410,12 @@ def _quote(text: str) -> str:
 # --- run ---------------------------------------------------------------------------------
 
 
-def _estimator_from_arg(text: str, params: Sequence[str]):
-    """(name, label, params) of the run command's ESTIMATOR and --set PARAM=VALUE."""
+def _estimator_from_arg(text: str, params: Sequence[str], noise: str | None = None):
+    """(name, label, params) of the run command's ESTIMATOR and --set PARAM=VALUE.
+
+    A config file that declares ``noise = "trained"`` is refused without ``--noise``
+    (``noise``: the flag's value), as a study refuses it the paper's model.
+    """
     from jointbench.estimators import registry
     from jointbench.evaluation.studies.config import (
         CONFIGS_DIR,
@@ -421,10 +425,17 @@ def _estimator_from_arg(text: str, params: Sequence[str]):
 
     path = Path(text)
     shipped = CONFIGS_DIR / "estimators" / f"{text}.toml"
-    if text.endswith(".toml") or path.is_file():
-        name, label, base = registry.load_config(find_estimator_config(text))
-    elif shipped.is_file():
-        name, label, base = registry.load_config(shipped)
+    if text.endswith(".toml") or path.is_file() or shipped.is_file():
+        is_file = text.endswith(".toml") or path.is_file()
+        file = find_estimator_config(text) if is_file else shipped
+        config = registry.read_config(file)
+        name, label, base = config.name, config.label, config.params
+        if config.noise == "trained" and noise is None:
+            raise ConfigError(
+                f'{file}: estimator.noise = "trained" but no noise model given (the paper\'s '
+                "would be used); give one with --noise FILE (made by jointbench train), "
+                "e.g. --noise configs/noise/uiprmd-s01.toml"
+            )
     else:
         name, label, base = text, text, {}
         registry.get(name)
@@ -493,7 +504,7 @@ def _run(args: argparse.Namespace) -> int:
     from jointbench.models.calibration import DEFAULT_N_STATIC, calibrate_stream, to_observations
 
     out = outdir.check_output_dir(args.out)  # before any work
-    name, label, params = _estimator_from_arg(args.estimator, args.params)
+    name, label, params = _estimator_from_arg(args.estimator, args.params, args.noise)
     estimator = registry.build(name, params, where=args.estimator)
     noise = NoiseModel.load(args.noise) if args.noise else NoiseModel.paper()
     trial = _recording(args)

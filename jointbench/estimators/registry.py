@@ -10,8 +10,15 @@ Estimator config file format (declared by :class:`EstimatorFile`)::
     [estimator]
     name = "pf"                 # a registered name
     label = "pf"                # optional: how studies and reports call it
+    noise = "trained"           # optional: tuned for a trained noise model (see below)
     [params]                    # optional: hyperparameters, checked against the class
     particles = 512
+
+``noise = "trained"`` declares that the configuration was tuned for a noise model trained
+on recordings (``jointbench train``), not the paper's Table 1: a study refuses to run it on
+the paper's (:func:`jointbench.evaluation.studies.config.parse_study` names the file, the
+key and how to give one), as does ``jointbench run`` without ``--noise``. The word is the
+one a study's ``[[estimators]] noise = "trained"`` uses for its leave-subject-out models.
 """
 
 from __future__ import annotations
@@ -22,7 +29,7 @@ import tomllib
 import types
 import typing
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import tomli_w
 from pydantic import Field
@@ -134,11 +141,37 @@ def build(name: str, params: dict[str, Any] | None = None, where: str = "") -> E
     return estimator
 
 
+#: What an estimator config file may declare of the noise model it needs.
+NOISE_DECLARATIONS = ("trained",)
+
+
+@dataclasses.dataclass(frozen=True)
+class EstimatorConfig:
+    """An estimator config file, validated.
+
+    Attributes
+    ----------
+    name, label : str
+        Registered name; how tables call it (default: the name).
+    params : dict
+        Hyperparameters, checked against the class.
+    noise : str or None
+        ``"trained"`` if the file declares it needs a trained noise model, else None.
+    """
+
+    name: str
+    label: str
+    params: dict[str, Any]
+    noise: str | None = None
+
+
 class EstimatorHead(Schema):
     """The ``[estimator]`` table of an estimator config file."""
 
     name: Annotated[str, Field(json_schema_extra=rule(hint="a registered estimator name"))]
     label: str | None = None  # default: the name
+    # "trained": tuned for a trained noise model; refused with the paper's (module doc).
+    noise: Literal[NOISE_DECLARATIONS] | None = None
 
 
 class EstimatorFile(Schema):
@@ -153,8 +186,8 @@ class EstimatorFile(Schema):
     params: dict[str, Any] = {}
 
 
-def parse_config(doc: dict, where: str) -> tuple[str, str, dict[str, Any]]:
-    """(name, label, params) of an estimator config mapping, validated.
+def parse_config_doc(doc: dict, where: str) -> EstimatorConfig:
+    """An estimator config mapping, validated, with its declarations.
 
     Raises
     ------
@@ -166,11 +199,18 @@ def parse_config(doc: dict, where: str) -> tuple[str, str, dict[str, Any]]:
     label = parsed.estimator.label if parsed.estimator.label is not None else name
     params = dict(parsed.params)
     build(name, params, where)  # validate now, at the edge
-    return name, label, params
+    return EstimatorConfig(name, label, params, parsed.estimator.noise)
 
 
-def load_config(path: str | Path) -> tuple[str, str, dict[str, Any]]:
-    """Read and validate an estimator config file: (name, label, params)."""
+def parse_config(doc: dict, where: str) -> tuple[str, str, dict[str, Any]]:
+    """(name, label, params) of an estimator config mapping, validated
+    (:func:`parse_config_doc` without the declarations)."""
+    c = parse_config_doc(doc, where)
+    return c.name, c.label, c.params
+
+
+def read_config(path: str | Path) -> EstimatorConfig:
+    """Read and validate an estimator config file, declarations included."""
     path = Path(path)
     try:
         with path.open("rb") as f:
@@ -179,7 +219,13 @@ def load_config(path: str | Path) -> tuple[str, str, dict[str, Any]]:
         raise ConfigError(f"{path}: no such estimator config file") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML: {e}") from None
-    return parse_config(doc, str(path))
+    return parse_config_doc(doc, str(path))
+
+
+def load_config(path: str | Path) -> tuple[str, str, dict[str, Any]]:
+    """Read and validate an estimator config file: (name, label, params)."""
+    c = read_config(path)
+    return c.name, c.label, c.params
 
 
 def from_config(path: str | Path) -> Estimator:

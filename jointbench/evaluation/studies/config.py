@@ -469,7 +469,7 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
     calibration = CalibrationSettings(n_static=cal.n_static, theta0=cal.theta0)
     noise_sec = reader.table(schema.NoiseSection, top.noise, "noise")
     noise = _load_noise(reader, noise_sec.model, "noise.model")
-    estimators = _parse_estimators(reader, top.estimators)
+    estimators = _parse_estimators(reader, top.estimators, noise)
     comparisons, comp_resolved = _parse_comparisons(reader, top.comparisons, estimators)
     align = _parse_alignment(reader, top.alignment)
     scoring = reader.table(schema.ScoringSection, top.scoring, "scoring")
@@ -692,7 +692,30 @@ def _load_noise(reader: _Reader, source: str, key: str, allow_trained: bool = Fa
     return NoiseSpec(str(path), model)
 
 
-def _parse_estimators(reader: _Reader, items: list[Any] | None) -> list[EstimatorEntry]:
+def _check_declared_noise(
+    reader: _Reader, declared: str | None, path: Path, where: str, noise: NoiseSpec
+) -> None:
+    """Refuse the paper's noise model for an estimator file that declares ``noise = "trained"``.
+
+    ``noise`` is what the entry gets from the study's ``[noise]``; only called when the
+    entry has no ``noise`` key of its own (an entry's ``noise = "paper"`` is a choice made
+    on purpose and stands).
+    """
+    if declared != TRAINED_NOISE or noise.source != "paper":
+        return
+    raise reader.error(
+        f'{where}: {path} declares estimator.noise = "trained" but would get the paper\'s '
+        'noise model (noise.model = "paper"); give it a trained one: noise.model = FILE '
+        f"or {where}.noise = FILE (made by jointbench train), or {where}.noise = "
+        '"trained" with [training] scheme = "leave-subject-out"; '
+        f'{where}.noise = "paper" uses the paper\'s on purpose',
+        "noise.model",
+    )
+
+
+def _parse_estimators(
+    reader: _Reader, items: list[Any] | None, study_noise: NoiseSpec
+) -> list[EstimatorEntry]:
     if not items:
         raise reader.error(
             "'estimators' is required: an array of estimator tables or names, "
@@ -714,10 +737,12 @@ def _parse_estimators(reader: _Reader, items: list[Any] | None) -> list[Estimato
         source = "inline"
         if sec.config is not None:
             path = find_estimator_config(sec.config)
-            file_name, file_label, file_params = _load_estimator_config(reader, path, where)
-            name, source = file_name, str(path)
-            label = label or file_label
-            params = {**file_params, **params}
+            file = _load_estimator_config(reader, path, where)
+            name, source = file.name, str(path)
+            label = label or file.label
+            params = {**file.params, **params}
+            if sec.noise is None:
+                _check_declared_noise(reader, file.noise, path, where, study_noise)
         else:
             _check_registered(reader, name, where)
         family = label or name
@@ -774,7 +799,7 @@ def _check_registered(reader: _Reader, name: str, where: str) -> None:
         raise reader.error(f"{where}.name: estimator {name!r} cannot be imported ({e})") from None
 
 
-def _load_estimator_config(reader: _Reader, path: Path, where: str) -> tuple[str, str, dict]:
+def _load_estimator_config(reader: _Reader, path: Path, where: str) -> registry.EstimatorConfig:
     if not path.is_file():
         shipped = ", ".join(
             sorted(f"estimators/{p.name}" for p in (CONFIGS_DIR / "estimators").glob("*.toml"))
@@ -785,7 +810,7 @@ def _load_estimator_config(reader: _Reader, path: Path, where: str) -> tuple[str
             f"{where}.config",
         )
     try:
-        return registry.load_config(path)
+        return registry.read_config(path)
     except ImportError as e:
         raise reader.error(f"{where}.config: {path}: estimator cannot be imported ({e})") from None
 
