@@ -7,8 +7,12 @@ re-renders a study without running anything.
 Output folder::
 
     frames.csv          per-frame long form (trial, estimator, params, seed, side, joint,
-                        component, frame, time, estimate, gold, error; degrees; full
-                        precision)
+                        component, frame, time, scored, estimate, gold, error, lower,
+                        upper; degrees; full precision). ``scored = false`` rows are
+                        estimate-only angles of joints the gold does not score (gold and
+                        error empty); no statistic reads them
+                        (:func:`jointbench.evaluation.studies.results.scored_frames`).
+                        Angles wrapped to each joint's anatomical range.
     summary.csv         mean, p25, p75, n of |error| per estimator × exercise × side ×
                         joint × component (exercise "all" = all measures)
     comparisons.csv     Δ per (baseline, estimator) × exercise × side × joint × component,
@@ -25,7 +29,7 @@ Output folder::
     provenance.json     resolved config, seeds, package versions, git commit
     config.resolved.toml  the config as run (re-runnable)
     figures/*.png       Figure 2 and 3 analogues, timeseries/<trial>.png
-    mot/<unit>.mot      OpenSim motion files of the estimated angles (output.mot)
+    mot/<unit>.mot      OpenSim motion files of every estimated angle (output.mot)
     units/<unit>.npz    each unit's result (what --resume reuses)
     report.md
 """
