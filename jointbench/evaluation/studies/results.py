@@ -16,7 +16,7 @@ Estimated and gold angles are wrapped into the 360° window centred on the middl
 joint's range of motion (:func:`jointbench.models.limits.wrap_to_range`), so a knee or an
 elbow flexed past 180° does not jump to -180°; an interval moves with its estimate.
 Errors are the shortest differences computed at scoring, untouched here.
-Failed units contribute no rows.
+Failed units and calibration units (``role = "calibration"``) contribute no rows.
 
 ``trials``: one row per unit (trial × estimator × params × seed) with its status, error,
 lag, offsets, frame counts, run time and mean diagnostics.
@@ -89,7 +89,9 @@ def unit_frames(result: UnitResult) -> Table:
     Scored joints first, in scoring order, then the estimate-only rows of every other
     joint of :data:`metrics.SCORABLE_JOINTS`, in that table's order.
     """
-    if not result.ok or len(result.time) == 0:
+    # No scores, no rows: a failed unit, and a calibration unit (its scores are cleared:
+    # it sets the others' offsets and is in no table but trials.csv).
+    if not result.ok or not result.scores or result.meta.get("role") == "calibration":
         return Table()
     t = len(result.time)
     n_comp = len(metrics.ERROR_COMPONENTS)
