@@ -10,7 +10,7 @@ import pytest
 from jointbench.estimators.registry import ConfigError
 from jointbench.evaluation import pipeline
 from jointbench.evaluation.scoring import verdict
-from jointbench.evaluation.studies import analysis
+from jointbench.evaluation.studies import analysis, results
 from jointbench.evaluation.studies.config import parse_study
 from jointbench.evaluation.tables import Table
 from jointbench.testing.standins import tiny_study_doc as tiny_doc
@@ -72,7 +72,8 @@ def test_deterministic_estimator_counted_once_stochastic_over_seeds(study):
 
 def test_frames_csv_keeps_full_precision(study):
     frames = Table.read_csv(study / "frames.csv", text=analysis.TEXT_COLUMNS["frames"])
-    per_seed = verdict.repetition_metrics(frames)
+    # The scored rows, as every statistic reads them (estimate-only rows have no error).
+    per_seed = verdict.repetition_metrics(results.scored_frames(frames))
     saved = _read(study, "repetition_metrics")
     # Recomputed from the file, the metrics are those computed in memory (to 6 digits
     # only because repetition_metrics.csv itself is written with 6).
