@@ -430,7 +430,7 @@ def _estimator_from_arg(text: str, params: Sequence[str], noise: str | None = No
         file = find_estimator_config(text) if is_file else shipped
         config = registry.read_config(file)
         name, label, base = config.name, config.label, config.params
-        if config.noise == "trained" and noise is None:
+        if config.noise == registry.TRAINED_NOISE and noise is None:
             raise ConfigError(
                 f'{file}: estimator.noise = "trained" but no noise model given (the paper\'s '
                 "would be used); give one with --noise FILE (made by jointbench train), "

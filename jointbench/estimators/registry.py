@@ -141,8 +141,11 @@ def build(name: str, params: dict[str, Any] | None = None, where: str = "") -> E
     return estimator
 
 
+#: An estimator file's ``noise = "trained"``: tuned for a trained noise model (the word a
+#: study's ``[[estimators]] noise = "trained"`` uses for its leave-subject-out models).
+TRAINED_NOISE = "trained"
 #: What an estimator config file may declare of the noise model it needs.
-NOISE_DECLARATIONS = ("trained",)
+NOISE_DECLARATIONS = (TRAINED_NOISE,)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -273,8 +273,9 @@ class StudyTraining:
     config_file: str | None = None
 
 
-#: ``[[estimators]] noise = "trained"``: the entry gets its fold's trained model.
-TRAINED_NOISE = "trained"
+#: ``[[estimators]] noise = "trained"``: the entry gets its fold's trained model. The same
+#: word an estimator file declares (``[estimator] noise = "trained"``) to ask for one.
+TRAINED_NOISE = registry.TRAINED_NOISE
 
 
 @dataclass(frozen=True)
