@@ -53,6 +53,11 @@ class Estimator(ABC):
     name: ClassVar[str] = ""
     recovery_tolerance: ClassVar[float] = 0.05
     expected_failures: ClassVar[Mapping[str, str]] = {}
+    #: Whether :func:`stream` yields the estimates :func:`run` returns. An offline
+    #: estimator (False: the smoothers ``pf-ffbsi``, ``ukf-rts``) revises earlier frames
+    #: from later ones through :meth:`revisions`; a live consumer of :func:`stream` gets
+    #: its filtered estimates, not its final ones. The registry lists it.
+    online: ClassVar[bool] = True
     #: Whether the estimator reads ``Frame.segment_rotations`` (the sensor's orientations).
     needs_orientations: ClassVar[bool] = False
     #: Run state set by :func:`stream` after ``reset``: the angles a filter reports its

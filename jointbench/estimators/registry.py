@@ -5,6 +5,11 @@ dataclass, one line in ``_BUILTIN`` (or a call to :func:`register`) and one file
 ``configs/estimators/``. The conformance suite, the studies and the benchmark then pick
 it up by themselves.
 
+Each class says whether it is **online** (``Estimator.online``, default True: what
+:func:`~jointbench.estimators.base.stream` yields is final) or **offline** (a smoother:
+``pf-ffbsi``, ``ukf-rts``); :func:`is_online` and :func:`describe` (``jointbench
+estimators``) say which.
+
 Estimator config file format (declared by :class:`EstimatorFile`)::
 
     [estimator]
@@ -38,6 +43,9 @@ _BUILTIN: dict[str, str] = {
     "dls-ik": "jointbench.estimators.dls_ik:DampedLeastSquaresIK",
     "passthrough": "jointbench.estimators.passthrough:SensorPassthrough",
     "geometric": "jointbench.estimators.geometric:GeometricAngles",
+    # Offline (``online = False``): smoothers whose final estimates come after the last frame.
+    "pf-ffbsi": "jointbench.estimators.pf.ffbsi_filter:FFBSiParticleFilter",
+    "ukf-rts": "jointbench.estimators.ukf_rts:UnscentedRTS",
 }
 _REGISTERED: dict[str, type[Estimator]] = {}
 
@@ -70,6 +78,24 @@ def get(name: str) -> type[Estimator]:
     cls = getattr(importlib.import_module(module), attr)
     _REGISTERED[name] = cls
     return cls
+
+
+def is_online(name: str) -> bool:
+    """Whether estimator ``name`` is online: :func:`~jointbench.estimators.base.stream`
+    yields its final estimates. False for a smoother (``pf-ffbsi``, ``ukf-rts``), whose
+    estimates of a frame are revised after the last frame, in
+    :func:`~jointbench.estimators.base.run`."""
+    return bool(get(name).online)
+
+
+def describe() -> list[tuple[str, str, str]]:
+    """Every registered estimator as ``(name, "online" | "offline", one-line summary)``."""
+    rows = []
+    for name in names():
+        cls = get(name)
+        summary = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+        rows.append((name, "online" if cls.online else "offline", summary))
+    return rows
 
 
 def _type_ok(value: Any, annotation: Any) -> bool:

@@ -1,0 +1,260 @@
+"""Forward filtering–backward simulation (FFBSi): the particle filter's offline smoother.
+
+Godsill, Doucet & West (2004), "Monte Carlo smoothing for nonlinear time series", JASA
+99(465), section 3 (algorithm 1). The forward pass is the filter as it is; every frame's
+weighted particles ``{x_t^i, w_t^i}`` (the cloud the frame's estimate is taken from,
+before its resampling) are kept. At the end, ``M`` trajectories are drawn backwards:
+
+* ``x̃_{T-1} ~ Σ_i w_{T-1}^i δ(x_{T-1}^i)``;
+* for ``t = T-2 .. 0``: ``x̃_t = x_t^i`` with probability ∝ ``w_t^i · f(x̃_{t+1} | x_t^i)``,
+
+with ``f`` the filter's own transition density: the random walk on the joint-attitude
+manifold ``x_{t+1} = x_t ⊕ ε``, ``ε ~ N(0, diag(step_sd²))`` in the child's local tangent,
+so ``log f(x_{t+1} | x_t) = -½ Σ_k (difference(x_t, x_{t+1})_k / step_sd_k)² + const``.
+Each backward draw is one sample of the joint smoothing distribution, unlike the
+resampled ancestry (which degenerates to a handful of ancestors a few frames back).
+
+Two approximations, both of the transition density only: the Jacobian of the exponential
+map (``1 + O(|ε|²)`` for steps of a few degrees) is left out, and so is the
+range-of-motion trimming's normalisation (the mass of the random walk that falls inside
+the ranges, below 1 only for particles at a limit). Neither changes a draw's support.
+
+Memory and cost: ``T × N × 19`` floats for the particles and ``T × N`` for the weights
+(about 19 MB for 240 frames of 512 particles), ``O(T · M · N)`` for the backward pass,
+vectorised over the ``N`` particles (compiled ``difference``) per backward trajectory.
+Offline use only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+
+import numpy as np
+
+from jointbench.estimators.intervals import cloud_intervals
+from jointbench.estimators.pf.state import Cloud
+from jointbench.models import rotations
+from jointbench.types.contract import Estimate, IntervalMap
+
+#: Smallest step SD (rad) the transition density divides by: a DOF the noise model keeps
+#: still would otherwise make every backward weight 0/0.
+MIN_STEP_SD = 1e-9
+
+
+def transition_log_density(
+    targets: np.ndarray, particles: np.ndarray, step_sd: np.ndarray, compiled: bool = True
+) -> np.ndarray:
+    """``log f(targets_j | particles_i)`` of the manifold random walk, up to a constant.
+
+    Parameters
+    ----------
+    targets : array, shape (M, 19)
+        States at frame t+1 (the backward trajectories drawn so far), radians.
+    particles : array, shape (N, 19)
+        The filter's particles at frame t, radians.
+    step_sd : array, shape (19,)
+        Per-frame SD of the random walk in the local tangent, radians.
+    compiled : bool
+        Use the compiled :func:`jointbench.models.kernels.manifold.difference` (one
+        origin, many states) instead of :func:`jointbench.models.rotations.difference`.
+
+    Returns
+    -------
+    array, shape (M, N)
+        ``-½ |difference(particles_i, targets_j) / step_sd|²``.
+    """
+    targets = np.atleast_2d(np.asarray(targets, float))
+    particles = np.asarray(particles, float)
+    inv_sd = 1.0 / np.maximum(np.asarray(step_sd, float), MIN_STEP_SD)
+    out = np.empty((len(targets), len(particles)))
+    if compiled:
+        from jointbench.models.kernels import manifold  # late: numba compiles on first use
+
+        work = np.empty_like(particles)
+        for j, target in enumerate(targets):
+            # difference(target, x_i) is minus difference(x_i, target) (the inverse
+            # rotation's vector; the revolute DOFs' sign): the same squared norm.
+            manifold.difference(target, particles, out=work)
+            out[j] = -0.5 * np.sum((work * inv_sd) ** 2, axis=1)
+        return out
+    steps = rotations.difference(particles[None, :, :], targets[:, None, :])
+    return -0.5 * np.sum((steps * inv_sd) ** 2, axis=2)
+
+
+def _draw_rows(log_weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One index per row of ``log_weights`` (M, N), drawn ∝ ``exp`` of the row (inverse CDF)."""
+    top = np.max(log_weights, axis=1, keepdims=True)
+    weights = np.exp(log_weights - top)
+    cdf = np.cumsum(weights, axis=1)
+    u = rng.random(len(log_weights)) * cdf[:, -1]
+    index = (cdf < u[:, None]).sum(axis=1)
+    return np.minimum(index, log_weights.shape[1] - 1)
+
+
+def backward_simulation(
+    particles: list[np.ndarray] | np.ndarray,
+    log_weights: list[np.ndarray] | np.ndarray,
+    step_sd: np.ndarray,
+    n_trajectories: int,
+    rng: np.random.Generator,
+    compiled: bool = True,
+) -> np.ndarray:
+    """Draw ``n_trajectories`` smoothing trajectories backwards (Godsill et al. 2004).
+
+    Parameters
+    ----------
+    particles : sequence of T arrays, shape (N, 19)
+        Every frame's particles, radians (the forward pass's weighted clouds).
+    log_weights : sequence of T arrays, shape (N,)
+        Their normalised log-weights.
+    step_sd : array, shape (19,)
+        Per-frame SD of the random walk, radians.
+    n_trajectories : int
+        M, >= 1.
+    rng : numpy.random.Generator
+    compiled : bool
+        See :func:`transition_log_density`.
+
+    Returns
+    -------
+    array, shape (T, M, 19)
+        The backward trajectories, radians; each ``[:, j]`` is a draw from the particle
+        approximation of the joint smoothing distribution.
+    """
+    n_frames = len(particles)
+    if n_frames == 0:
+        return np.empty((0, n_trajectories, len(step_sd)))
+    if n_trajectories < 1:
+        raise ValueError(f"n_trajectories must be >= 1, got {n_trajectories}")
+    out = np.empty((n_frames, n_trajectories, particles[0].shape[1]))
+    last = np.asarray(log_weights[-1], float)
+    index = _draw_rows(np.broadcast_to(last, (n_trajectories, len(last))), rng)
+    out[-1] = particles[-1][index]
+    for t in range(n_frames - 2, -1, -1):
+        logw = np.asarray(log_weights[t], float)
+        backward = logw[None, :] + transition_log_density(
+            out[t + 1], particles[t], step_sd, compiled
+        )
+        # A target no particle can reach (all -inf, e.g. zero weights): fall back on w_t.
+        dead = ~np.isfinite(backward.max(axis=1))
+        if dead.any():
+            backward[dead] = logw
+        out[t] = particles[t][_draw_rows(backward, rng)]
+    return out
+
+
+class BackwardSimulationSmoother:
+    """The particle filter's FFBSi output stage (lag 0: it keeps no ancestry).
+
+    The same interface as :class:`jointbench.estimators.pf.smoothing.FixedLagSmoother`:
+    ``revise`` stores each frame's weighted cloud, ``emitted`` its filtered estimate, and
+    :meth:`smooth` (at the end of the recording) draws the backward trajectories and
+    returns new :class:`Estimate` objects; the streamed ones are never touched.
+
+    Parameters
+    ----------
+    n_trajectories : int
+        M backward trajectories.
+    step_sd : array, shape (19,)
+        The filter's per-frame random-walk SDs (after ``step_scale``), radians.
+    weighted_mean : callable
+        ``(thetas (M, 19), weights (M,)) -> (19,)``: the backend's manifold mean.
+    tangent_covariance : callable or None
+        ``(thetas, mean, weights) -> (19, 19)``; None: no covariance reported.
+    rng : numpy.random.Generator
+        The backward pass's own generator (spawned from the run's, so the forward pass
+        draws exactly what the filter alone would).
+    compiled : bool
+        The compiled ``difference`` kernel for the transition density.
+    """
+
+    lag = 0
+
+    def __init__(
+        self,
+        n_trajectories: int,
+        step_sd: np.ndarray,
+        weighted_mean: Callable[[np.ndarray, np.ndarray], np.ndarray],
+        tangent_covariance: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None,
+        rng: np.random.Generator,
+        compiled: bool = True,
+    ) -> None:
+        self.n_trajectories = int(n_trajectories)
+        self.step_sd = np.asarray(step_sd, float).copy()
+        self.weighted_mean = weighted_mean
+        self.tangent_covariance = tangent_covariance
+        self.rng = rng
+        self.compiled = compiled
+        self._particles: list[np.ndarray] = []
+        self._log_weights: list[np.ndarray] = []
+        self._filtered: list[Estimate] = []
+        #: The backward trajectories, (T, M, 19), drawn once per recording (None: not yet).
+        self.trajectories_: np.ndarray | None = None
+
+    def revise(self, frame: int, cloud: Cloud, weights: np.ndarray) -> None:
+        """Store frame ``frame``'s weighted particles (before its resampling)."""
+        if frame != len(self._particles):
+            raise ValueError(
+                f"FFBSi expects frames in order: got {frame}, next {len(self._particles)}"
+            )
+        self._particles.append(np.array(cloud.particles.thetas, dtype=float))
+        self._log_weights.append(np.array(cloud.log_weights, dtype=float))
+        self.trajectories_ = None
+
+    def emitted(self, frame: int, estimate: Estimate) -> None:
+        """Store frame ``frame``'s filtered estimate (the template of its revision)."""
+        self._filtered.append(estimate)
+
+    def revisions(self) -> Mapping[int, Estimate]:
+        """The smoothed estimates without intervals; see :meth:`smooth`."""
+        return self.smooth(None)
+
+    def smooth(self, interval_map: IntervalMap | None) -> Mapping[int, Estimate]:
+        """New estimates by frame from the backward trajectories of the frames so far.
+
+        The backward pass runs once (its draws are kept in ``trajectories_`` until the
+        next frame), so calling this again, with or without intervals, gives the same
+        states.
+
+        Parameters
+        ----------
+        interval_map : IntervalMap or None
+            The angles to report 90% intervals in, from the backward trajectories'
+            angles (equal weights); None: no intervals.
+
+        Returns
+        -------
+        dict of int to Estimate
+            Per frame: the manifold mean of the M trajectories as the state, their
+            tangent covariance (if the filter reports one), their intervals; the valid,
+            partial and diagnostics fields of the filtered estimate.
+        """
+        if self.trajectories_ is None:
+            self.trajectories_ = backward_simulation(
+                self._particles,
+                self._log_weights,
+                self.step_sd,
+                self.n_trajectories,
+                self.rng,
+                self.compiled,
+            )
+        paths = self.trajectories_
+        equal = np.full(self.n_trajectories, 1.0 / self.n_trajectories)
+        smoothed: dict[int, Estimate] = {}
+        for t, filtered in enumerate(self._filtered[: len(paths)]):
+            mean = np.array(self.weighted_mean(paths[t], equal), dtype=float)
+            cov = None
+            if self.tangent_covariance is not None and filtered.covariance is not None:
+                cov = np.array(self.tangent_covariance(paths[t], mean, equal), dtype=float)
+            intervals = (
+                None if interval_map is None else cloud_intervals(paths[t], equal, interval_map)
+            )
+            smoothed[t] = dataclasses.replace(
+                filtered,
+                state=mean,
+                covariance=cov,
+                intervals=intervals,
+                interval_joints=() if interval_map is None else interval_map.joints,
+            )
+        return smoothed
