@@ -31,6 +31,13 @@ Checks (:data:`CHECKS`, in this order):
     Running the same object twice with the same seed gives the same states.
 ``noiseless-recovery``
     On noiseless data, the RMS state error is within the class's ``recovery_tolerance``.
+``online-declaration``
+    The class's ``online`` flag says the truth. Streamed estimates are never changed
+    afterwards. An online estimator revises nothing (``stream`` gives what ``run``
+    returns). An offline one (``online = False``, a smoother) revises frames with new
+    :class:`~jointbench.types.contract.Estimate` objects that keep the streamed schema
+    (diagnostics keys, interval joints and shape), ``run`` returns them, and at least one
+    state differs from the streamed one.
 
 The hyperparameters that only set the cost (:data:`COST_CAPS`) are capped in every check
 but ``noiseless-recovery``, which runs the estimator exactly as given.
@@ -46,8 +53,9 @@ from collections.abc import Callable
 import numpy as np
 
 from jointbench.estimators import registry
-from jointbench.estimators.base import Estimate, Estimator, run
+from jointbench.estimators.base import Estimate, Estimator, run, stream
 from jointbench.estimators.noise import NoiseModel
+from jointbench.evaluation.scoring.score import interval_map
 from jointbench.models.calibration import Calibration
 from jointbench.models.skeleton import N_DOF
 from jointbench.testing.recordings import noiseless_recording, state_error_rms, with_missing
@@ -213,6 +221,53 @@ def check_noiseless_recovery(estimator: Estimator) -> None:
     )
 
 
+def _snapshot(e: Estimate) -> tuple[np.ndarray, ...]:
+    arrays = (e.state, e.covariance, e.intervals)
+    return tuple(np.array(a, copy=True) for a in arrays if a is not None)
+
+
+def check_online_declaration(estimator: Estimator) -> None:
+    """``online`` is the truth: offline estimators revise with new objects, online ones never."""
+    obs, cal, _ = _recording()
+    est = _clone(estimator)
+    imap = interval_map(("r_hip", "r_knee"))
+    streamed, snapshots = [], []
+    frames = stream(est, obs.frames(), cal, NoiseModel.paper(), np.random.default_rng(5), imap)
+    for e in frames:
+        streamed.append(e)
+        snapshots.append(_snapshot(e))  # as yielded, before any later frame
+    revised = dict(est.revisions())
+    for t, (e, before) in enumerate(zip(streamed, snapshots, strict=True)):
+        for a, b in zip(_snapshot(e), before, strict=True):
+            np.testing.assert_array_equal(a, b, err_msg=f"streamed estimate {t} was changed later")
+    name = type(est).name
+    if type(est).online:
+        assert revised == {}, (
+            f"{name} declares online = True but revises {len(revised)} frames after streaming "
+            "them; declare online = False"
+        )
+        return
+    assert revised, f"{name} declares online = False but revises no frame"
+    assert set(revised) <= set(range(len(obs))), "revisions name frames outside the recording"
+    changed = 0
+    for t, r in revised.items():
+        s = streamed[t]
+        assert isinstance(r, Estimate) and r is not s, f"frame {t}: revise with a new Estimate"
+        assert r.state.shape == (N_DOF,), f"frame {t}: revised state of shape {r.state.shape}"
+        assert not r.valid or np.all(np.isfinite(r.state)), f"frame {t}: valid but not finite"
+        assert set(r.diagnostics) == set(s.diagnostics), f"frame {t}: diagnostics keys changed"
+        assert r.interval_joints == s.interval_joints, f"frame {t}: interval joints changed"
+        if s.intervals is not None:
+            assert r.intervals is not None and r.intervals.shape == s.intervals.shape, (
+                f"frame {t}: the revision dropped or reshaped the intervals"
+            )
+        changed += not np.array_equal(r.state, s.state)
+    assert changed > 0, f"{name} is offline but no revised state differs from the streamed one"
+    traj = run(_clone(estimator), obs, cal, NoiseModel.paper(), np.random.default_rng(5), imap)
+    for t, r in revised.items():
+        np.testing.assert_array_equal(traj.states[t], r.state, err_msg=f"run ignores frame {t}")
+
+
 #: Every check by its name (the ids' second half), in the order they run.
 CHECKS: dict[str, Callable[[Estimator], None]] = {
     "defaults-do-no-work": check_defaults_do_no_work,
@@ -225,6 +280,7 @@ CHECKS: dict[str, Callable[[Estimator], None]] = {
     "config-round-trip": check_config_round_trip,
     "reset-twice-equals-once": check_reset_twice_equals_once,
     "noiseless-recovery": check_noiseless_recovery,
+    "online-declaration": check_online_declaration,
 }
 
 

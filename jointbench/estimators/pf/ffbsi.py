@@ -29,21 +29,29 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Mapping
+from typing import NamedTuple
 
 import numpy as np
 
 from jointbench.estimators.intervals import cloud_intervals
 from jointbench.estimators.pf.state import Cloud
 from jointbench.models import rotations
+from jointbench.models.skeleton import JOINT_SLICES
 from jointbench.types.contract import Estimate, IntervalMap
 
+#: The diagnostics key of the distinct particles among the backward paths at a frame.
+DISTINCT_KEY = "backward_distinct"
 #: Smallest step SD (rad) the transition density divides by: a DOF the noise model keeps
 #: still would otherwise make every backward weight 0/0.
 MIN_STEP_SD = 1e-9
 
 
 def transition_log_density(
-    targets: np.ndarray, particles: np.ndarray, step_sd: np.ndarray, compiled: bool = True
+    targets: np.ndarray,
+    particles: np.ndarray,
+    step_sd: np.ndarray,
+    compiled: bool = True,
+    block_starts: np.ndarray | None = None,
 ) -> np.ndarray:
     """``log f(targets_j | particles_i)`` of the manifold random walk, up to a constant.
 
@@ -58,38 +66,78 @@ def transition_log_density(
     compiled : bool
         Use the compiled :func:`jointbench.models.kernels.manifold.difference` (one
         origin, many states) instead of :func:`jointbench.models.rotations.difference`.
+    block_starts : array of int, shape (B,), optional
+        First state index of each block of DOFs (ascending, from 0): the density's
+        factors per block (the random walk's covariance is diagonal, so it factorises
+        over any blocks of whole joints).
 
     Returns
     -------
-    array, shape (M, N)
-        ``-½ |difference(particles_i, targets_j) / step_sd|²``.
+    array, shape (M, N), or (M, N, B) with ``block_starts``
+        ``-½ |difference(particles_i, targets_j) / step_sd|²`` (per block).
     """
     targets = np.atleast_2d(np.asarray(targets, float))
     particles = np.asarray(particles, float)
     inv_sd = 1.0 / np.maximum(np.asarray(step_sd, float), MIN_STEP_SD)
-    out = np.empty((len(targets), len(particles)))
     if compiled:
         from jointbench.models.kernels import manifold  # late: numba compiles on first use
 
-        work = np.empty_like(particles)
+        squares = np.empty((len(targets), *particles.shape))
         for j, target in enumerate(targets):
             # difference(target, x_i) is minus difference(x_i, target) (the inverse
             # rotation's vector; the revolute DOFs' sign): the same squared norm.
-            manifold.difference(target, particles, out=work)
-            out[j] = -0.5 * np.sum((work * inv_sd) ** 2, axis=1)
-        return out
-    steps = rotations.difference(particles[None, :, :], targets[:, None, :])
-    return -0.5 * np.sum((steps * inv_sd) ** 2, axis=2)
+            squares[j] = (manifold.difference(target, particles) * inv_sd) ** 2
+    else:
+        steps = rotations.difference(particles[None, :, :], targets[:, None, :])
+        squares = (steps * inv_sd) ** 2
+    if block_starts is None:
+        return -0.5 * squares.sum(axis=2)
+    return -0.5 * np.add.reduceat(squares, np.asarray(block_starts, np.intp), axis=2)
 
 
 def _draw_rows(log_weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One index per row of ``log_weights`` (M, N), drawn ∝ ``exp`` of the row (inverse CDF)."""
+    """One index per row of ``log_weights`` (M, N), drawn ∝ ``exp`` of the row (inverse CDF).
+
+    Rows that are ``-inf`` everywhere must have been replaced by the caller.
+    """
     top = np.max(log_weights, axis=1, keepdims=True)
     weights = np.exp(log_weights - top)
     cdf = np.cumsum(weights, axis=1)
     u = rng.random(len(log_weights)) * cdf[:, -1]
     index = (cdf < u[:, None]).sum(axis=1)
     return np.minimum(index, log_weights.shape[1] - 1)
+
+
+def _backward_draw(logw: np.ndarray, log_f: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Indices ∝ ``w_t^i f(x̃_{t+1,j} | x_t^i)``; ``log_f`` (M, N). A target no particle
+    reaches (every product 0) falls back on the filter's weights alone."""
+    backward = logw[None, :] + log_f
+    dead = ~np.isfinite(backward.max(axis=1))
+    if dead.any():
+        backward[dead] = logw
+    return _draw_rows(backward, rng)
+
+
+class BackwardPaths(NamedTuple):
+    """What :func:`backward_simulation` drew.
+
+    Attributes
+    ----------
+    paths : array, shape (T, M, 19)
+        The backward trajectories, radians.
+    distinct : array, shape (T,)
+        Distinct particles among the M draws at each frame (with blocks: the mean over
+        the blocks): M for independent draws, 1 when every path went through one
+        particle (the path degeneracy FFBSi is meant to avoid).
+    """
+
+    paths: np.ndarray
+    distinct: np.ndarray
+
+
+def joint_block_starts() -> np.ndarray:
+    """First state index of each joint (:data:`jointbench.models.skeleton.JOINTS` order)."""
+    return np.array(sorted(s.start for s in JOINT_SLICES.values()), dtype=np.intp)
 
 
 def backward_simulation(
@@ -99,7 +147,8 @@ def backward_simulation(
     n_trajectories: int,
     rng: np.random.Generator,
     compiled: bool = True,
-) -> np.ndarray:
+    block_starts: np.ndarray | None = None,
+) -> BackwardPaths:
     """Draw ``n_trajectories`` smoothing trajectories backwards (Godsill et al. 2004).
 
     Parameters
@@ -115,33 +164,51 @@ def backward_simulation(
     rng : numpy.random.Generator
     compiled : bool
         See :func:`transition_log_density`.
+    block_starts : array of int, optional
+        None (default): the exact algorithm, one particle index per path and frame.
+        Blocks of whole joints (e.g. :func:`joint_block_starts`): each block's index is
+        drawn on its own, ∝ ``w_t^i f_b(x̃_{t+1}[b] | x_t^i[b])``, and the frame's state
+        assembled from the blocks' particles. This is the blocked approximation of
+        Finke & Singh (2017), "Approximate smoothing and parameter estimation in
+        high-dimensional state-space models", IEEE TSP 65(22): biased (it drops the
+        dependence between blocks given the next frame), but its backward weights do not
+        degenerate with the state's dimension.
 
     Returns
     -------
-    array, shape (T, M, 19)
-        The backward trajectories, radians; each ``[:, j]`` is a draw from the particle
-        approximation of the joint smoothing distribution.
+    BackwardPaths
     """
     n_frames = len(particles)
-    if n_frames == 0:
-        return np.empty((0, n_trajectories, len(step_sd)))
     if n_trajectories < 1:
         raise ValueError(f"n_trajectories must be >= 1, got {n_trajectories}")
-    out = np.empty((n_frames, n_trajectories, particles[0].shape[1]))
+    if n_frames == 0:
+        return BackwardPaths(np.empty((0, n_trajectories, len(step_sd))), np.empty(0))
+    n_dof = particles[0].shape[1]
+    out = np.empty((n_frames, n_trajectories, n_dof))
+    distinct = np.empty(n_frames)
     last = np.asarray(log_weights[-1], float)
     index = _draw_rows(np.broadcast_to(last, (n_trajectories, len(last))), rng)
     out[-1] = particles[-1][index]
+    distinct[-1] = len(np.unique(index))
+    bounds = None
+    if block_starts is not None:
+        starts = np.asarray(block_starts, np.intp)
+        bounds = list(zip(starts, [*starts[1:], n_dof], strict=True))
     for t in range(n_frames - 2, -1, -1):
         logw = np.asarray(log_weights[t], float)
-        backward = logw[None, :] + transition_log_density(
-            out[t + 1], particles[t], step_sd, compiled
-        )
-        # A target no particle can reach (all -inf, e.g. zero weights): fall back on w_t.
-        dead = ~np.isfinite(backward.max(axis=1))
-        if dead.any():
-            backward[dead] = logw
-        out[t] = particles[t][_draw_rows(backward, rng)]
-    return out
+        log_f = transition_log_density(out[t + 1], particles[t], step_sd, compiled, block_starts)
+        if bounds is None:
+            index = _backward_draw(logw, log_f, rng)
+            out[t] = particles[t][index]
+            distinct[t] = len(np.unique(index))
+            continue
+        counts = []
+        for b, (lo, hi) in enumerate(bounds):
+            index = _backward_draw(logw, log_f[:, :, b], rng)
+            out[t, :, lo:hi] = particles[t][index, lo:hi]
+            counts.append(len(np.unique(index)))
+        distinct[t] = float(np.mean(counts))
+    return BackwardPaths(out, distinct)
 
 
 class BackwardSimulationSmoother:
@@ -167,6 +234,11 @@ class BackwardSimulationSmoother:
         draws exactly what the filter alone would).
     compiled : bool
         The compiled ``difference`` kernel for the transition density.
+    block_starts : array of int, optional
+        Blocked backward kernel (:func:`backward_simulation`); None: exact FFBSi.
+
+    Each revised estimate's diagnostics add ``backward_distinct``: the distinct particles
+    among the M paths at that frame (:class:`BackwardPaths`).
     """
 
     lag = 0
@@ -179,8 +251,10 @@ class BackwardSimulationSmoother:
         tangent_covariance: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None,
         rng: np.random.Generator,
         compiled: bool = True,
+        block_starts: np.ndarray | None = None,
     ) -> None:
         self.n_trajectories = int(n_trajectories)
+        self.block_starts = block_starts
         self.step_sd = np.asarray(step_sd, float).copy()
         self.weighted_mean = weighted_mean
         self.tangent_covariance = tangent_covariance
@@ -189,8 +263,13 @@ class BackwardSimulationSmoother:
         self._particles: list[np.ndarray] = []
         self._log_weights: list[np.ndarray] = []
         self._filtered: list[Estimate] = []
-        #: The backward trajectories, (T, M, 19), drawn once per recording (None: not yet).
-        self.trajectories_: np.ndarray | None = None
+        #: The backward draws, once per recording (None: not yet).
+        self.backward_: BackwardPaths | None = None
+
+    @property
+    def trajectories_(self) -> np.ndarray | None:
+        """The backward trajectories, shape (T, M, 19), radians (None: not drawn yet)."""
+        return None if self.backward_ is None else self.backward_.paths
 
     def revise(self, frame: int, cloud: Cloud, weights: np.ndarray) -> None:
         """Store frame ``frame``'s weighted particles (before its resampling)."""
@@ -200,7 +279,7 @@ class BackwardSimulationSmoother:
             )
         self._particles.append(np.array(cloud.particles.thetas, dtype=float))
         self._log_weights.append(np.array(cloud.log_weights, dtype=float))
-        self.trajectories_ = None
+        self.backward_ = None
 
     def emitted(self, frame: int, estimate: Estimate) -> None:
         """Store frame ``frame``'s filtered estimate (the template of its revision)."""
@@ -213,7 +292,7 @@ class BackwardSimulationSmoother:
     def smooth(self, interval_map: IntervalMap | None) -> Mapping[int, Estimate]:
         """New estimates by frame from the backward trajectories of the frames so far.
 
-        The backward pass runs once (its draws are kept in ``trajectories_`` until the
+        The backward pass runs once (its draws are kept in ``backward_`` until the
         next frame), so calling this again, with or without intervals, gives the same
         states.
 
@@ -228,18 +307,20 @@ class BackwardSimulationSmoother:
         dict of int to Estimate
             Per frame: the manifold mean of the M trajectories as the state, their
             tangent covariance (if the filter reports one), their intervals; the valid,
-            partial and diagnostics fields of the filtered estimate.
+            partial and diagnostics fields of the filtered estimate, with
+            ``backward_distinct``.
         """
-        if self.trajectories_ is None:
-            self.trajectories_ = backward_simulation(
+        if self.backward_ is None:
+            self.backward_ = backward_simulation(
                 self._particles,
                 self._log_weights,
                 self.step_sd,
                 self.n_trajectories,
                 self.rng,
                 self.compiled,
+                self.block_starts,
             )
-        paths = self.trajectories_
+        paths, distinct = self.backward_
         equal = np.full(self.n_trajectories, 1.0 / self.n_trajectories)
         smoothed: dict[int, Estimate] = {}
         for t, filtered in enumerate(self._filtered[: len(paths)]):
@@ -256,5 +337,6 @@ class BackwardSimulationSmoother:
                 covariance=cov,
                 intervals=intervals,
                 interval_joints=() if interval_map is None else interval_map.joints,
+                diagnostics={**filtered.diagnostics, DISTINCT_KEY: float(distinct[t])},
             )
         return smoothed

@@ -10,14 +10,18 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Annotated, ClassVar
+from typing import TYPE_CHECKING, Annotated, ClassVar, Literal
 
 import numpy as np
 
-from jointbench.estimators.base import Estimate
+from jointbench.estimators.base import Estimate, Frame
 from jointbench.estimators.params import Doc, Interval, documented
 from jointbench.estimators.pf.facade import ParticleFilter
-from jointbench.estimators.pf.ffbsi import BackwardSimulationSmoother
+from jointbench.estimators.pf.ffbsi import (
+    DISTINCT_KEY,
+    BackwardSimulationSmoother,
+    joint_block_starts,
+)
 
 if TYPE_CHECKING:
     from jointbench.estimators.noise import NoiseModel
@@ -52,6 +56,14 @@ class FFBSiParticleFilter(ParticleFilter):
     mean of the paths, its covariance their tangent covariance, and its 90% intervals
     the equal-weight quantiles of the paths' anatomical angles.
 
+    In 19 dimensions the exact backward kernel ``w_t^i f(x̃_{t+1} | x_t^i)`` is dominated
+    by one particle (the draw's own ancestor, a step away, against particles spread
+    over the posterior): the paths collapse onto a few particles, as the ancestry does.
+    ``backward_blocks = "joints"`` draws each joint's particle on its own (the random
+    walk's density factorises over joints), which keeps the paths diverse at the cost of
+    a bias; the diagnostics' ``backward_distinct`` says how many particles the paths go
+    through at each frame (NaN in the streamed estimates, which precede the pass).
+
     **Offline** (``online = False``): the estimates streamed by
     :func:`jointbench.estimators.base.stream` are the filter's;
     :func:`jointbench.estimators.base.run` puts the smoothed ones (new objects, from
@@ -75,6 +87,14 @@ class FFBSiParticleFilter(ParticleFilter):
             "Monte Carlo SD of a smoothed mean: posterior SD / sqrt(M)."
         ),
     ] = 64
+    backward_blocks: Annotated[
+        Literal["state", "joints"],
+        Doc(
+            "Backward kernel over the whole state (Godsill et al. 2004, exact) or joint by\n"
+            "joint (Finke & Singh 2017, blocked: biased, but its weights do not degenerate\n"
+            "with the 19 dimensions)."
+        ),
+    ] = "state"
 
     def check_params(self) -> None:
         """As :meth:`ParticleFilter.check_params`, and the smoother's own constraints."""
@@ -111,8 +131,16 @@ class FFBSiParticleFilter(ParticleFilter):
             backend.tangent_covariance if self.covariance else None,
             smoothing_rng,
             compiled=backend.compiled,
+            block_starts=joint_block_starts() if self.backward_blocks == "joints" else None,
         )
         self.components_ = dataclasses.replace(self.components_, smoother=smoother)
+
+    def step(self, frame: Frame) -> Estimate:
+        estimate = super().step(frame)
+        # The same diagnostics keys as the revisions: unknown until the backward pass.
+        return dataclasses.replace(
+            estimate, diagnostics={**estimate.diagnostics, DISTINCT_KEY: float("nan")}
+        )
 
     def revisions(self) -> Mapping[int, Estimate]:
         """Every frame's smoothed estimate (new objects), with intervals if asked for."""
