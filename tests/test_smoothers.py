@@ -198,7 +198,8 @@ def test_ffbsi_gives_the_exact_rts_smoother_on_a_linear_gaussian_random_walk() -
         particles.append(state)
     sd = np.ones(N_DOF)
     sd[dof] = np.sqrt(q)
-    paths = backward_simulation(particles, logws, sd, m, np.random.default_rng(0))[:, :, dof]
+    drawn = backward_simulation(particles, logws, sd, m, np.random.default_rng(0))
+    paths = drawn.paths[:, :, dof]
     filtered, mean, var = _exact_rts_1d(ys, q, r)
     # Monte Carlo tolerance: the mean of M backward draws has SD sqrt(var / M) if they
     # were independent; they share N particles whose weights' ESS is ~N/4 here, which
