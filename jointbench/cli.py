@@ -228,6 +228,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--out", metavar="FILE", required=True, help="noise-model file to write")
 
+    sub.add_parser(
+        "estimators",
+        help="list the registered estimators, online or offline",
+        description="The registered estimators: name, online (stream gives the final "
+        "estimates) or offline (a smoother: run revises earlier frames), and a summary.",
+    )
+
     p = sub.add_parser(
         "bench",
         help="measure estimator speed (frames/s)",
@@ -291,6 +298,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "report": _report,
         "train": _train,
         "bench": _bench,
+        "estimators": _estimators,
     }
     try:
         return commands[args.command](args)
@@ -306,6 +314,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         _error(f"internal error: {type(e).__name__}: {e} (run with --debug for the traceback)")
         return EXIT_INTERNAL
+
+
+# --- estimators --------------------------------------------------------------------
+
+
+def _estimators(args: argparse.Namespace) -> int:
+    from jointbench.estimators import registry
+
+    rows = registry.describe()
+    width = max(len(name) for name, _, _ in rows)
+    for name, mode, summary in rows:
+        print(f"{name:<{width}}  {mode:<7}  {summary}")
+    return EXIT_OK
 
 
 # --- study -------------------------------------------------------------------------
