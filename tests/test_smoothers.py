@@ -327,3 +327,12 @@ def test_ukf_rts_reduces_the_error_of_a_noisy_recording() -> None:
     err_s = np.sqrt(np.mean(rotations.difference(truth, smoothed) ** 2))
     # Measured 2.31 deg filtered, 1.55 smoothed (seed 8); a smoother must not be worse.
     assert err_s < 0.85 * err_f, (np.rad2deg(err_f), np.rad2deg(err_s))
+
+
+def test_the_cli_lists_the_estimators_online_or_offline(capsys) -> None:
+    from jointbench import cli
+
+    assert cli.main(["estimators"]) == 0
+    lines = {line.split()[0]: line.split()[1] for line in capsys.readouterr().out.splitlines()}
+    assert lines == {name: mode for name, mode, _ in registry.describe()}
+    assert lines["pf-ffbsi"] == lines["ukf-rts"] == "offline" and lines["pf"] == "online"
