@@ -53,6 +53,12 @@ print(
 )
 cov = pd.read_csv(f"{out}/coverage.csv")
 cov = cov[cov.joint.isin(["hip", "knee"]) & (cov.component == "flexion")]
-cov = cov.assign(cell=[f"{c:.0%} ({w:.1f})" for c, w in zip(cov.coverage, cov.width_deg)])
+cov = cov.assign(
+    cell=[f"{c:.0%} ({w:.1f})" for c, w in zip(cov.coverage, cov.width_deg, strict=True)]
+)
 print("\n90% coverage of flexion (mean width, deg); subject 'all' = mean over subjects")
-print(cov.pivot_table(index=["joint", "subject"], columns="estimator", values="cell", aggfunc="first").to_string())
+print(
+    cov.pivot_table(
+        index=["joint", "subject"], columns="estimator", values="cell", aggfunc="first"
+    ).to_string()
+)
