@@ -12,6 +12,8 @@ from jointbench.evaluation import pipeline
 from jointbench.evaluation.studies.config import parse_study
 from jointbench.evaluation.tables import Table
 
+pytestmark = pytest.mark.slow  # the study fixture: about 11 s
+
 COVERAGE_COLUMNS = [
     "estimator",
     "joint",

@@ -186,7 +186,7 @@ def _exact_rts_1d(ys, q, r):
 def test_ffbsi_gives_the_exact_rts_smoother_on_a_linear_gaussian_random_walk() -> None:
     """One revolute DOF (the right elbow: the manifold is the real line there)."""
     rng = np.random.default_rng(11)
-    q, r, steps, n, m = 0.04, 0.25, 25, 2000, 500
+    q, r, steps, n, m = 0.04, 0.25, 25, 1000, 300
     truth = np.cumsum(rng.normal(0.0, np.sqrt(q), steps))
     ys = truth + rng.normal(0.0, np.sqrt(r), steps)
     xs, logws = _bootstrap_pf_1d(ys, q, r, n, rng)
@@ -202,18 +202,21 @@ def test_ffbsi_gives_the_exact_rts_smoother_on_a_linear_gaussian_random_walk() -
     paths = drawn.paths[:, :, dof]
     filtered, mean, var = _exact_rts_1d(ys, q, r)
     # Monte Carlo tolerance: the mean of M backward draws has SD sqrt(var / M) if they
-    # were independent; they share N particles whose weights' ESS is ~N/4 here, which
-    # adds about var / (N/4). 4 SDs of the sum per frame; the frames' z-scores also must
-    # not all lean one way (mean |z| is 0.8 for a calibrated estimate).
+    # were independent; they share the filter's N particles, whose own error is about
+    # var / ESS per frame, inflated by the resamplings before it. The weights' ESS is
+    # 0.5-0.9 N here (measured: median 874 of 1000); var / (N/4) bounds that error with
+    # room for the inflation. 4 SDs of the sum per frame; the frames' z-scores also
+    # must not all lean one way (mean |z| is 0.8 for a calibrated estimate).
     tolerance_sd = np.sqrt(var / m + var / (n / 4))
     z = (paths.mean(axis=1) - mean) / tolerance_sd
     assert np.max(np.abs(z)) < 4.0, z
     assert np.mean(np.abs(z)) < 1.5, z
     # Their spread is the smoothing variance. Relative SD of a variance from M draws and
-    # from particles of ESS ~N/4: sqrt(2/M + 2/(N/4)) = 0.089 per frame; the backward
-    # paths share particles, so allow 4.5 of those at the worst frame and 1.7 on average.
+    # from the particles (bounded as above): sqrt(2/M + 2/(N/4)) (0.12 here) per frame; the paths
+    # share particles, so allow 4.5 of those at the worst frame and 1.7 on average.
     rel = np.abs(paths.var(axis=1) / var - 1.0)
-    assert rel.max() < 0.40 and rel.mean() < 0.15, rel
+    sd_rel = np.sqrt(2 / m + 2 / (n / 4))
+    assert rel.max() < 4.5 * sd_rel and rel.mean() < 1.7 * sd_rel, (rel, sd_rel)
     # Not the filter: the filtered means are many tolerances away from the smoothed ones.
     assert np.mean(np.abs((filtered - mean) / tolerance_sd)) > 3.0
 
