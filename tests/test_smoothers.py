@@ -272,10 +272,25 @@ def test_the_registry_names_the_smoothers_offline() -> None:
     assert {rows[n] for n in ("pf", "ukf", "dls-ik", "passthrough", "geometric")} == {"online"}
 
 
+def test_a_fixed_lag_pf_is_offline_and_passes_the_check() -> None:
+    assert ParticleFilter(smoothing_lag=0).is_online
+    est = ParticleFilter(particles=32, smoothing_lag=3)
+    assert not est.is_online
+    check_online_declaration(est)
+
+
 def test_the_online_check_fails_on_an_estimator_that_lies() -> None:
-    # The fixed-lag PF revises frames but its class says online: the check says so.
-    with pytest.raises(AssertionError, match="online = True but revises"):
-        check_online_declaration(ParticleFilter(particles=32, smoothing_lag=3))
+    # A fixed-lag PF that claims to be online although it revises frames: the check says so.
+    @dataclass(kw_only=True)
+    class ClaimsOnline(ParticleFilter):
+        name: ClassVar[str] = "claims-online"
+
+        @property
+        def is_online(self) -> bool:
+            return True
+
+    with pytest.raises(AssertionError, match="is online .is_online. but revises"):
+        check_online_declaration(ClaimsOnline(particles=32, smoothing_lag=3))
 
     @dataclass(kw_only=True)
     class ClaimsOffline(ParticleFilter):

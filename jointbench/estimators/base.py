@@ -64,6 +64,12 @@ class Estimator(ABC):
     #: intervals in (None: report none). Deterministic estimators ignore it.
     interval_map_: IntervalMap | None = None
 
+    @property
+    def is_online(self) -> bool:
+        """Whether this instance's :func:`stream` estimates are final: the class's
+        ``online``, unless its hyperparameters make it revise frames (a fixed-lag PF)."""
+        return type(self).online
+
     def get_params(self) -> dict[str, Any]:
         """The hyperparameters, as given."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.init}

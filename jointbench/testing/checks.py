@@ -241,13 +241,13 @@ def check_online_declaration(estimator: Estimator) -> None:
         for a, b in zip(_snapshot(e), before, strict=True):
             np.testing.assert_array_equal(a, b, err_msg=f"streamed estimate {t} was changed later")
     name = type(est).name
-    if type(est).online:
+    if est.is_online:
         assert revised == {}, (
-            f"{name} declares online = True but revises {len(revised)} frames after streaming "
-            "them; declare online = False"
+            f"{name} is online (is_online) but revises {len(revised)} frames after streaming "
+            "them; declare online = False (or is_online False)"
         )
         return
-    assert revised, f"{name} declares online = False but revises no frame"
+    assert revised, f"{name} is offline (is_online False) but revises no frame"
     assert set(revised) <= set(range(len(obs))), "revisions name frames outside the recording"
     changed = 0
     for t, r in revised.items():

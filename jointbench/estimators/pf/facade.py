@@ -359,6 +359,11 @@ class ParticleFilter(Estimator):
         ),
     ] = True
 
+    @property
+    def is_online(self) -> bool:
+        """Fixed-lag smoothing (``smoothing_lag > 0``) revises the last frames: offline."""
+        return type(self).online and self.smoothing_lag == 0
+
     def check_params(self) -> None:
         """Raise ``ValueError`` naming the first hyperparameter out of its declaration.
 
