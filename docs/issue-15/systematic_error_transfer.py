@@ -10,7 +10,7 @@ that uses the scored data) and (b) the other subjects' pooled fit (what a learne
 correction could do for a held-out subject). Frame-pooled MAE, degrees; the unit of any
 conclusion is the subject, and with two subjects this is a description, not a test.
 
-    python docs/issue-15/systematic_error_transfer.py RESULTS_FOLDER [--estimators geometric pf-real]
+    python docs/issue-15/systematic_error_transfer.py FOLDER [--estimators geometric pf-real]
 
 e.g. on ``jointbench study configs/studies/ui-prmd-markers.toml --set alignment.offset=none``.
 """
