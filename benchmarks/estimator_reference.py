@@ -12,6 +12,12 @@ Usage::
 
     python benchmarks/estimator_reference.py --save /tmp/pf-ref
     python benchmarks/estimator_reference.py --check /tmp/pf-ref
+    python benchmarks/estimator_reference.py --update-head pf-real pf-partitioned
+
+``--update-head CASE ...`` recomputes those cases' arrays in
+``tests/data/estimator_reference_head.npz`` and keeps every other array as stored: for
+a deliberate change of some cases' numbers (issue 16 changed the partitioned random
+walk's streams: ``pf-partitioned``, ``pf-real`` and ``pf-anneal-partitioned``).
 
 ``tests/test_pf_variants.py`` checks the first frames of the first trial against
 ``tests/data/estimator_reference_head.npz``, cut from the full reference recorded before
@@ -185,12 +191,41 @@ def compare(
     return problems, rounding
 
 
+#: The stored head of the reference (``tests/test_pf_variants.py``).
+HEAD = REPO / "tests" / "data" / "estimator_reference_head.npz"
+
+
+def update_head(changed: list[str]) -> int:
+    """Recompute the ``changed`` cases' arrays in :data:`HEAD`, keep the others; 0 or 2."""
+    known = {case for case, _n, _p, _noise in cases()}
+    unknown = sorted(set(changed) - known)
+    if unknown:
+        print(f"--update-head: unknown case(s) {unknown}; known: {sorted(known)}")
+        return 2
+    with np.load(HEAD) as f:
+        stored = dict(f)
+    fresh = head_of_reference(compute(frames=HEAD_FRAMES, trials=TRIALS[:1]))
+    replaced = 0
+    for key, value in fresh.items():
+        if key.split("/", 1)[0] in changed:
+            stored[key] = value
+            replaced += 1
+    np.savez_compressed(HEAD, **stored)
+    print(f"replaced {replaced} arrays of {sorted(changed)} in {HEAD}; kept the others")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     group = parser.add_mutually_exclusive_group(required=True)
     group.add_argument("--save", type=Path, help="directory to write reference.npz into")
     group.add_argument("--check", type=Path, help="directory holding reference.npz")
+    group.add_argument(
+        "--update-head", nargs="+", metavar="CASE", help=f"recompute these cases in {HEAD}"
+    )
     args = parser.parse_args(argv)
+    if args.update_head:
+        return update_head(args.update_head)
     got = compute()
     if args.save:
         args.save.mkdir(parents=True, exist_ok=True)

@@ -666,19 +666,31 @@ def test_point_log_g_equals_the_summed_point_terms(density):
     assert got[3] == -np.inf and np.isfinite(np.delete(got, 3)).all()
 
 
-def test_random_walk_on_some_joints_equals_the_merged_full_walk_bit_for_bit():
-    # Partitioned sampling's restricted walk: the moved joints as the full walk's, the
-    # others untouched, the generator advanced alike.
+def test_random_walk_on_some_joints_draws_only_their_normals():
+    # Partitioned sampling's restricted walk (issue 16): the moved joints integrated by
+    # normals drawn for them alone, (N, len(dofs)) in dofs' column order, the others
+    # untouched bit for bit, and the generator advanced by exactly those draws.
+    from jointbench.estimators import motion
+
     step_sd = NoiseModel.paper().step_sd
     thetas = random_states(np.random.default_rng(16), 200) * 0.5
     for dofs in (np.r_[0:3], np.r_[3:7], np.r_[11:15, 6], np.arange(N_DOF)):
-        rng_full, rng_some = np.random.default_rng(5), np.random.default_rng(5)
-        full = manifold.random_walk(thetas, step_sd, rng_full)
-        some = manifold.random_walk(thetas, step_sd, rng_some, dofs=dofs)
+        rng_ref, rng_some = np.random.default_rng(5), np.random.default_rng(5)
+        delta = np.zeros_like(thetas)
+        delta[:, dofs] = rng_ref.standard_normal((len(thetas), len(dofs))) * step_sd[dofs]
         want = thetas.copy()
-        want[:, dofs] = full[:, dofs]
-        np.testing.assert_array_equal(some, want)
-        assert rng_full.random() == rng_some.random()
+        want[:, dofs] = rotations.integrate(thetas, delta)[:, dofs]
+        some = manifold.random_walk(thetas, step_sd, rng_some, dofs=dofs)
+        np.testing.assert_allclose(some[:, dofs], want[:, dofs], rtol=0, atol=1e-13)
+        np.testing.assert_array_equal(np.delete(some, dofs, 1), np.delete(thetas, dofs, 1))
+        assert rng_ref.random() == rng_some.random()
+        # The numpy backend's restricted walk draws the same normals.
+        rng_numpy = np.random.default_rng(5)
+        noise = NoiseModel.paper()
+        state = motion.ParticleState(thetas)
+        params = motion.MotionParams(compiled=False)
+        numpy_some = motion.random_walk_some(state, rng_numpy, noise, params, dofs).thetas
+        np.testing.assert_array_equal(numpy_some, want)
     with pytest.raises(ValueError, match="whole joints"):
         manifold.random_walk(thetas, step_sd, np.random.default_rng(5), dofs=np.r_[0:2])
 

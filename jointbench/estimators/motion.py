@@ -169,16 +169,19 @@ def random_walk_some(
 ) -> ParticleState:
     """:func:`random_walk` moving only ``dofs`` (whole joints); the others kept bit for bit.
 
-    The same draws as :func:`random_walk` (all 19 per particle), so the generator
-    advances alike; compiled it integrates only the moved joints, in numpy it merges.
+    Only the moved DOFs' normals are drawn, ``rng.standard_normal((N, len(dofs)))``
+    (column k the step of ``dofs[k]``; issue 16), the same in both backends; compiled
+    it integrates only the moved joints, in numpy it merges.
     """
     if params.compiled:
         from jointbench.models.kernels import manifold
 
         moved = manifold.random_walk(state.thetas, noise_model.step_sd, rng, dofs=dofs)
         return ParticleState(moved)
+    step = np.zeros(state.thetas.shape)
+    step[:, dofs] = rng.standard_normal((len(state), len(dofs))) * noise_model.step_sd[dofs]
     thetas = state.thetas.copy()
-    thetas[:, dofs] = random_walk(state, rng, noise_model, params).thetas[:, dofs]
+    thetas[:, dofs] = rotations.integrate(state.thetas, step)[:, dofs]
     return ParticleState(thetas)
 
 

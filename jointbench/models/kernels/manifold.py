@@ -441,8 +441,9 @@ def random_walk(
     Equal to ``rotations.integrate(thetas, step_sd * rng.standard_normal(thetas.shape))``
     with the same generator state (the same draws, in the same order). With ``dofs``
     only those joints move, the others keep their values bit for bit (the partitioned
-    stages' restricted walk, ``motion.restricted``); all 19 normals are still drawn,
-    so the generator advances as without it.
+    stages' restricted walk, ``motion.restricted``), and only the moved DOFs' normals
+    are drawn: ``rng.standard_normal((N, len(dofs)))``, column k the step of
+    ``dofs[k]`` (issue 16; drawing all 19 per stage was the stages' largest cost).
 
     Parameters
     ----------
@@ -464,11 +465,14 @@ def random_walk(
     if step_sd.shape != (N_DOF,):
         raise ValueError(f"step_sd must have shape ({N_DOF},), got {step_sd.shape}")
     out = checked_out(out, thetas.shape)
-    normals = rng.standard_normal(thetas.shape)
     if dofs is None:
-        _integrate_kernel(thetas, normals, step_sd, out)
+        _integrate_kernel(thetas, rng.standard_normal(thetas.shape), step_sd, out)
     else:
-        key = np.asarray(dofs, dtype=np.int64).tobytes()
+        dofs = np.asarray(dofs, dtype=np.int64)
+        # The unmoved joints are copied, not integrated, so their zero columns are unread.
+        normals = np.zeros(thetas.shape)
+        normals[:, dofs] = rng.standard_normal((thetas.shape[0], len(dofs)))
+        key = dofs.tobytes()
         flags = _MOVED_JOINTS.get(key)
         if flags is None:  # a handful of partitions per run: cached, bounded
             flags = moved_joints(dofs)
