@@ -543,7 +543,12 @@ def test_every_shipped_config_and_variant_gives_the_recorded_trajectories() -> N
     # likelihoods (partitioned sampling's "gaussian", Student t): their
     # compiled sum (models.kernels.points) adds the terms in another order than numpy's
     # matmul and reductions, so those agree to rounding (compare's 1e-12 above).
+    # Issue 16: the partitioned random walk draws only each stage's DOFs, so the three
+    # partitioned random-walk cases were recorded anew (estimator_reference.py
+    # --update-head); the UKF's residuals about its mean run on the compiled
+    # difference instead of scipy's rotations, equal to rounding (1e-12 above).
     pointwise = ("pf-partitioned/", "pf-real/", "pf-anneal-partitioned/", "pf-student-t/")
+    rounded = (*pointwise, "ukf/")
     for key in want:
-        if key.endswith("/states") and "numpy" not in key and not key.startswith(pointwise):
+        if key.endswith("/states") and "numpy" not in key and not key.startswith(rounded):
             np.testing.assert_array_equal(got[key], want[key], err_msg=key)

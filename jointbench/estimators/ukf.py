@@ -35,7 +35,7 @@ from jointbench.estimators import motion as motion_models
 from jointbench.estimators.base import Estimate, Estimator, Frame
 from jointbench.estimators.intervals import covariance_interval
 from jointbench.estimators.params import AppliesWhen, Doc, Interval, check_params, documented
-from jointbench.models import rotations
+from jointbench.models import limits, rotations
 from jointbench.models.kernels import kinematics as fk_kernels
 from jointbench.models.kernels import manifold
 from jointbench.models.kinematics import forward_kinematics
@@ -141,6 +141,10 @@ def compiled_state_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """:func:`state_residual` on the compiled kernels (equal to rounding)."""
     a = np.asarray(a, float)
     b = np.asarray(b, float)
+    if b.ndim == 2 and b.shape[0] == 1 and a.ndim == 2:
+        # One origin as a row (the unscented transform's ``mean[None, :]``): the
+        # compiled path, not the reference's per-row scipy rotations (issue 16).
+        b = b[0]
     if b.ndim != 1:  # many origins: the reference handles every broadcast
         return state_residual(a, b)
     return manifold.difference(b, np.atleast_2d(a)).reshape(a.shape)
@@ -223,7 +227,13 @@ def kinematic_model(
     def mean(sigmas: np.ndarray, weights: np.ndarray) -> np.ndarray:
         return manifold_mean(sigmas, weights, compiled=compiled)
 
+    inside = _compiled_within(rom, rom_space) if compiled else None
+
     def project(theta: np.ndarray) -> np.ndarray:
+        # ``clamp`` returns a state inside the ranges bit for bit, so the compiled check
+        # (the same decisions) spares the numpy clamp on the usual, inside, frame.
+        if inside is not None and inside(theta[None])[0]:
+            return theta
         return rom.clamp(theta[None], rom_space)[0]
 
     return StateSpaceModel(
@@ -238,6 +248,22 @@ def kinematic_model(
         state_mean=mean,
         project=_identity if rom is None else project,
     )
+
+
+def _compiled_within(
+    rom: motion_models.RangeOfMotionLike | None, space: str
+) -> Callable[[np.ndarray], np.ndarray] | None:
+    """The compiled ``rom.within(thetas, space)`` ((n, 19) -> (n,) bool), or None when
+    ``rom`` is not a :class:`jointbench.models.limits.RangeOfMotion` (no kernel for it)."""
+    if not isinstance(rom, limits.RangeOfMotion):
+        return None
+    if space == "attitude":
+        return lambda thetas: manifold.within_box(thetas, rom.lower, rom.upper)
+    if space == "anatomical":
+        from jointbench.models.kernels import rom as rom_kernels
+
+        return lambda thetas: rom_kernels.within_anatomical(thetas, rom)
+    return None
 
 
 # --- the inference core ---------------------------------------------------------
@@ -389,7 +415,13 @@ class _PrecomputedRows:
 
     def __call__(self, s: np.ndarray) -> np.ndarray:
         i = self.next
-        if i < len(self.sigmas) and np.array_equal(s, self.sigmas[i]):
+        # ``not (s != row).any()`` is ``np.array_equal`` for same-shaped float rows (NaN
+        # unequal) at a fifth of its overhead, paid once per sigma point.
+        if (
+            i < len(self.sigmas)
+            and s.shape == self.sigmas[i].shape
+            and not (s != self.sigmas[i]).any()
+        ):
             self.next += 1
             return self.rows[i]
         return self.single(s)
