@@ -129,6 +129,32 @@ def test_forward_kinematics_of_the_null_state_is_the_t_posture_and_out_is_filled
     np.testing.assert_allclose(got, kinematics.forward_kinematics(sk, np.zeros((2, N_DOF))))
 
 
+@pytest.mark.parametrize(
+    "points",
+    [[0, 3, 6, 9], [1, 2], [4, 5], [7, 8], [10, 11], [0, 1, 2, 5], list(range(12))],
+)
+def test_forward_kinematics_of_some_points_is_the_full_one_bit_for_bit_on_them(points):
+    # Partitioned sampling's stages (issue 16): the trunk's four attachments, a limb's
+    # middle and distal points; the points not asked for are NaN, never stale values.
+    rng = np.random.default_rng(len(points))
+    sk = skeleton()
+    thetas = random_states(rng, 130)  # two full blocks and a partial one
+    levels = kinematics_kernels.limb_levels(np.array(points))
+    got = kinematics_kernels.forward_kinematics_some(sk, thetas, levels)
+    full = kinematics_kernels.forward_kinematics(sk, thetas).reshape(130, 12, 3)
+    got = got.reshape(130, 12, 3)
+    asked = np.zeros(12, bool)
+    asked[points] = True
+    np.testing.assert_array_equal(got[:, asked], full[:, asked])
+    # a limb computed whole gives its three points; an attachment alone only itself
+    computed = np.repeat(levels == kinematics_kernels.WHOLE, 3)
+    computed[0::3] |= levels == kinematics_kernels.ATTACHMENT
+    assert np.isnan(got[:, ~computed]).all()
+    np.testing.assert_array_equal(got[:, computed], full[:, computed])
+    with pytest.raises(ValueError, match="shape"):
+        kinematics_kernels.forward_kinematics_some(sk, thetas, levels[:3])
+
+
 def test_forward_kinematics_takes_non_contiguous_states_and_rejects_bad_shapes():
     rng = np.random.default_rng(3)
     sk = skeleton()

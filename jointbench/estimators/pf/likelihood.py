@@ -95,7 +95,8 @@ class Pointwise:
         self.name = name
         self.point_likelihood = point_likelihood
         self.compiled = compiled
-        self._summed: dict[tuple[str, bytes], np.ndarray] = {}  # tracked points by mask
+        # tracked points by mask, and the FK levels that compute them
+        self._summed: dict[tuple[str, bytes], tuple[np.ndarray, np.ndarray]] = {}
 
     def stage_log_g(
         self, partition: Partition, whole_body: bool, thetas: np.ndarray, y, mask
@@ -109,18 +110,26 @@ class Pointwise:
         return _no_nan(terms[:, partition.points].sum(axis=1))
 
     def _compiled_log_g(self, partition, whole_body, thetas, y, mask) -> np.ndarray:
-        from jointbench.models.kernels import points  # only the numba backend gets here
+        # only the numba backend gets here
+        from jointbench.models.kernels import kinematics, points
 
         key = ("" if whole_body else partition.name, mask.tobytes())
-        summed = self._summed.get(key)
-        if summed is None:  # a recording has a few tracking patterns: cache them
+        hit = self._summed.get(key)
+        if hit is None:  # a recording has a few tracking patterns: cache them
             tracked = np.asarray(mask, bool).reshape(N_POINTS, 3).all(axis=1)
             chosen = np.arange(N_POINTS) if whole_body else np.asarray(partition.points)
             summed = chosen[tracked[chosen]].astype(np.int64)  # the reference's order
+            hit = (summed, kinematics.limb_levels(summed))
             if len(self._summed) < 256:  # bounded: memory stays flat on long recordings
-                self._summed[key] = summed
+                self._summed[key] = hit
+        summed, levels = hit
         pl = self.point_likelihood
-        fk = pl.forward_kinematics(pl.skeleton, thetas)
+        if pl.forward_kinematics is kinematics.forward_kinematics:
+            # Only the summed points' chains (a stage weighs one limb's points, or the
+            # trunk's attachments): the same values on them, bit for bit (issue 16).
+            fk = kinematics.forward_kinematics_some(pl.skeleton, thetas, levels)
+        else:
+            fk = pl.forward_kinematics(pl.skeleton, thetas)
         density = points.GAUSSIAN if pl.density == "gaussian" else points.STUDENT_T
         return points.point_log_g(fk, y, summed, pl.whitening, pl.log_norm, density, pl.dof)
 

@@ -125,6 +125,106 @@ def _fk_kernel(thetas, chain, out):
         store_block(pts, start, count, out)
 
 
+#: ``limbs`` levels of :func:`forward_kinematics_some`, per limb: none of its points,
+#: its attachment (shoulder or hip) only, or all three of its points.
+SKIP, ATTACHMENT, WHOLE = 0, 1, 2
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def _rt_tuple(rts: np.ndarray, i: int):
+    b = BLOCK
+    return (
+        rts[i], rts[b + i], rts[2 * b + i], rts[3 * b + i], rts[4 * b + i],
+        rts[5 * b + i], rts[6 * b + i], rts[7 * b + i], rts[8 * b + i],
+    )  # fmt: skip
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _fk_some_kernel(thetas, chain, limbs, out):
+    """``_fk_kernel`` computing per limb only what ``limbs`` (4,) asks; the rest is NaN.
+
+    The same operations as :func:`fk_block` on what it computes (equal bit for bit): the
+    trunk's rotation once per particle (kept in ``rts``), then limb by limb.
+    """
+    b = BLOCK
+    states = np.empty(19 * b)
+    rts = np.empty(9 * b)
+    pts = np.full(36 * b, np.nan)  # rows of skipped points stay NaN
+    n = thetas.shape[0]
+    for start in range(0, n, b):
+        count = min(b, n - start)
+        load_block(thetas, start, count, states)
+        for i in range(count):
+            rt = rotmat(states[i], states[b + i], states[2 * b + i])
+            for j in range(9):
+                rts[j * b + i] = rt[j]
+        for k in range(4):
+            level = limbs[k]
+            if level == SKIP:
+                continue
+            c = limb_constants(chain, k)
+            s = 3 + 4 * k  # the limb's 3-DOF joint; its 1-DOF joint follows (_LAYOUT)
+            o = 9 * k
+            if level == ATTACHMENT:
+                for i in range(count):
+                    q0, q1, q2 = mv(_rt_tuple(rts, i), c[0], c[1], c[2])
+                    pts[o * b + i] = q0
+                    pts[(o + 1) * b + i] = q1
+                    pts[(o + 2) * b + i] = q2
+            else:
+                for i in range(count):
+                    p = limb_points(
+                        _rt_tuple(rts, i),
+                        c,
+                        states[s * b + i],
+                        states[(s + 1) * b + i],
+                        states[(s + 2) * b + i],
+                        states[(s + 3) * b + i],
+                    )
+                    _store9(pts, o, i, p)
+        store_block(pts, start, count, out)
+
+
+def limb_levels(points: np.ndarray) -> np.ndarray:
+    """The ``limbs`` levels (4,) that compute ``points`` (indices into the 12)."""
+    chosen = np.zeros(12, dtype=bool)
+    chosen[np.asarray(points, dtype=np.int64)] = True
+    by_limb = chosen.reshape(4, 3)  # skeleton.POINTS: per limb attachment, middle, distal
+    levels = np.where(by_limb[:, 1:].any(axis=1), WHOLE, np.where(by_limb[:, 0], ATTACHMENT, SKIP))
+    return levels.astype(np.int64)
+
+
+def forward_kinematics_some(
+    skeleton: Skeleton, thetas: np.ndarray, limbs: np.ndarray, out: np.ndarray | None = None
+) -> np.ndarray:
+    """:func:`forward_kinematics` of some points only, equal to it bit for bit on them.
+
+    Partitioned sampling weighs a stage by a few points (a limb's, or the trunk's four
+    attachments): this spares the rest of the chain.
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+    thetas : array, shape (N, 19)
+    limbs : array of int, shape (4,)
+        Per limb (``skeleton.LIMBS`` order) :data:`SKIP`, :data:`ATTACHMENT` or
+        :data:`WHOLE` (:func:`limb_levels` of the points wanted).
+    out : array, shape (N, 36), optional
+
+    Returns
+    -------
+    array, shape (N, 36)
+        Metres, as :func:`forward_kinematics` on the computed points; NaN on the others.
+    """
+    thetas = as_states(thetas)
+    limbs = np.ascontiguousarray(limbs, dtype=np.int64)
+    if limbs.shape != (4,):
+        raise ValueError(f"limbs must have shape (4,), got {limbs.shape}")
+    out = checked_out(out, (thetas.shape[0], N_OBS))
+    _fk_some_kernel(thetas, chain_constants(skeleton), limbs, out)
+    return out
+
+
 def chain_constants(skeleton: Skeleton) -> np.ndarray:
     """Per limb (``LIMBS`` order): attachment, upper bone, lower bone, revolute axis, (4, 12)."""
     bones = skeleton.bone_vectors
