@@ -203,7 +203,7 @@ class FitMixture(Bootstrap):
         sd = self.spread * self.noise_model.step_sd[dofs]
         delta[:, dofs] = rng.standard_normal((n_fit, len(dofs))) * sd
         drawn = self.backend.integrate(np.tile(context, (n_fit, 1)), delta)
-        thetas = state.thetas[index].copy()
+        thetas = state.thetas[index]  # integer indexing: already a copy
         thetas[:, dofs] = drawn[:, dofs]
         thetas = self.trimming.clamp(thetas)
         moved = stage.motion.moved_to(previous.take(index), state.take(index), thetas)
