@@ -129,6 +129,32 @@ def test_forward_kinematics_of_the_null_state_is_the_t_posture_and_out_is_filled
     np.testing.assert_allclose(got, kinematics.forward_kinematics(sk, np.zeros((2, N_DOF))))
 
 
+@pytest.mark.parametrize(
+    "points",
+    [[0, 3, 6, 9], [1, 2], [4, 5], [7, 8], [10, 11], [0, 1, 2, 5], list(range(12))],
+)
+def test_forward_kinematics_of_some_points_is_the_full_one_bit_for_bit_on_them(points):
+    # Partitioned sampling's stages (issue 16): the trunk's four attachments, a limb's
+    # middle and distal points; the points not asked for are NaN, never stale values.
+    rng = np.random.default_rng(len(points))
+    sk = skeleton()
+    thetas = random_states(rng, 130)  # two full blocks and a partial one
+    levels = kinematics_kernels.limb_levels(np.array(points))
+    got = kinematics_kernels.forward_kinematics_some(sk, thetas, levels)
+    full = kinematics_kernels.forward_kinematics(sk, thetas).reshape(130, 12, 3)
+    got = got.reshape(130, 12, 3)
+    asked = np.zeros(12, bool)
+    asked[points] = True
+    np.testing.assert_array_equal(got[:, asked], full[:, asked])
+    # a limb computed whole gives its three points; an attachment alone only itself
+    computed = np.repeat(levels == kinematics_kernels.WHOLE, 3)
+    computed[0::3] |= levels == kinematics_kernels.ATTACHMENT
+    assert np.isnan(got[:, ~computed]).all()
+    np.testing.assert_array_equal(got[:, computed], full[:, computed])
+    with pytest.raises(ValueError, match="shape"):
+        kinematics_kernels.forward_kinematics_some(sk, thetas, levels[:3])
+
+
 def test_forward_kinematics_takes_non_contiguous_states_and_rejects_bad_shapes():
     rng = np.random.default_rng(3)
     sk = skeleton()
@@ -666,19 +692,31 @@ def test_point_log_g_equals_the_summed_point_terms(density):
     assert got[3] == -np.inf and np.isfinite(np.delete(got, 3)).all()
 
 
-def test_random_walk_on_some_joints_equals_the_merged_full_walk_bit_for_bit():
-    # Partitioned sampling's restricted walk: the moved joints as the full walk's, the
-    # others untouched, the generator advanced alike.
+def test_random_walk_on_some_joints_draws_only_their_normals():
+    # Partitioned sampling's restricted walk (issue 16): the moved joints integrated by
+    # normals drawn for them alone, (N, len(dofs)) in dofs' column order, the others
+    # untouched bit for bit, and the generator advanced by exactly those draws.
+    from jointbench.estimators import motion
+
     step_sd = NoiseModel.paper().step_sd
     thetas = random_states(np.random.default_rng(16), 200) * 0.5
     for dofs in (np.r_[0:3], np.r_[3:7], np.r_[11:15, 6], np.arange(N_DOF)):
-        rng_full, rng_some = np.random.default_rng(5), np.random.default_rng(5)
-        full = manifold.random_walk(thetas, step_sd, rng_full)
-        some = manifold.random_walk(thetas, step_sd, rng_some, dofs=dofs)
+        rng_ref, rng_some = np.random.default_rng(5), np.random.default_rng(5)
+        delta = np.zeros_like(thetas)
+        delta[:, dofs] = rng_ref.standard_normal((len(thetas), len(dofs))) * step_sd[dofs]
         want = thetas.copy()
-        want[:, dofs] = full[:, dofs]
-        np.testing.assert_array_equal(some, want)
-        assert rng_full.random() == rng_some.random()
+        want[:, dofs] = rotations.integrate(thetas, delta)[:, dofs]
+        some = manifold.random_walk(thetas, step_sd, rng_some, dofs=dofs)
+        np.testing.assert_allclose(some[:, dofs], want[:, dofs], rtol=0, atol=1e-13)
+        np.testing.assert_array_equal(np.delete(some, dofs, 1), np.delete(thetas, dofs, 1))
+        assert rng_ref.random() == rng_some.random()
+        # The numpy backend's restricted walk draws the same normals.
+        rng_numpy = np.random.default_rng(5)
+        noise = NoiseModel.paper()
+        state = motion.ParticleState(thetas)
+        params = motion.MotionParams(compiled=False)
+        numpy_some = motion.random_walk_some(state, rng_numpy, noise, params, dofs).thetas
+        np.testing.assert_array_equal(numpy_some, want)
     with pytest.raises(ValueError, match="whole joints"):
         manifold.random_walk(thetas, step_sd, np.random.default_rng(5), dofs=np.r_[0:2])
 
