@@ -14,6 +14,7 @@ import csv
 import os
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -126,12 +127,19 @@ class Table:
         """Write the table to ``path`` atomically (a temporary file, then a rename)."""
         path = Path(path)
         tmp = path.with_name(path.name + ".tmp")
-        cells = [_format_column(self._cols[k], float_format) for k in self._cols]
         with tmp.open("w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(self.columns)
-            w.writerows(zip(*cells, strict=True))
+            self.write_csv(f, float_format)
         os.replace(tmp, path)
+
+    def write_csv(self, stream: TextIO, float_format: str = ".6g") -> None:
+        """Write the table as CSV to an open text stream (opened with ``newline=""``).
+
+        What :meth:`to_csv` writes, for callers that choose the stream (a compressed file).
+        """
+        cells = [format_column(self._cols[k], float_format) for k in self._cols]
+        w = csv.writer(stream)
+        w.writerow(self.columns)
+        w.writerows(zip(*cells, strict=True))
 
     @classmethod
     def read_csv(cls, path: str | Path, text: Sequence[str] = ()) -> Table:
@@ -142,22 +150,30 @@ class Table:
         """
         path = Path(path)
         with path.open(newline="") as f:
-            reader = csv.reader(f)
-            try:
-                header = next(reader)
-            except StopIteration:
-                return cls()
-            rows = list(reader)
+            return cls.read_csv_stream(f, text, name=str(path))
+
+    @classmethod
+    def read_csv_stream(cls, stream: TextIO, text: Sequence[str] = (), name: str = "") -> Table:
+        """Read CSV from an open text stream (opened with ``newline=""``), as :meth:`read_csv`.
+
+        ``name`` (the file's) starts the message of a malformed line.
+        """
+        reader = csv.reader(stream)
+        try:
+            header = next(reader)
+        except StopIteration:
+            return cls()
+        rows = list(reader)
         bad = [i + 2 for i, r in enumerate(rows) if len(r) != len(header)]
         if bad:
             raise ValueError(
-                f"{path}: line {bad[0]} has a different number of cells than the header"
+                f"{name}: line {bad[0]} has a different number of cells than the header"
             )
         raw = list(zip(*rows, strict=True)) if rows else [() for _ in header]
         return cls(
             {
-                name: np.array(values, dtype=object) if name in text else _parse_column(values)
-                for name, values in zip(header, raw, strict=True)
+                col: np.array(values, dtype=object) if col in text else parse_column(values)
+                for col, values in zip(header, raw, strict=True)
             }
         )
 
@@ -181,7 +197,12 @@ def _missing(like: np.ndarray, n: int) -> np.ndarray:
     return np.full(n, "", dtype=object)
 
 
-def _format_column(values: np.ndarray, float_format: str) -> list[str]:
+def format_column(values: np.ndarray, float_format: str) -> list[str]:
+    """The CSV cells of a column (how :meth:`Table.to_csv` writes one).
+
+    Floats in ``float_format`` (``""``: the shortest repr that reads back exactly), NaN
+    as an empty cell; bools as ``true``/``false``; anything else as ``str``.
+    """
     if values.dtype.kind == "f":
         return ["" if v != v else format(v, float_format) for v in values.tolist()]
     if values.dtype.kind == "b":
@@ -189,7 +210,22 @@ def _format_column(values: np.ndarray, float_format: str) -> list[str]:
     return [str(v) for v in values.tolist()]
 
 
-def _parse_column(values: Sequence[str]) -> np.ndarray:
+def parse_column(values: Sequence[str]) -> np.ndarray:
+    """The typed column of a CSV column's cells (how :meth:`Table.read_csv` reads one).
+
+    All ``true``/``false``: bool; all integers: int64; numbers and empty cells: float
+    (empty = NaN); anything else: the strings (object). A reader of another file format
+    that stores text calls it to type the columns as CSV would.
+
+    Parameters
+    ----------
+    values : sequence of str
+        The cells, shape (N,).
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,)
+    """
     if values and all(v in ("true", "false") for v in values):
         return np.array([v == "true" for v in values], dtype=bool)
     try:

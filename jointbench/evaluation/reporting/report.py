@@ -8,7 +8,8 @@ Output folder::
 
     frames.csv          per-frame long form (trial, estimator, params, seed, side, joint,
                         component, frame, time, estimate, gold, error; degrees; full
-                        precision)
+                        precision); frames.csv.gz or frames.parquet instead, by
+                        output.frames_format (:mod:`jointbench.evaluation.studies.frames_io`)
     summary.csv         mean, p25, p75, n of |error| per estimator × exercise × side ×
                         joint × component (exercise "all" = all measures)
     comparisons.csv     Δ per (baseline, estimator) × exercise × side × joint × component,
@@ -44,7 +45,7 @@ from jointbench.evaluation.reporting import coverage_md, provenance, verdict_md
 from jointbench.evaluation.reporting import figures as plots
 from jointbench.evaluation.reporting.verdict_md import num, pval
 from jointbench.evaluation.scoring import metrics
-from jointbench.evaluation.studies import analysis
+from jointbench.evaluation.studies import analysis, frames_io
 from jointbench.evaluation.studies.analysis import (
     DIAGNOSTICS_FILE,
     DIAGNOSTICS_TEXT,
@@ -87,8 +88,7 @@ def write_study(
 
     out_dir.mkdir(parents=True, exist_ok=True)
     if config.output.frames:
-        # Full precision (shortest round-trip repr): six digits shift a recomputed test.
-        tables.frames.to_csv(out_dir / TABLE_FILES["frames"], float_format="")
+        frames_io.write_frames(tables.frames, out_dir, config.output.frames_format)
     for name in ("summary", "comparisons", "trials"):
         getattr(tables, name).to_csv(out_dir / TABLE_FILES[name])
     if tables.diagnostics is not None:
@@ -195,8 +195,8 @@ def render(out_dir: Path, frames: Table | None = None) -> Path:
     ----------
     out_dir : Path
     frames : Table, optional
-        The per-frame table if already in memory (else read from ``frames.csv``); only
-        the time-series figures use it.
+        The per-frame table if already in memory (else read from the folder's per-frame
+        file, whichever its format); only the time-series figures use it.
     """
     out_dir = Path(out_dir)
     saved = read_tables(out_dir)

@@ -41,7 +41,7 @@ import json
 from pathlib import Path
 
 from jointbench.evaluation.scoring import clinical, coverage, curves, stats, verdict
-from jointbench.evaluation.studies import outdir, results
+from jointbench.evaluation.studies import frames_io, outdir, results
 from jointbench.evaluation.studies.outdir import DERIVED_FILES
 from jointbench.evaluation.tables import Table
 from jointbench.types.errors import ReportError
@@ -72,7 +72,8 @@ DERIVED_TEXT: dict[str, tuple[str, ...]] = {
 }
 DIAGNOSTICS_TEXT = ("trial", "estimator", "params", "key")
 
-#: The primary tables every study folder holds (``frames`` only if ``output.frames``).
+#: The primary tables every study folder holds (``frames`` only if ``output.frames``, and
+#: in the file of its ``output.frames_format``: :data:`.frames_io.FRAMES_FILES`).
 TABLE_FILES = {
     "frames": "frames.csv",
     "summary": "summary.csv",
@@ -97,7 +98,11 @@ class StudyFolderError(ReportError):
 #: The columns each saved primary table must have to be read, and the tables whose
 #: completeness a study records in its folder's marker (``outdir.record_tables``).
 REQUIRED_COLUMNS: dict[str, tuple[str, ...]] = {
-    "frames.csv": ("estimator", "side", "joint", "component", "error"),
+    # The per-frame table, in whichever format the folder has it.
+    **{
+        file: ("estimator", "side", "joint", "component", "error")
+        for file in frames_io.FRAMES_FILES.values()
+    },
     "summary.csv": ("estimator", "side", "joint", "component"),
     "comparisons.csv": ("baseline", "estimator", "side", "joint", "component"),
     "trials.csv": ("unit", "estimator", "status", "error"),
@@ -122,11 +127,12 @@ def read_tables(out_dir: Path) -> dict[str, Table | None]:
     outdir.check_tables(out_dir, REQUIRED_COLUMNS)
     found: dict[str, Table | None] = {}
     for name, file in TABLE_FILES.items():
+        if name == "frames":  # frames.csv, .csv.gz or .parquet: the one reader for all
+            path = frames_io.find_frames(out_dir)
+            found[name] = None if path is None else frames_io.read_frames(path, TEXT_COLUMNS[name])
+            continue
         path = out_dir / file
         if not path.is_file():
-            if name == "frames":
-                found[name] = None
-                continue
             raise StudyFolderError(f"{out_dir}: no {file} (not a study output folder?)")
         try:
             found[name] = Table.read_csv(path, text=TEXT_COLUMNS[name])
@@ -281,7 +287,8 @@ def analyse_folder(out_dir: Path, frames: Table | None = None) -> dict[str, Tabl
     ----------
     out_dir : Path
     frames : Table, optional
-        The per-frame table if already in memory (else read from ``frames.csv``).
+        The per-frame table if already in memory (else read from the folder's per-frame
+        file, whichever its format).
 
     Raises
     ------

@@ -107,7 +107,9 @@ relative to the configs folder (``jointbench/configs``; then the current directo
 
     [output]
     dir = "results/<name>"
-    frames = true                     # the per-frame long-form CSV
+    frames = true                     # the per-frame long-form table
+    frames_format = "csv"             # its file: "csv", "csv.gz" or "parquet" (pyarrow:
+                                      # pip install 'jointbench[parquet]'); docs/formats.md
     figures = true
     timeseries = 12                   # trials with a time-series figure (0: none)
     mot = false                       # OpenSim .mot files of every unit's angles
@@ -133,7 +135,7 @@ from jointbench.evaluation.data import synthetic
 from jointbench.evaluation.scoring import alignment as alignment_mod
 from jointbench.evaluation.scoring import metrics
 from jointbench.evaluation.scoring.alignment import AlignmentSettings
-from jointbench.evaluation.studies import schema
+from jointbench.evaluation.studies import frames_io, schema
 from jointbench.evaluation.studies.executors import ExecutorSettings
 from jointbench.evaluation.studies.schema import (  # noqa: F401 - re-exported, callers read them here
     DATA_SOURCES,
@@ -281,6 +283,7 @@ TRAINED_NOISE = "trained"
 class OutputSettings:
     dir: Path
     frames: bool = True
+    frames_format: str = "csv"  # one of frames_io.FRAMES_FORMATS
     figures: bool = True
     timeseries: int = 12
     mot: bool = False
@@ -482,9 +485,17 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
     executor = ExecutorSettings(name=ex.name, workers=ex.workers, scheduler=ex.scheduler)
     training = _parse_study_training(reader, top.training, data, calibration, noise, estimators)
     out = reader.table(schema.OutputSection, top.output, "output")
+    if out.frames and out.frames_format == "parquet" and not frames_io.parquet_available():
+        # Now, before any unit runs: not at the study's last step, its tables.
+        raise reader.error(
+            "output.frames_format: 'parquet' needs pyarrow, which is not installed: "
+            f"{frames_io.PARQUET_INSTALL}",
+            "output.frames_format",
+        )
     output = OutputSettings(
         dir=Path(out.dir if out.dir is not None else f"results/{name}").expanduser(),
         frames=out.frames,
+        frames_format=out.frames_format,
         figures=out.figures,
         timeseries=out.timeseries,
         mot=out.mot,
@@ -525,6 +536,7 @@ def parse_study(doc: dict[str, Any], file: str, set_keys: set[str] | None = None
         "output": {
             "dir": str(output.dir),
             "frames": output.frames,
+            "frames_format": output.frames_format,
             "figures": output.figures,
             "timeseries": output.timeseries,
             "mot": output.mot,

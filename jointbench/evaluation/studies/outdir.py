@@ -50,6 +50,7 @@ from pathlib import Path
 from typing import Any
 
 from jointbench.estimators.registry import ConfigError
+from jointbench.evaluation.studies import frames_io
 
 LOCK_FILE = ".jointbench.lock"
 MARKER_FILE = ".jointbench-study.json"
@@ -83,7 +84,8 @@ OUTPUT_NAMES = (
     MARKER_FILE,
     "plan.json",
     "units",
-    "frames.csv",
+    *frames_io.FRAMES_FILES.values(),  # frames.csv, frames.csv.gz, frames.parquet
+    *frames_io.TEMP_FILES,
     "summary.csv",
     "comparisons.csv",
     "trials.csv",
@@ -564,11 +566,31 @@ def check_output_file(path: str | Path) -> Path:
 # --- complete tables --------------------------------------------------------------------
 
 
+def _csv_records(data: bytes) -> int:
+    """CSV records in ``data``, the header included (a quoted cell may span lines)."""
+    if b'"' not in data and data.count(b"\r") == data.count(b"\r\n"):
+        # Nothing quoted and every line ends "\n" or "\r\n": one record per line, as the
+        # csv module counts (blank lines included), at memory speed; a per-frame table of
+        # millions of rows is never quoted.
+        return data.count(b"\n") + (0 if data.endswith(b"\n") or not data else 1)
+    return sum(1 for _ in csv.reader(io.StringIO(data.decode(errors="replace"))))
+
+
 def _rows_and_size(path: Path) -> tuple[int, int]:
-    """Data rows (CSV records after the header: a quoted cell may span lines) and bytes."""
+    """Data rows (records after the header) and bytes of a table, whatever its format."""
+    if frames_io.frames_format(path.name) not in (None, "csv"):
+        info = _compressed_info(path)
+        return info.rows, info.size
     data = path.read_bytes()
-    records = sum(1 for _ in csv.reader(io.StringIO(data.decode(errors="replace"))))
-    return max(records - 1, 0), len(data)
+    return max(_csv_records(data) - 1, 0), len(data)
+
+
+def _compressed_info(path: Path) -> frames_io.FramesFileInfo:
+    """Columns, rows and bytes of a ``frames.csv.gz`` or ``frames.parquet``."""
+    try:
+        return frames_io.frames_info(path)
+    except frames_io.FramesFileError as e:
+        raise OutputFolderError(f"{e}; re-run the study with --resume") from None
 
 
 def record_tables(out_dir: str | Path, files: Sequence[str]) -> None:
@@ -626,16 +648,22 @@ def check_tables(
         path = out_dir / name
         if not path.is_file():
             continue
-        data = path.read_bytes()
-        if data and not data.endswith(b"\n"):
-            raise OutputFolderError(
-                f"{path}: truncated (its last line is incomplete); re-run the study with --resume"
-            )
-        header = data.split(b"\n", 1)[0].decode(errors="replace").strip().split(",")
+        if frames_io.frames_format(name) not in (None, "csv"):
+            # Compressed: its reader tells a truncated file, and its header's columns.
+            info = _compressed_info(path)
+            header, rows, size = info.columns or [""], info.rows, info.size
+        else:
+            data = path.read_bytes()
+            if data and not data.endswith(b"\n"):
+                raise OutputFolderError(
+                    f"{path}: truncated (its last line is incomplete); re-run the study "
+                    f"with --resume"
+                )
+            header = data.split(b"\n", 1)[0].decode(errors="replace").strip().split(",")
+            rows, size = max(_csv_records(data) - 1, 0), len(data)
         missing = [c for c in columns if c not in header]
         if missing and header != [""]:  # a table with no columns is empty, not incomplete
             raise OutputFolderError(f"{path}: missing column(s) {', '.join(missing)}")
-        rows, size = _rows_and_size(path)
         if name in recorded and (rows, size) != (recorded[name]["rows"], recorded[name]["bytes"]):
             raise OutputFolderError(
                 f"{path}: {rows} rows ({size} bytes) where the study wrote "

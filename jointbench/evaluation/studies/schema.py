@@ -16,7 +16,7 @@ from pydantic import AfterValidator, Field
 from jointbench.evaluation.data.readers import uiprmd
 from jointbench.evaluation.data.synthetic import EXERCISES, MAX_AMPLITUDE_SCALE, STATIC
 from jointbench.evaluation.scoring import alignment, metrics
-from jointbench.evaluation.studies import executors
+from jointbench.evaluation.studies import executors, frames_io
 from jointbench.models.calibration import DEFAULT_N_STATIC
 from jointbench.types.schema import Schema, one_of, rule
 
@@ -196,6 +196,7 @@ class OutputSection(Schema):
 
     dir: str | None = None  # default: results/<study name>
     frames: bool = True
+    frames_format: Literal[frames_io.FRAMES_FORMATS] = frames_io.DEFAULT_FORMAT
     figures: bool = True
     timeseries: Annotated[int, Field(ge=0)] = 12
     mot: bool = False
