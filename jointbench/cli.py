@@ -68,7 +68,8 @@ examples:
 
 REPORT_HELP = """\
 Redraw the figures and report.md of a study folder from its saved tables
-(summary.csv, comparisons.csv, trials.csv, frames.csv, provenance.json).
+(summary.csv, comparisons.csv, trials.csv, provenance.json and the per-frame
+table: frames.csv, frames.csv.gz or frames.parquet, whichever the folder has).
 Nothing is re-run.
 """
 

@@ -82,6 +82,9 @@ class Table:
     def unique(self, name: str) -> list:
         """Distinct values of a column, in order of first appearance."""
         values = self[name]
+        text = _text_factorized(values, sort=False)
+        if text is not None:
+            return list(text[1])
         _, first = np.unique(values, return_index=True)
         return [values[i] for i in np.sort(first)]
 
@@ -89,7 +92,11 @@ class Table:
         """One integer per row, equal exactly where the rows agree on ``names``, shape (N,)."""
         code = np.zeros(len(self), np.int64)
         for name in names:
-            _, inverse = np.unique(self[name], return_inverse=True)
+            text = _text_factorized(self[name], sort=True)
+            if text is not None:
+                inverse = text[0]
+            else:
+                _, inverse = np.unique(self[name], return_inverse=True)
             code = code * (int(inverse.max(initial=0)) + 1) + inverse
         return code
 
@@ -187,6 +194,31 @@ def _as_column(values: Sequence | np.ndarray) -> np.ndarray:
     if arr.dtype.kind in "US":
         arr = arr.astype(object)
     return arr
+
+
+#: Rows from which a text column is factorized by hashing (pandas) rather than by
+#: ``np.unique``, which sorts the Python strings themselves: on a study's per-frame
+#: table (millions of rows) that sorting was most of the report's analysis time.
+_HASH_ROWS = 2048
+
+
+def _text_factorized(values: np.ndarray, sort: bool) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(inverse, uniques)`` of a text column by hashing, None where ``np.unique`` must do.
+
+    With ``sort`` the uniques are sorted and ``inverse`` is what ``np.unique(values,
+    return_inverse=True)`` gives; without, the uniques are in order of first appearance.
+    Only for object columns of ``str`` alone (anything else keeps numpy's behaviour,
+    errors included) and of at least :data:`_HASH_ROWS` rows (below, numpy is as fast).
+    """
+    if values.dtype != object or len(values) < _HASH_ROWS:
+        return None
+    import pandas as pd  # a core dependency; imported here, where it pays off
+
+    inverse, uniques = pd.factorize(values, sort=sort)
+    # A missing value (None, NaN) is -1 here; numpy sorts str by code point, as sorted().
+    if (inverse < 0).any() or not all(type(u) is str for u in uniques):
+        return None
+    return inverse.astype(np.int64, copy=False), np.asarray(uniques, dtype=object)
 
 
 def _missing(like: np.ndarray, n: int) -> np.ndarray:

@@ -199,7 +199,7 @@ def render(out_dir: Path, frames: Table | None = None) -> Path:
         file, whichever its format); only the time-series figures use it.
     """
     out_dir = Path(out_dir)
-    saved = read_tables(out_dir)
+    saved = read_tables(out_dir, with_frames=frames is None)
     if frames is None:
         frames = saved["frames"]
     summary, comparisons, trials = saved["summary"], saved["comparisons"], saved["trials"]

@@ -111,8 +111,11 @@ REQUIRED_COLUMNS: dict[str, tuple[str, ...]] = {
 STUDY_TABLE_FILES = tuple(REQUIRED_COLUMNS)
 
 
-def read_tables(out_dir: Path) -> dict[str, Table | None]:
+def read_tables(out_dir: Path, with_frames: bool = True) -> dict[str, Table | None]:
     """The saved primary tables of a study folder (``frames`` None if it was not written).
+
+    ``with_frames=False`` leaves the per-frame table unread (``frames`` None), for a
+    caller that has it in memory already: it is by far the largest.
 
     Raises
     ------
@@ -128,7 +131,7 @@ def read_tables(out_dir: Path) -> dict[str, Table | None]:
     found: dict[str, Table | None] = {}
     for name, file in TABLE_FILES.items():
         if name == "frames":  # frames.csv, .csv.gz or .parquet: the one reader for all
-            path = frames_io.find_frames(out_dir)
+            path = frames_io.find_frames(out_dir) if with_frames else None
             found[name] = None if path is None else frames_io.read_frames(path, TEXT_COLUMNS[name])
             continue
         path = out_dir / file
@@ -295,7 +298,7 @@ def analyse_folder(out_dir: Path, frames: Table | None = None) -> dict[str, Tabl
     StudyFolderError
         The folder lacks a primary table or one does not parse.
     """
-    primary = read_tables(out_dir)
+    primary = read_tables(out_dir, with_frames=frames is None)
     tables = analyse(
         frames if frames is not None else primary.get("frames"),
         primary["trials"],
