@@ -203,7 +203,7 @@ def render(out_dir: Path, frames: Table | None = None) -> Path:
     if frames is None:
         frames = saved["frames"]
     summary, comparisons, trials = saved["summary"], saved["comparisons"], saved["trials"]
-    derived = analysis.read_derived(out_dir)
+    derived = analysis.SavedDerived(out_dir)  # each table read when first drawn
     prov = read_provenance(out_dir)
     output = prov.get("resolved_config", {}).get("output", {})
     draw = output.get("figures", True)

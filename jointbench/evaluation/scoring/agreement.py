@@ -189,8 +189,43 @@ def bland_altman_repeated(differences: np.ndarray, subjects: Sequence) -> BlandA
     nan = float("nan")
     if n < 2:
         return BlandAltman(nan, nan, nan, nan, nan, nan, len(set(s.tolist())), n)
-    labels, inverse = np.unique(s.astype(str), return_inverse=True)
-    k = len(labels)
+    _, inverse = np.unique(s.astype(str), return_inverse=True)
+    return _bland_altman_inverse(d, inverse)
+
+
+def bland_altman_coded(differences: np.ndarray, codes: np.ndarray) -> BlandAltman:
+    """:func:`bland_altman_repeated` with the subjects as integer codes, for a bootstrap.
+
+    The same numbers, bit for bit, as :func:`bland_altman_repeated` given labels whose
+    text sorts as the codes do (the group sums are taken in that order); without turning
+    every label into text on every draw, which was most of a study's analysis time.
+
+    Parameters
+    ----------
+    differences : array, shape (n,)
+        Method minus reference per repetition (degrees); NaN entries are left out.
+    codes : array of int, shape (n,)
+        The subject of each difference.
+    """
+    d = np.asarray(differences, float)
+    c = np.asarray(codes)
+    if len(d) != len(c):
+        raise ValueError(f"{len(d)} differences but {len(c)} subject codes")
+    ok = np.isfinite(d)
+    d, c = d[ok], c[ok]
+    if len(d) < 2:
+        nan = float("nan")
+        return BlandAltman(nan, nan, nan, nan, nan, nan, len(np.unique(c)), len(d))
+    _, inverse = np.unique(c, return_inverse=True)
+    return _bland_altman_inverse(d, inverse)
+
+
+def _bland_altman_inverse(d: np.ndarray, inverse: np.ndarray) -> BlandAltman:
+    """The one-way ANOVA limits of finite differences ``d`` (n >= 2), subject ``inverse``
+    (0..k-1, every code present)."""
+    n = len(d)
+    nan = float("nan")
+    k = int(inverse.max()) + 1
     m = np.bincount(inverse).astype(float)
     means = np.bincount(inverse, weights=d) / m
     ssw = float(np.sum((d - means[inverse]) ** 2))

@@ -11,7 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from jointbench.evaluation.scoring.agreement import bland_altman_repeated, icc_a1
+from jointbench.evaluation.scoring.agreement import (
+    bland_altman_coded,
+    bland_altman_repeated,
+    icc_a1,
+)
 from jointbench.evaluation.tables import Table
 
 PARAMETERS = {"rom": ("rom_gold", "rom_error"), "peak": ("peak_gold", "peak_error")}
@@ -114,12 +118,16 @@ def clinical_table(points: Table, seed: int = 0, n_boot: int = N_BOOTSTRAP) -> T
         boot: dict[str, list[float]] = {"bias": [], "lower": [], "upper": []}
         if len(labels) >= 2:
             members = [np.flatnonzero(subj == s) for s in labels]
+            sizes = np.array([len(m) for m in members])
+            # Relabel so that a subject drawn twice is two subjects: draw j is subject j,
+            # coded by the rank of the text "j" ("10" before "2"), the order in which the
+            # labels were once sorted as text, so that the sums and the CIs are unchanged.
+            rank = np.argsort(np.argsort([str(j) for j in range(len(labels))], kind="stable"))
             for _ in range(n_boot):
                 draw = rng.integers(0, len(labels), len(labels))
                 take = np.concatenate([members[i] for i in draw])
-                # Relabel so that a subject drawn twice is two subjects.
-                fake = np.concatenate([np.full(len(members[i]), j) for j, i in enumerate(draw)])
-                b = bland_altman_repeated(d[take], fake)
+                fake = np.repeat(rank, sizes[draw])
+                b = bland_altman_coded(d[take], fake)
                 boot["bias"].append(b.bias)
                 boot["lower"].append(b.lower)
                 boot["upper"].append(b.upper)

@@ -38,6 +38,7 @@ DIR`` runs before rendering.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 from jointbench.evaluation.scoring import clinical, coverage, curves, stats, verdict
@@ -229,15 +230,43 @@ def write_derived(out_dir: Path, tables: dict[str, Table]) -> None:
 
 def read_derived(out_dir: Path) -> dict[str, Table]:
     """The derived tables present in a folder (a missing file is simply absent)."""
-    out: dict[str, Table] = {}
-    for name, file in DERIVED_FILES.items():
-        path = Path(out_dir) / file
-        if path.is_file():
+    return dict(SavedDerived(out_dir))
+
+
+class SavedDerived(Mapping[str, Table]):
+    """The derived tables present in a folder, each read from its file when first asked.
+
+    What :func:`read_derived` returns, for a reader that looks at a few of them: the
+    report never reads ``curves.csv`` or ``repetition_metrics.csv``, the largest.
+
+    Raises
+    ------
+    StudyFolderError
+        On access, a table that does not parse.
+    """
+
+    def __init__(self, out_dir: Path) -> None:
+        self._dir = Path(out_dir)
+        self._names = [n for n, f in DERIVED_FILES.items() if (self._dir / f).is_file()]
+        self._read: dict[str, Table] = {}
+
+    def __getitem__(self, name: str) -> Table:
+        if name not in self._names:
+            raise KeyError(name)
+        if name not in self._read:
             try:
-                out[name] = Table.read_csv(path, text=DERIVED_TEXT[name])
+                self._read[name] = Table.read_csv(
+                    self._dir / DERIVED_FILES[name], text=DERIVED_TEXT[name]
+                )
             except ValueError as e:
                 raise StudyFolderError(str(e)) from None
-    return out
+        return self._read[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
 
 
 def read_diagnostics(out_dir: Path) -> Table | None:
