@@ -215,7 +215,8 @@ def test_resume_in_another_format_rewrites_the_tables_in_it(studies, tmp_path):
     folder = tmp_path / "switch"
     shutil.copytree(studies["csv"], folder)
     outcome = pipeline.run_study(parse_study(_doc(folder, "parquet"), "tiny.toml"), resume=True)
-    assert outcome.failed == 0
+    # The format is not part of the plan: every unit is reused, only the tables rewritten.
+    assert outcome.failed == 0 and outcome.ran == 0 and outcome.skipped == outcome.total > 0
     assert frames_io.find_frames(folder) == folder / "frames.parquet"
     assert not (folder / "frames.csv").exists()
     assert_same_study_tables(studies["parquet"], folder)
