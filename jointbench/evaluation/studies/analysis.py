@@ -38,10 +38,11 @@ DIR`` runs before rendering.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 from jointbench.evaluation.scoring import clinical, coverage, curves, stats, verdict
-from jointbench.evaluation.studies import outdir, results
+from jointbench.evaluation.studies import frames_io, outdir, results
 from jointbench.evaluation.studies.outdir import DERIVED_FILES
 from jointbench.evaluation.tables import Table
 from jointbench.types.errors import ReportError
@@ -72,7 +73,8 @@ DERIVED_TEXT: dict[str, tuple[str, ...]] = {
 }
 DIAGNOSTICS_TEXT = ("trial", "estimator", "params", "key")
 
-#: The primary tables every study folder holds (``frames`` only if ``output.frames``).
+#: The primary tables every study folder holds (``frames`` only if ``output.frames``, and
+#: in the file of its ``output.frames_format``: :data:`.frames_io.FRAMES_FILES`).
 TABLE_FILES = {
     "frames": "frames.csv",
     "summary": "summary.csv",
@@ -105,7 +107,11 @@ class StudyFolderError(ReportError):
 #: The columns each saved primary table must have to be read, and the tables whose
 #: completeness a study records in its folder's marker (``outdir.record_tables``).
 REQUIRED_COLUMNS: dict[str, tuple[str, ...]] = {
-    "frames.csv": ("estimator", "side", "joint", "component", "error"),
+    # The per-frame table, in whichever format the folder has it.
+    **{
+        file: ("estimator", "side", "joint", "component", "error")
+        for file in frames_io.FRAMES_FILES.values()
+    },
     "summary.csv": ("estimator", "side", "joint", "component"),
     "comparisons.csv": ("baseline", "estimator", "side", "joint", "component"),
     "trials.csv": ("unit", "estimator", "status", "error"),
@@ -114,11 +120,13 @@ REQUIRED_COLUMNS: dict[str, tuple[str, ...]] = {
 STUDY_TABLE_FILES = tuple(REQUIRED_COLUMNS)
 
 
-def read_tables(out_dir: Path) -> dict[str, Table | None]:
+def read_tables(out_dir: Path, with_frames: bool = True) -> dict[str, Table | None]:
     """The saved primary tables of a study folder (``frames`` None if it was not written).
 
     ``frames`` holds its scored rows only (:func:`.results.scored_frames`): estimate-only
     rows are in ``frames.csv`` for the user, not for any statistic.
+    ``with_frames=False`` leaves the per-frame table unread (``frames`` None), for a
+    caller that has it in memory already: it is by far the largest.
 
     Raises
     ------
@@ -132,12 +140,14 @@ def read_tables(out_dir: Path) -> dict[str, Table | None]:
         raise StudyFolderError(f"{out_dir}: no such folder")
     outdir.check_tables(out_dir, REQUIRED_COLUMNS)
     found: dict[str, Table | None] = {}
+    frames_path = None
     for name, file in TABLE_FILES.items():
+        if name == "frames":  # frames.csv, .csv.gz or .parquet: the one reader for all
+            path = frames_path = frames_io.find_frames(out_dir) if with_frames else None
+            found[name] = None if path is None else frames_io.read_frames(path, TEXT_COLUMNS[name])
+            continue
         path = out_dir / file
         if not path.is_file():
-            if name == "frames":
-                found[name] = None
-                continue
             raise StudyFolderError(f"{out_dir}: no {file} (not a study output folder?)")
         try:
             found[name] = Table.read_csv(path, text=TEXT_COLUMNS[name])
@@ -149,7 +159,7 @@ def read_tables(out_dir: Path) -> dict[str, Table | None]:
         try:
             found["frames"] = results.scored_frames(found["frames"])
         except ValueError as e:
-            raise StudyFolderError(f"{out_dir / TABLE_FILES['frames']}: {e}") from None
+            raise StudyFolderError(f"{frames_path}: {e}") from None
     return found
 
 
@@ -242,15 +252,43 @@ def write_derived(out_dir: Path, tables: dict[str, Table]) -> None:
 
 def read_derived(out_dir: Path) -> dict[str, Table]:
     """The derived tables present in a folder (a missing file is simply absent)."""
-    out: dict[str, Table] = {}
-    for name, file in DERIVED_FILES.items():
-        path = Path(out_dir) / file
-        if path.is_file():
+    return dict(SavedDerived(out_dir))
+
+
+class SavedDerived(Mapping[str, Table]):
+    """The derived tables present in a folder, each read from its file when first asked.
+
+    What :func:`read_derived` returns, for a reader that looks at a few of them: the
+    report never reads ``curves.csv`` or ``repetition_metrics.csv``, the largest.
+
+    Raises
+    ------
+    StudyFolderError
+        On access, a table that does not parse.
+    """
+
+    def __init__(self, out_dir: Path) -> None:
+        self._dir = Path(out_dir)
+        self._names = [n for n, f in DERIVED_FILES.items() if (self._dir / f).is_file()]
+        self._read: dict[str, Table] = {}
+
+    def __getitem__(self, name: str) -> Table:
+        if name not in self._names:
+            raise KeyError(name)
+        if name not in self._read:
             try:
-                out[name] = Table.read_csv(path, text=DERIVED_TEXT[name])
+                self._read[name] = Table.read_csv(
+                    self._dir / DERIVED_FILES[name], text=DERIVED_TEXT[name]
+                )
             except ValueError as e:
                 raise StudyFolderError(str(e)) from None
-    return out
+        return self._read[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
 
 
 def read_diagnostics(out_dir: Path) -> Table | None:
@@ -303,14 +341,15 @@ def analyse_folder(out_dir: Path, frames: Table | None = None) -> dict[str, Tabl
     ----------
     out_dir : Path
     frames : Table, optional
-        The per-frame table if already in memory (else read from ``frames.csv``).
+        The per-frame table if already in memory (else read from the folder's per-frame
+        file, whichever its format).
 
     Raises
     ------
     StudyFolderError
         The folder lacks a primary table or one does not parse.
     """
-    primary = read_tables(out_dir)
+    primary = read_tables(out_dir, with_frames=frames is None)
     tables = analyse(
         frames if frames is not None else primary.get("frames"),
         primary["trials"],
