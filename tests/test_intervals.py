@@ -105,6 +105,37 @@ def test_particle_intervals_are_weighted_quantiles():
     np.testing.assert_allclose(out[0], [0.525, 0.975], atol=2e-3)
 
 
+def _searchsorted_bounds(angles, weights, level):
+    """The weighted quantile bounds column by column with np.searchsorted (the definition)."""
+    w = weights / weights.sum()
+    centre = np.angle(w @ np.exp(1j * angles))
+    diff = np.angle(np.exp(1j * (angles - centre)))
+    order = np.argsort(diff, axis=0)
+    sorted_diff = np.take_along_axis(diff, order, axis=0)
+    cdf = np.cumsum(w[order], axis=0)
+    tail, last = (1.0 - level) / 2.0, len(w) - 1
+    out = np.empty((angles.shape[1], 2))
+    for k in range(angles.shape[1]):
+        lo = min(int(np.searchsorted(cdf[:, k], tail, side="left")), last)
+        hi = min(int(np.searchsorted(cdf[:, k], 1.0 - tail, side="left")), last)
+        out[k] = (sorted_diff[lo, k], sorted_diff[hi, k])
+    return out, centre
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_particle_intervals_pick_the_searchsorted_quantiles(seed):
+    # The vectorised bound search picks the same particles as a per-column searchsorted,
+    # on clouds from spread to collapsed (a few particles carry all the weight).
+    rng = np.random.default_rng(seed)
+    n, k = int(rng.integers(2, 600)), int(rng.integers(1, 30))
+    angles = rng.normal(0.0, rng.uniform(0.01, 3.0), (n, k))
+    weights = rng.random(n) ** (1 + 10 * seed)
+    level = float(rng.uniform(0.05, 0.99))
+    offsets, centre = _searchsorted_bounds(angles, weights, level)
+    got = intervals.particle_intervals(angles, weights, level)
+    np.testing.assert_allclose(got - centre[:, None], offsets, atol=1e-12)
+
+
 def test_particle_intervals_span_the_wrap_the_short_way():
     rng = np.random.default_rng(1)
     angles = np.angle(np.exp(1j * (np.pi + rng.normal(0.0, 0.05, (500, 1)))))

@@ -140,13 +140,13 @@ def particle_intervals(
     order = np.argsort(diff, axis=0)
     sorted_diff = np.take_along_axis(diff, order, axis=0)
     cdf = np.cumsum(w[order], axis=0)
-    out = np.empty((angles.shape[1], 2))
+    # The first index whose cumulative weight reaches each tail: on a non-decreasing cdf,
+    # the count of entries below it (np.searchsorted(..., side="left") per column).
     last = len(w) - 1
-    for k in range(angles.shape[1]):
-        lo = min(int(np.searchsorted(cdf[:, k], tail, side="left")), last)
-        hi = min(int(np.searchsorted(cdf[:, k], 1.0 - tail, side="left")), last)
-        out[k] = (centre[k] + sorted_diff[lo, k], centre[k] + sorted_diff[hi, k])
-    return out
+    cols = np.arange(angles.shape[1])
+    lo = np.minimum((cdf < tail).sum(axis=0), last)
+    hi = np.minimum((cdf < 1.0 - tail).sum(axis=0), last)
+    return np.stack([centre + sorted_diff[lo, cols], centre + sorted_diff[hi, cols]], axis=-1)
 
 
 def cloud_intervals(

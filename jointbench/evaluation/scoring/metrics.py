@@ -197,7 +197,8 @@ def estimated_rotations(states: np.ndarray, joint: str) -> np.ndarray:
     out = np.full((len(states), 3, 3), np.nan)
     ok = np.isfinite(states).all(axis=1)
     if ok.any():
-        out[ok] = rotations.joint_matrices(states[ok])[joint]
+        # Only this joint's rotation (the same exp as joint_matrices, not all nine).
+        out[ok] = rotations.exp(rotations.joint_rotvecs(states[ok])[joint])
     return out
 
 
