@@ -745,3 +745,28 @@ def test_within_anatomical_decides_as_the_reference_on_the_bounds(joint):
     ref = rom.within(thetas, "anatomical")
     assert ref.sum() > 50 and (~ref).sum() > 50
     np.testing.assert_array_equal(got, ref)
+
+
+def test_draws_around_a_fit_equal_the_numpy_steps_bit_for_bit():
+    # The fit proposal's redraw (issue 16): rows of the cloud whose stage DOFs are drawn
+    # around the fitted posture, as FitMixture's numpy path computes them.
+    step_sd = NoiseModel.paper().step_sd
+    rng = np.random.default_rng(17)
+    thetas = random_states(rng, 300) * 0.5
+    centre = random_states(rng, 1)[0] * 0.5
+    index = rng.choice(len(thetas), 60, replace=False)
+    for dofs in (np.r_[0:3], np.r_[3:7], np.r_[11:15], np.arange(N_DOF)):
+        normals = rng.standard_normal((len(index), len(dofs)))
+        scale = 1.5 * step_sd
+        delta = np.zeros((len(index), N_DOF))
+        delta[:, dofs] = normals * scale[dofs]
+        drawn = manifold.integrate(np.tile(centre, (len(index), 1)), delta)
+        want = thetas[index]
+        want[:, dofs] = drawn[:, dofs]
+        got = manifold.draws_around(thetas, index, centre, normals, dofs, scale)
+        np.testing.assert_array_equal(got, want)
+        # and the numpy reference integrate agrees to rounding
+        ref = rotations.integrate(np.tile(centre, (len(index), 1)), delta)
+        np.testing.assert_allclose(got[:, dofs], ref[:, dofs], rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="normals must have shape"):
+        manifold.draws_around(thetas, index, centre, normals[:, :2], np.r_[0:3, 6], step_sd)

@@ -30,6 +30,7 @@ calibration's first guess for θ0.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -446,6 +447,30 @@ _LIMB_POINTS = tuple(
 )
 
 
+def _norm(v: np.ndarray) -> float:
+    """``np.linalg.norm`` of a vector, bit for bit (its ``sqrt(v.dot(v))``), without the
+    dispatch that made it most of ``geometric_pose``'s calls (issue 16)."""
+    return math.sqrt(v.dot(v))
+
+
+#: The trunk frame of each skeleton's attachments (constant per skeleton), by id; the
+#: skeleton is kept beside its frame so a reused id cannot return another's.
+_REFERENCE_FRAMES: dict[int, tuple[Skeleton, np.ndarray | None]] = {}
+
+
+def _reference_frame(skeleton: Skeleton) -> np.ndarray | None:
+    """:func:`trunk_frame` of ``skeleton``'s attachments, computed once per skeleton."""
+    hit = _REFERENCE_FRAMES.get(id(skeleton))
+    if hit is not None and hit[0] is skeleton:
+        return hit[1]
+    a = skeleton.attachments
+    frame = trunk_frame(a["r_shoulder"], a["l_shoulder"], a["r_hip"], a["l_hip"])
+    if len(_REFERENCE_FRAMES) >= 64:  # bounded: a study builds one skeleton per trial
+        _REFERENCE_FRAMES.clear()
+    _REFERENCE_FRAMES[id(skeleton)] = (skeleton, frame)
+    return frame
+
+
 def trunk_frame(
     r_shoulder: np.ndarray, l_shoulder: np.ndarray, r_hip: np.ndarray, l_hip: np.ndarray
 ) -> np.ndarray | None:
@@ -464,12 +489,12 @@ def trunk_frame(
         Columns x, y, z; None when the points are degenerate.
     """
     up = 0.5 * (r_shoulder + l_shoulder) - 0.5 * (r_hip + l_hip)
-    norm = np.linalg.norm(up)
+    norm = _norm(up)
     if not norm > 1e-9:
         return None
     y = up / norm
     right = (r_hip - l_hip) - ((r_hip - l_hip) @ y) * y
-    norm = np.linalg.norm(right)
+    norm = _norm(right)
     if not norm > 1e-9:
         return None
     z = right / norm
@@ -479,13 +504,13 @@ def trunk_frame(
 def swing(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """The smallest rotation taking unit vector ``u`` onto unit vector ``v``, shape (3, 3)."""
     axis = _cross(u, v)
-    sin, cos = np.linalg.norm(axis), float(u @ v)
+    sin, cos = _norm(axis), float(u @ v)
     if sin < 1e-12:
         if cos > 0:
             return np.eye(3)
         # Opposite vectors: a half-turn about any axis perpendicular to u.
         axis = _cross(u, np.eye(3)[int(np.argmin(np.abs(u)))])
-        return rotations.exp(axis / np.linalg.norm(axis) * np.pi)
+        return rotations.exp(axis / _norm(axis) * np.pi)
     return rotations.exp(axis / sin * np.arctan2(sin, cos))
 
 
@@ -577,8 +602,7 @@ def geometric_pose(
     limbs: dict[str, np.ndarray] = {}
     straight: list[str] = []
     observed = trunk_frame(*points[_TRUNK_POINTS]) if ok[_TRUNK_POINTS].all() else None
-    a = skeleton.attachments
-    reference = trunk_frame(a["r_shoulder"], a["l_shoulder"], a["r_hip"], a["l_hip"])
+    reference = _reference_frame(skeleton)
     if observed is None or reference is None:
         return GeometricPose(state, limbs, ())
     r_trunk = observed @ reference.T
@@ -588,18 +612,18 @@ def geometric_pose(
         if not (ok[i_prox] and ok[i_mid]):
             continue
         d = r_trunk.T @ (points[i_mid] - points[i_prox])
-        if not np.linalg.norm(d) > 1e-9:
+        if not _norm(d) > 1e-9:
             continue
-        d = d / np.linalg.norm(d)
+        d = d / _norm(d)
         normal = None
         s = r_trunk.T @ (points[i_dist] - points[i_mid]) if ok[i_dist] else np.zeros(3)
-        if np.linalg.norm(s) > 1e-9:
-            s = s / np.linalg.norm(s)
+        if _norm(s) > 1e-9:
+            s = s / _norm(s)
             cross = _cross(d, s)
-            flexion = float(np.arctan2(np.linalg.norm(cross), d @ s))
+            flexion = float(np.arctan2(_norm(cross), d @ s))
             state[JOINT_SLICES[rev]] = flexion
             if flexion >= straight_threshold and flexion > 0.0:
-                normal = cross / np.linalg.norm(cross)
+                normal = cross / _norm(cross)
         if normal is not None:
             joint = limb_rotation(d, normal, upper, rev)
         else:

@@ -199,12 +199,18 @@ class FitMixture(Bootstrap):
             return bootstrap
         index = rng.choice(n, n_fit, replace=False)
         dofs = stage.partition.dofs
-        delta = np.zeros((n_fit, N_DOF))
-        sd = self.spread * self.noise_model.step_sd[dofs]
-        delta[:, dofs] = rng.standard_normal((n_fit, len(dofs))) * sd
-        drawn = self.backend.integrate(np.tile(context, (n_fit, 1)), delta)
-        thetas = state.thetas[index]  # integer indexing: already a copy
-        thetas[:, dofs] = drawn[:, dofs]
+        normals = rng.standard_normal((n_fit, len(dofs)))
+        if self.backend.compiled:  # the same numbers in one call (models.kernels.manifold)
+            from jointbench.models.kernels import manifold
+
+            scale = self.spread * self.noise_model.step_sd
+            thetas = manifold.draws_around(state.thetas, index, context, normals, dofs, scale)
+        else:
+            delta = np.zeros((n_fit, N_DOF))
+            delta[:, dofs] = normals * (self.spread * self.noise_model.step_sd[dofs])
+            drawn = self.backend.integrate(np.tile(context, (n_fit, 1)), delta)
+            thetas = state.thetas[index]  # integer indexing: already a copy
+            thetas[:, dofs] = drawn[:, dofs]
         thetas = self.trimming.clamp(thetas)
         moved = stage.motion.moved_to(previous.take(index), state.take(index), thetas)
         return Proposed(state.put(index, moved), bootstrap.clamped, n_fit)

@@ -69,11 +69,12 @@ class Cloud:
 
     def with_particles(self, particles: ParticleState) -> Cloud:
         """The same weights and ancestry on moved particles."""
-        return replace(self, particles=particles)
+        # the constructor, not dataclasses.replace: called several times per stage
+        return Cloud(particles, self.log_weights, self.ancestry)
 
     def with_log_weights(self, log_weights: np.ndarray) -> Cloud:
         """The same particles with new (normalised) log-weights."""
-        return replace(self, log_weights=log_weights)
+        return Cloud(self.particles, log_weights, self.ancestry)
 
     def weights(self) -> np.ndarray:
         """Normalised weights, shape (N,), summing to 1."""

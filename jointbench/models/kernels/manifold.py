@@ -472,17 +472,96 @@ def random_walk(
         # The unmoved joints are copied, not integrated, so their zero columns are unread.
         normals = np.zeros(thetas.shape)
         normals[:, dofs] = rng.standard_normal((thetas.shape[0], len(dofs)))
-        key = dofs.tobytes()
-        flags = _MOVED_JOINTS.get(key)
-        if flags is None:  # a handful of partitions per run: cached, bounded
-            flags = moved_joints(dofs)
-            if len(_MOVED_JOINTS) < 64:
-                _MOVED_JOINTS[key] = flags
+        flags = _moved_flags(dofs)
         _integrate_some_kernel(thetas, normals, step_sd, flags, out)
     return out
 
 
 _MOVED_JOINTS: dict[bytes, np.ndarray] = {}
+
+
+def _moved_flags(dofs: np.ndarray) -> np.ndarray:
+    """:func:`moved_joints` of ``dofs`` (int64), cached: a run has a handful of partitions."""
+    key = dofs.tobytes()
+    flags = _MOVED_JOINTS.get(key)
+    if flags is None:
+        flags = moved_joints(dofs)
+        if len(_MOVED_JOINTS) < 64:  # bounded
+            _MOVED_JOINTS[key] = flags
+    return flags
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _draws_around_kernel(thetas, index, centre, normals, dofs, scale, moved, out):
+    """``out[i] = thetas[index[i]]`` with ``dofs`` taken from ``centre ⊕ scale * normal_i``."""
+    n_fit = index.shape[0]
+    tiled = np.empty((n_fit, 19))
+    deltas = np.zeros((n_fit, 19))
+    for i in range(n_fit):
+        for j in range(19):
+            tiled[i, j] = centre[j]
+        for k in range(dofs.shape[0]):
+            deltas[i, dofs[k]] = normals[i, k]
+    # the same per-joint composition as integrate(tile(centre), scale * deltas)
+    _integrate_blocks(tiled, deltas, scale, moved, False, tiled)
+    for i in range(n_fit):
+        src = index[i]
+        for j in range(19):
+            out[i, j] = thetas[src, j]
+        for k in range(dofs.shape[0]):
+            out[i, dofs[k]] = tiled[i, dofs[k]]
+
+
+def draws_around(
+    thetas: np.ndarray,
+    index: np.ndarray,
+    centre: np.ndarray,
+    normals: np.ndarray,
+    dofs: np.ndarray,
+    scale: np.ndarray,
+) -> np.ndarray:
+    """Rows of ``thetas`` whose ``dofs`` are redrawn around ``centre`` (the fit proposal).
+
+    Equal, bit for bit, to the numpy steps of
+    :meth:`jointbench.estimators.pf.proposals.FitMixture.propose`::
+
+        delta = zeros((n, 19)); delta[:, dofs] = normals * scale[dofs]
+        drawn = integrate(tile(centre, (n, 1)), delta)
+        out = thetas[index]; out[:, dofs] = drawn[:, dofs]
+
+    in one compiled call (issue 16: the fit's share of a partitioned stage was mostly
+    the Python around these few array operations).
+
+    Parameters
+    ----------
+    thetas : array, shape (N, 19)
+        The proposed particles, radians.
+    index : array of int, shape (n,)
+        Rows to redraw.
+    centre : array, shape (19,)
+        The fitted posture, radians.
+    normals : array, shape (n, len(dofs))
+        Standard normal draws, column k for ``dofs[k]``.
+    dofs : array of int
+        State indices redrawn, whole joints only.
+    scale : array, shape (19,)
+        SD of the draws per DOF, radians (only ``scale[dofs]`` is read).
+
+    Returns
+    -------
+    array, shape (n, 19)
+    """
+    thetas = as_states(thetas)
+    dofs = np.asarray(dofs, dtype=np.int64)
+    index = np.asarray(index, dtype=np.int64)
+    normals = np.ascontiguousarray(normals, dtype=np.float64)
+    if normals.shape != (len(index), len(dofs)):
+        raise ValueError(f"normals must have shape {(len(index), len(dofs))}, got {normals.shape}")
+    centre = np.ascontiguousarray(centre, dtype=np.float64)
+    scale = np.ascontiguousarray(scale, dtype=np.float64)
+    out = np.empty((len(index), N_DOF))
+    _draws_around_kernel(thetas, index, centre, normals, dofs, scale, _moved_flags(dofs), out)
+    return out
 
 
 def moved_joints(dofs: np.ndarray) -> np.ndarray:
