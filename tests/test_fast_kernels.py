@@ -153,6 +153,12 @@ def test_forward_kinematics_of_some_points_is_the_full_one_bit_for_bit_on_them(p
     np.testing.assert_array_equal(got[:, computed], full[:, computed])
     with pytest.raises(ValueError, match="shape"):
         kinematics_kernels.forward_kinematics_some(sk, thetas, levels[:3])
+    # the chain constants a caller keeps give the same numbers; a wrong array is refused
+    chain = kinematics_kernels.chain_constants(sk)
+    kept = kinematics_kernels.forward_kinematics_some(sk, thetas, levels, chain=chain)
+    np.testing.assert_array_equal(kept.reshape(130, 12, 3)[:, asked], full[:, asked])
+    with pytest.raises(ValueError, match="chain_constants"):
+        kinematics_kernels.forward_kinematics_some(sk, thetas, levels, chain=chain[:3])
 
 
 def test_forward_kinematics_takes_non_contiguous_states_and_rejects_bad_shapes():

@@ -552,3 +552,19 @@ def test_every_shipped_config_and_variant_gives_the_recorded_trajectories() -> N
     for key in want:
         if key.endswith("/states") and "numpy" not in key and not key.startswith(rounded):
             np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+
+
+def test_resampler_due_for_a_cloud_is_due_on_its_weights() -> None:
+    # The stages ask after every stage (issue 16): "always" skips the weights, the ESS
+    # trigger reads them as `due` does.
+    from jointbench.estimators import resampling
+    from jointbench.estimators.pf.resampler import Resampler
+    from jointbench.estimators.pf.state import Cloud
+
+    log_w = np.log(np.r_[0.97, np.full(9, 0.03 / 9)])
+    cloud = Cloud(motion.ParticleState(np.zeros((10, N_DOF))), log_w)
+    scheme = resampling.get_scheme("systematic")
+    ess = Resampler(scheme, resampling.get_trigger("ess"), 0.5)
+    assert ess.due_for(cloud) is ess.due(cloud.weights()) is True
+    assert ess.due_for(Cloud.uniform(cloud.particles)) is False
+    assert Resampler(scheme, resampling.get_trigger("always"), 0.5).due_for(cloud) is True

@@ -97,6 +97,7 @@ class Pointwise:
         self.compiled = compiled
         # tracked points by mask, and the FK levels that compute them
         self._summed: dict[tuple[str, bytes], tuple[np.ndarray, np.ndarray]] = {}
+        self._chain: np.ndarray | None = None  # the compiled FK's constants, built once
 
     def stage_log_g(
         self, partition: Partition, whole_body: bool, thetas: np.ndarray, y, mask
@@ -127,7 +128,9 @@ class Pointwise:
         if pl.forward_kinematics is kinematics.forward_kinematics:
             # Only the summed points' chains (a stage weighs one limb's points, or the
             # trunk's attachments): the same values on them, bit for bit (issue 16).
-            fk = kinematics.forward_kinematics_some(pl.skeleton, thetas, levels)
+            if self._chain is None:
+                self._chain = kinematics.chain_constants(pl.skeleton)
+            fk = kinematics.forward_kinematics_some(pl.skeleton, thetas, levels, chain=self._chain)
         else:
             fk = pl.forward_kinematics(pl.skeleton, thetas)
         density = points.GAUSSIAN if pl.density == "gaussian" else points.STUDENT_T

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jointbench.estimators.pf.state import Cloud, logsumexp
-from jointbench.estimators.resampling import Scheme, Trigger
+from jointbench.estimators.resampling import Scheme, Trigger, always
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,11 @@ class Resampler:
     def due(self, weights: np.ndarray) -> bool:
         """Whether the trigger fires on normalised ``weights`` (N,)."""
         return bool(self.trigger(weights, self.threshold))
+
+    def due_for(self, cloud: Cloud) -> bool:
+        """:meth:`due` on ``cloud``'s weights, which ``"always"`` does not compute (it
+        ignores them, and the partitioned stages ask after every stage)."""
+        return self.trigger is always or self.due(cloud.weights())
 
     def resample(self, cloud: Cloud, rng: np.random.Generator) -> Cloud:
         """``cloud`` resampled by the scheme (weights uniform, ancestry re-indexed)."""

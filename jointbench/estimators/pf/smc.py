@@ -117,7 +117,7 @@ def smc_step(
         layers += weighed.layers
         ess_min = min(ess_min, weighed.ess_min)
         resampled |= weighed.resampled
-        if k < len(c.stages) - 1 and c.resampler.due(cloud.weights()):
+        if k < len(c.stages) - 1 and c.resampler.due_for(cloud):
             cloud = c.resampler.resample(cloud, rng)
             resampled = True
     weights = cloud.weights()

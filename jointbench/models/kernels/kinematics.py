@@ -195,7 +195,11 @@ def limb_levels(points: np.ndarray) -> np.ndarray:
 
 
 def forward_kinematics_some(
-    skeleton: Skeleton, thetas: np.ndarray, limbs: np.ndarray, out: np.ndarray | None = None
+    skeleton: Skeleton,
+    thetas: np.ndarray,
+    limbs: np.ndarray,
+    out: np.ndarray | None = None,
+    chain: np.ndarray | None = None,
 ) -> np.ndarray:
     """:func:`forward_kinematics` of some points only, equal to it bit for bit on them.
 
@@ -210,6 +214,9 @@ def forward_kinematics_some(
         Per limb (``skeleton.LIMBS`` order) :data:`SKIP`, :data:`ATTACHMENT` or
         :data:`WHOLE` (:func:`limb_levels` of the points wanted).
     out : array, shape (N, 36), optional
+    chain : array, shape (4, 12), optional
+        :func:`chain_constants` of ``skeleton``, for a caller that keeps it (it is
+        constant per skeleton, and building it cost a fifth of the call).
 
     Returns
     -------
@@ -221,7 +228,11 @@ def forward_kinematics_some(
     if limbs.shape != (4,):
         raise ValueError(f"limbs must have shape (4,), got {limbs.shape}")
     out = checked_out(out, (thetas.shape[0], N_OBS))
-    _fk_some_kernel(thetas, chain_constants(skeleton), limbs, out)
+    if chain is None:
+        chain = chain_constants(skeleton)
+    elif chain.shape != (4, 12) or chain.dtype != np.float64 or not chain.flags.c_contiguous:
+        raise ValueError("chain must be chain_constants(skeleton), a (4, 12) float64 array")
+    _fk_some_kernel(thetas, chain, limbs, out)
     return out
 
 

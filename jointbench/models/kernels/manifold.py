@@ -124,8 +124,14 @@ def _integrate_kernel(thetas, deltas, scale, out):
 
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
-def _integrate_some_kernel(thetas, deltas, scale, moved, out):
-    """``_integrate_kernel`` moving only the joints flagged in ``moved`` (9,)."""
+def _integrate_some_kernel(thetas, normals, dofs, scale, moved, out):
+    """``_integrate_kernel`` moving only the joints flagged in ``moved`` (9,), by compact
+    steps: ``normals`` (N, len(dofs)), column k the step of ``dofs[k]`` (scattered here:
+    in numpy the zeros and the scatter cost more than the kernel's integration)."""
+    deltas = np.zeros((thetas.shape[0], 19))
+    for i in range(thetas.shape[0]):
+        for k in range(dofs.shape[0]):
+            deltas[i, dofs[k]] = normals[i, k]
     _integrate_blocks(thetas, deltas, scale, moved, False, out)
 
 
@@ -469,11 +475,10 @@ def random_walk(
         _integrate_kernel(thetas, rng.standard_normal(thetas.shape), step_sd, out)
     else:
         dofs = np.asarray(dofs, dtype=np.int64)
-        # The unmoved joints are copied, not integrated, so their zero columns are unread.
-        normals = np.zeros(thetas.shape)
-        normals[:, dofs] = rng.standard_normal((thetas.shape[0], len(dofs)))
+        # The unmoved joints are copied, not integrated (their steps are unread).
         flags = _moved_flags(dofs)
-        _integrate_some_kernel(thetas, normals, step_sd, flags, out)
+        normals = rng.standard_normal((thetas.shape[0], len(dofs)))
+        _integrate_some_kernel(thetas, normals, dofs, step_sd, flags, out)
     return out
 
 

@@ -154,7 +154,9 @@ def _fast_block(states, count: int, lower, upper, inside, sure) -> None:
 
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
-def _anatomical_codes_kernel(thetas, lower, upper, out) -> None:
+def _anatomical_codes_kernel(thetas, lower, upper, out) -> int:
+    """``out[i]``: the code of state i; returns how many are ``UNDECIDED``."""
+    undecided = 0
     states = np.empty(19 * BLOCK)
     inside = np.empty(BLOCK)
     sure = np.empty(BLOCK)
@@ -165,7 +167,12 @@ def _anatomical_codes_kernel(thetas, lower, upper, out) -> None:
         _fast_block(states, count, lower, upper, inside, sure)
         for i in range(count):
             code = INSIDE if inside[i] != 0.0 else OUTSIDE
-            out[start + i] = code if sure[i] != 0.0 else UNDECIDED
+            if sure[i] != 0.0:
+                out[start + i] = code
+            else:
+                out[start + i] = UNDECIDED
+                undecided += 1
+    return undecided
 
 
 def within_anatomical(thetas: np.ndarray, rom: RangeOfMotion) -> np.ndarray:
@@ -188,9 +195,9 @@ def within_anatomical(thetas: np.ndarray, rom: RangeOfMotion) -> np.ndarray:
     """
     thetas = as_states(thetas)
     codes = np.empty(thetas.shape[0], dtype=np.int8)
-    _anatomical_codes_kernel(thetas, rom.anatomical_lower, rom.anatomical_upper, codes)
+    count = _anatomical_codes_kernel(thetas, rom.anatomical_lower, rom.anatomical_upper, codes)
     out = codes == INSIDE
-    undecided = np.flatnonzero(codes == UNDECIDED)
-    if len(undecided):
+    if count:  # a few in a thousand near the limits
+        undecided = np.flatnonzero(codes == UNDECIDED)
         out[undecided] = rom.within(thetas[undecided], "anatomical")
     return out
