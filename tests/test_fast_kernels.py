@@ -776,3 +776,26 @@ def test_draws_around_a_fit_equal_the_numpy_steps_bit_for_bit():
         np.testing.assert_allclose(got[:, dofs], ref[:, dofs], rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="normals must have shape"):
         manifold.draws_around(thetas, index, centre, normals[:, :2], np.r_[0:3, 6], step_sd)
+
+
+def test_systematic_index_equals_the_reference_scheme_bit_for_bit():
+    # The stages' resampling (issue 16): the same indices as resampling.systematic for
+    # the same offset, on spread-out, peaked and partly zero weights of several sizes.
+    from jointbench.estimators import resampling
+    from jointbench.models.kernels import resampling as resampling_kernels
+
+    rng = np.random.default_rng(18)
+    for n in (1, 7, 64, 512, 1000):
+        for spread in (0.1, 3.0, 30.0):
+            log_w = rng.standard_normal(n) * spread
+            log_w[rng.random(n) < 0.2] = -np.inf
+            if not np.isfinite(log_w).any():
+                log_w[0] = 0.0
+            weights = np.exp(log_w - log_w[np.isfinite(log_w)].max())
+            seed = int(rng.integers(1 << 30))
+            want = resampling.systematic(weights, np.random.default_rng(seed))
+            u = np.random.default_rng(seed).random()
+            got = resampling_kernels.systematic_index(weights, u)
+            np.testing.assert_array_equal(got, want)
+    with pytest.raises(ValueError, match="shape"):
+        resampling_kernels.systematic_index(np.ones((2, 2)), 0.5)

@@ -433,6 +433,7 @@ class ParticleFilter(Estimator):
             resampling.get_scheme(self.resampling),
             resampling.get_trigger(self.trigger),
             self.ess_threshold,
+            compiled=self.compiled,
         )
         if self.anneal_layers > 1:
             weighting: OnePass | AdaptiveAnnealing = AdaptiveAnnealing(

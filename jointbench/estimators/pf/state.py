@@ -20,10 +20,11 @@ def logsumexp(a: np.ndarray) -> float:
     Equal to ``scipy.special.logsumexp`` on 1-D input; ten times cheaper per call, and
     the filter calls it several times per frame.
     """
-    top = float(np.max(a))
+    a = np.asarray(a)
+    top = float(a.max())  # the methods: the same reductions without the dispatch
     if not np.isfinite(top):
         return top
-    return top + float(np.log(np.sum(np.exp(a - top))))
+    return top + float(np.log(np.exp(a - top).sum()))
 
 
 def log_weights_ess(log_weights: np.ndarray) -> float:
@@ -32,7 +33,7 @@ def log_weights_ess(log_weights: np.ndarray) -> float:
     :func:`jointbench.estimators.resampling.effective_sample_size` of the weights
     shifted by their largest log-weight (so none overflows); 1 when every weight is 0.
     """
-    top = np.max(log_weights)
+    top = np.asarray(log_weights).max()
     if not np.isfinite(top):
         return 1.0
     return effective_sample_size(np.exp(log_weights - top))

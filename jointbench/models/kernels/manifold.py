@@ -126,13 +126,46 @@ def _integrate_kernel(thetas, deltas, scale, out):
 @njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
 def _integrate_some_kernel(thetas, normals, dofs, scale, moved, out):
     """``_integrate_kernel`` moving only the joints flagged in ``moved`` (9,), by compact
-    steps: ``normals`` (N, len(dofs)), column k the step of ``dofs[k]`` (scattered here:
-    in numpy the zeros and the scatter cost more than the kernel's integration)."""
-    deltas = np.zeros((thetas.shape[0], 19))
-    for i in range(thetas.shape[0]):
-        for k in range(dofs.shape[0]):
-            deltas[i, dofs[k]] = normals[i, k]
-    _integrate_blocks(thetas, deltas, scale, moved, False, out)
+    steps: ``normals`` (N, len(dofs)), column k the step of ``dofs[k]``, times ``scale``.
+
+    The other joints are copied, and only the moved joints' columns are loaded into
+    blocks (a stage moves one joint or two of nine: moving all 19 columns through the
+    blocks cost more than the composition). The same ``_compose_into`` on the same
+    numbers as ``_integrate_blocks``, so the same bits.
+    """
+    n = thetas.shape[0]
+    column = np.full(19, -1, dtype=np.int64)
+    for k in range(dofs.shape[0]):
+        column[dofs[k]] = k
+    for i in range(n):
+        for j in range(19):
+            out[i, j] = thetas[i, j]
+    states = np.empty(3 * BLOCK)
+    steps = np.empty(3 * BLOCK)
+    result = np.empty(3 * BLOCK)
+    for start in range(0, n, BLOCK):
+        count = min(BLOCK, n - start)
+        for k in range(5):
+            if not moved[k]:
+                continue
+            s = SPH[k]
+            for c in range(3):
+                col, sc = column[s + c], scale[s + c]
+                for i in range(count):
+                    states[c * BLOCK + i] = thetas[start + i, s + c]
+                    steps[c * BLOCK + i] = normals[start + i, col] * sc
+            for i in range(count):
+                _compose_into(states, steps, result, i, 0)
+            for c in range(3):
+                for i in range(count):
+                    out[start + i, s + c] = result[c * BLOCK + i]
+        for k in range(4):
+            if not moved[5 + k]:
+                continue
+            r = REV[k]
+            col, sc = column[r], scale[r]
+            for i in range(count):
+                out[start + i, r] = thetas[start + i, r] + normals[start + i, col] * sc
 
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
