@@ -79,13 +79,18 @@ class RomTrimming:
 
     def clamp(self, thetas: np.ndarray) -> np.ndarray:
         """``thetas`` (N, 19) with the out-of-range rows clamped onto the ranges."""
+        return self.clamp_counted(thetas)[0]
+
+    def clamp_counted(self, thetas: np.ndarray) -> tuple[np.ndarray, int]:
+        """:meth:`clamp` and how many rows it clamped (0: ``thetas`` itself returned)."""
         if self.rom is None:
-            return thetas
+            return thetas, 0
         out = ~self.rom.within(thetas, self.space)
-        if out.any():
+        count = int(np.count_nonzero(out))
+        if count:
             thetas = thetas.copy()
             thetas[out] = self.rom.clamp(thetas[out], self.space)
-        return thetas
+        return thetas, count
 
     def project_one(self, theta: np.ndarray) -> np.ndarray:
         """One posture (19,) clamped onto the ranges."""
@@ -211,7 +216,11 @@ class FitMixture(Bootstrap):
             drawn = self.backend.integrate(np.tile(context, (n_fit, 1)), delta)
             thetas = state.thetas[index]  # integer indexing: already a copy
             thetas[:, dofs] = drawn[:, dofs]
-        thetas = self.trimming.clamp(thetas)
+        thetas, clamped = self.trimming.clamp_counted(thetas)
+        if clamped == 0 and state.velocities is None:
+            # No extra state and nothing clamped: the rows agree with the proposal off the
+            # stage's DOFs, so moved_to (a merge on the stage's DOFs) would return them.
+            return Proposed(state.put(index, ParticleState(thetas)), bootstrap.clamped, n_fit)
         moved = stage.motion.moved_to(previous.take(index), state.take(index), thetas)
         return Proposed(state.put(index, moved), bootstrap.clamped, n_fit)
 
