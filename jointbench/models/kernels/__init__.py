@@ -4,7 +4,8 @@
 kinematics of many states), :mod:`.likelihood` (the Gaussian fused with the FK),
 :mod:`.manifold` (integrate, random walk, mean, difference, covariance, range check),
 :mod:`.pose` (one state: FK with Jacobian, box clamp, the pose solver) and
-:mod:`.matrices` (rotation matrices to vectors). The passthrough estimator's per-frame
+:mod:`.matrices` (rotation matrices to vectors) and :mod:`.resampling` (systematic
+resampling indices). The passthrough estimator's per-frame
 kernel sits beside it (:mod:`jointbench.estimators.passthrough_kernels`).
 
 Every kernel computes the math of its numpy reference and is tested equal to it
@@ -18,6 +19,8 @@ kernel                         reference
 :func:`log_likelihood`         coordinates under Σy's observed sub-block, around the FK
 :func:`integrate`              :func:`jointbench.models.rotations.integrate`
 :func:`random_walk`            ``rotations.integrate(θ, step_sd * rng.standard_normal(θ.shape))``
+:func:`draws_around`           the fit proposal's numpy redraw around a posture, bit for bit
+:func:`systematic_index`       ``estimators.resampling.systematic``, bit for bit
 :func:`difference`             :func:`jointbench.models.rotations.difference` (one origin)
 :func:`weighted_mean`          :func:`jointbench.models.rotations.weighted_mean`
 :func:`tangent_covariance`     :func:`jointbench.models.rotations.tangent_covariance`

@@ -534,14 +534,12 @@ def _draws_around_kernel(thetas, index, centre, normals, dofs, scale, moved, out
     """``out[i] = thetas[index[i]]`` with ``dofs`` taken from ``centre ⊕ scale * normal_i``."""
     n_fit = index.shape[0]
     tiled = np.empty((n_fit, 19))
-    deltas = np.zeros((n_fit, 19))
     for i in range(n_fit):
         for j in range(19):
             tiled[i, j] = centre[j]
-        for k in range(dofs.shape[0]):
-            deltas[i, dofs[k]] = normals[i, k]
-    # the same per-joint composition as integrate(tile(centre), scale * deltas)
-    _integrate_blocks(tiled, deltas, scale, moved, False, tiled)
+    # The restricted walk's kernel, same signature: compiled once for both, and the same
+    # per-joint composition as integrate(tile(centre), scale * deltas).
+    _integrate_some_kernel(tiled, normals, dofs, scale, moved, tiled)
     for i in range(n_fit):
         src = index[i]
         for j in range(19):
