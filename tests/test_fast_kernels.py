@@ -153,6 +153,12 @@ def test_forward_kinematics_of_some_points_is_the_full_one_bit_for_bit_on_them(p
     np.testing.assert_array_equal(got[:, computed], full[:, computed])
     with pytest.raises(ValueError, match="shape"):
         kinematics_kernels.forward_kinematics_some(sk, thetas, levels[:3])
+    # the chain constants a caller keeps give the same numbers; a wrong array is refused
+    chain = kinematics_kernels.chain_constants(sk)
+    kept = kinematics_kernels.forward_kinematics_some(sk, thetas, levels, chain=chain)
+    np.testing.assert_array_equal(kept.reshape(130, 12, 3)[:, asked], full[:, asked])
+    with pytest.raises(ValueError, match="chain_constants"):
+        kinematics_kernels.forward_kinematics_some(sk, thetas, levels, chain=chain[:3])
 
 
 def test_forward_kinematics_takes_non_contiguous_states_and_rejects_bad_shapes():
@@ -745,3 +751,51 @@ def test_within_anatomical_decides_as_the_reference_on_the_bounds(joint):
     ref = rom.within(thetas, "anatomical")
     assert ref.sum() > 50 and (~ref).sum() > 50
     np.testing.assert_array_equal(got, ref)
+
+
+def test_draws_around_a_fit_equal_the_numpy_steps_bit_for_bit():
+    # The fit proposal's redraw (issue 16): rows of the cloud whose stage DOFs are drawn
+    # around the fitted posture, as FitMixture's numpy path computes them.
+    step_sd = NoiseModel.paper().step_sd
+    rng = np.random.default_rng(17)
+    thetas = random_states(rng, 300) * 0.5
+    centre = random_states(rng, 1)[0] * 0.5
+    index = rng.choice(len(thetas), 60, replace=False)
+    for dofs in (np.r_[0:3], np.r_[3:7], np.r_[11:15], np.arange(N_DOF)):
+        normals = rng.standard_normal((len(index), len(dofs)))
+        scale = 1.5 * step_sd
+        delta = np.zeros((len(index), N_DOF))
+        delta[:, dofs] = normals * scale[dofs]
+        drawn = manifold.integrate(np.tile(centre, (len(index), 1)), delta)
+        want = thetas[index]
+        want[:, dofs] = drawn[:, dofs]
+        got = manifold.draws_around(thetas, index, centre, normals, dofs, scale)
+        np.testing.assert_array_equal(got, want)
+        # and the numpy reference integrate agrees to rounding
+        ref = rotations.integrate(np.tile(centre, (len(index), 1)), delta)
+        np.testing.assert_allclose(got[:, dofs], ref[:, dofs], rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="normals must have shape"):
+        manifold.draws_around(thetas, index, centre, normals[:, :2], np.r_[0:3, 6], step_sd)
+
+
+def test_systematic_index_equals_the_reference_scheme_bit_for_bit():
+    # The stages' resampling (issue 16): the same indices as resampling.systematic for
+    # the same offset, on spread-out, peaked and partly zero weights of several sizes.
+    from jointbench.estimators import resampling
+    from jointbench.models.kernels import resampling as resampling_kernels
+
+    rng = np.random.default_rng(18)
+    for n in (1, 7, 64, 512, 1000):
+        for spread in (0.1, 3.0, 30.0):
+            log_w = rng.standard_normal(n) * spread
+            log_w[rng.random(n) < 0.2] = -np.inf
+            if not np.isfinite(log_w).any():
+                log_w[0] = 0.0
+            weights = np.exp(log_w - log_w[np.isfinite(log_w)].max())
+            seed = int(rng.integers(1 << 30))
+            want = resampling.systematic(weights, np.random.default_rng(seed))
+            u = np.random.default_rng(seed).random()
+            got = resampling_kernels.systematic_index(weights, u)
+            np.testing.assert_array_equal(got, want)
+    with pytest.raises(ValueError, match="shape"):
+        resampling_kernels.systematic_index(np.ones((2, 2)), 0.5)

@@ -20,10 +20,11 @@ def logsumexp(a: np.ndarray) -> float:
     Equal to ``scipy.special.logsumexp`` on 1-D input; ten times cheaper per call, and
     the filter calls it several times per frame.
     """
-    top = float(np.max(a))
+    a = np.asarray(a)
+    top = float(a.max())  # the methods: the same reductions without the dispatch
     if not np.isfinite(top):
         return top
-    return top + float(np.log(np.sum(np.exp(a - top))))
+    return top + float(np.log(np.exp(a - top).sum()))
 
 
 def log_weights_ess(log_weights: np.ndarray) -> float:
@@ -32,7 +33,7 @@ def log_weights_ess(log_weights: np.ndarray) -> float:
     :func:`jointbench.estimators.resampling.effective_sample_size` of the weights
     shifted by their largest log-weight (so none overflows); 1 when every weight is 0.
     """
-    top = np.max(log_weights)
+    top = np.asarray(log_weights).max()
     if not np.isfinite(top):
         return 1.0
     return effective_sample_size(np.exp(log_weights - top))
@@ -69,11 +70,12 @@ class Cloud:
 
     def with_particles(self, particles: ParticleState) -> Cloud:
         """The same weights and ancestry on moved particles."""
-        return replace(self, particles=particles)
+        # the constructor, not dataclasses.replace: called several times per stage
+        return Cloud(particles, self.log_weights, self.ancestry)
 
     def with_log_weights(self, log_weights: np.ndarray) -> Cloud:
         """The same particles with new (normalised) log-weights."""
-        return replace(self, log_weights=log_weights)
+        return Cloud(self.particles, log_weights, self.ancestry)
 
     def weights(self) -> np.ndarray:
         """Normalised weights, shape (N,), summing to 1."""
