@@ -100,3 +100,49 @@ def test_icc_a1_is_pingouins_icc2_and_the_closed_form():
     assert icc.ci_low < icc.value < icc.ci_high and icc.n_targets == 30
     assert "absolute agreement" in icc.form
     assert np.isnan(agreement.icc_a1(gold[:2], est[:2]).value)
+
+
+def test_bland_altman_resampled_matches_one_resample_at_a_time():
+    # Unequal subject sizes, so the per-subject shortcut is exercised with weights.
+    rng = np.random.default_rng(3)
+    sizes = [3, 5, 1, 4, 6, 2, 3, 7, 2, 4, 3]
+    subj = np.repeat(np.arange(len(sizes)), sizes)
+    d = rng.normal(2.0, 3.0, len(subj)) + rng.normal(0.0, 2.0, len(sizes))[subj]
+    members = [np.flatnonzero(subj == s) for s in range(len(sizes))]
+    draws = rng.integers(0, len(sizes), (200, len(sizes)))
+    bias, lower, upper = agreement.bland_altman_resampled(d, members, draws)
+    for b, draw in enumerate(draws):
+        take = np.concatenate([members[i] for i in draw])
+        codes = np.repeat(np.arange(len(draw)), [len(members[i]) for i in draw])
+        ref = agreement.bland_altman_coded(d[take], codes)
+        np.testing.assert_allclose(
+            [bias[b], lower[b], upper[b]], [ref.bias, ref.lower, ref.upper], rtol=1e-12
+        )
+
+
+def test_bland_altman_resampled_one_repetition_each_has_no_within_variance():
+    # n == k: the within-subject mean square is undefined and counts as 0, as in the
+    # one-at-a-time form.
+    d = np.array([1.0, 4.0, -2.0])
+    members = [np.array([0]), np.array([1]), np.array([2])]
+    draws = np.array([[0, 1, 2], [2, 2, 0]])
+    bias, lower, upper = agreement.bland_altman_resampled(d, members, draws)
+    for b, draw in enumerate(draws):
+        ref = agreement.bland_altman_coded(d[draw], np.arange(3))
+        np.testing.assert_allclose([bias[b], lower[b], upper[b]], [ref.bias, ref.lower, ref.upper])
+
+
+def test_bland_altman_resampled_refuses_nan():
+    with pytest.raises(ValueError, match="finite"):
+        agreement.bland_altman_resampled(
+            np.array([1.0, np.nan]), [np.array([0]), np.array([1])], np.array([[0, 1]])
+        )
+
+
+def test_one_block_of_draws_is_the_stream_of_one_draw_per_resample():
+    # clinical_table draws (n_boot, k) at once; its CIs keep the seed's meaning only if
+    # that is the same stream as n_boot draws of k.
+    for k in (2, 3, 7, 8, 11):
+        one, block = np.random.default_rng(11), np.random.default_rng(11)
+        rows = np.stack([one.integers(0, k, k) for _ in range(50)])
+        np.testing.assert_array_equal(rows, block.integers(0, k, (50, k)))

@@ -242,6 +242,56 @@ def _bland_altman_inverse(d: np.ndarray, inverse: np.ndarray) -> BlandAltman:
     return BlandAltman(bias, bias - Z95 * sd, bias + Z95 * sd, sd, var_b, var_w, k, n)
 
 
+def bland_altman_resampled(
+    differences: np.ndarray, members: Sequence[np.ndarray], draws: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Bias and limits of :func:`bland_altman_repeated` for many subject resamples at once.
+
+    Each resample is a row of ``draws``: the subjects drawn (with replacement), a subject
+    drawn twice counting as two subjects. A drawn subject's mean and within-subject sum of
+    squares are its own whatever the draw, so each is computed once and every resample's
+    one-way ANOVA is a sum of per-subject terms (instead of re-scanning the repetitions of
+    every draw). The same numbers as calling :func:`bland_altman_coded` on each resample,
+    up to the order of floating-point summation (relative changes of about 1e-15).
+
+    Parameters
+    ----------
+    differences : array, shape (n,)
+        Method minus reference per repetition (degrees), all finite.
+    members : sequence of int arrays, length k
+        The indices into ``differences`` of each subject's repetitions (each non-empty).
+    draws : int array, shape (B, k2)
+        B resamples of k2 >= 2 subject indices (0..k-1) each.
+
+    Returns
+    -------
+    bias, lower, upper : array, shape (B,)
+        Per resample (degrees).
+    """
+    d = np.asarray(differences, float)
+    draws = np.asarray(draws)
+    if not np.all(np.isfinite(d)):
+        raise ValueError("bland_altman_resampled needs finite differences")
+    if draws.ndim != 2 or draws.shape[1] < 2:
+        raise ValueError(f"draws must have shape (B, k >= 2), got {draws.shape}")
+    sizes = np.array([len(m) for m in members], float)
+    sums = np.array([d[m].sum() for m in members])
+    own_means = sums / sizes
+    ss = np.array([np.sum((d[m] - mu) ** 2) for m, mu in zip(members, own_means, strict=True)])
+    m = sizes[draws]  # (B, k2): each drawn subject's repetitions
+    k = draws.shape[1]
+    n = m.sum(axis=1)
+    bias = sums[draws].sum(axis=1) / n
+    with np.errstate(invalid="ignore", divide="ignore"):
+        msw = np.where(n > k, ss[draws].sum(axis=1) / (n - k), np.nan)
+        msb = np.sum(m * (own_means[draws] - bias[:, None]) ** 2, axis=1) / (k - 1)
+        lam = (n**2 - np.sum(m**2, axis=1)) / ((k - 1) * n)
+        var_w = np.where(np.isfinite(msw), msw, 0.0)
+        var_b = np.maximum(0.0, (msb - var_w) / lam)
+    sd = np.sqrt(var_b + var_w)
+    return bias, bias - Z95 * sd, bias + Z95 * sd
+
+
 # --- ICC(A,1) ----------------------------------------------------------------------------
 
 

@@ -14,6 +14,7 @@ import numpy as np
 from jointbench.evaluation.scoring.agreement import (
     bland_altman_coded,
     bland_altman_repeated,
+    bland_altman_resampled,
     icc_a1,
 )
 from jointbench.evaluation.tables import Table
@@ -86,13 +87,32 @@ def clinical_points(values: Table) -> Table:
     return table
 
 
-def _percentile_ci(values: list[float]) -> tuple[float, float]:
+def _percentile_ci(values: np.ndarray) -> tuple[float, float]:
     v = np.asarray(values, float)
     v = v[np.isfinite(v)]
     if len(v) < 2:
         return float("nan"), float("nan")
     low, high = np.percentile(v, [2.5, 97.5])
     return float(low), float(high)
+
+
+def _bootstrap_loop(
+    d: np.ndarray, members: list[np.ndarray], draws: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Resample by resample, for differences with NaN (which each resample leaves out)."""
+    sizes = np.array([len(m) for m in members])
+    # Relabel so that a subject drawn twice is two subjects: draw j is subject j, coded by
+    # the rank of the text "j" ("10" before "2"), the order in which the labels were once
+    # sorted as text.
+    rank = np.argsort(np.argsort([str(j) for j in range(draws.shape[1])], kind="stable"))
+    out: dict[str, list[float]] = {"bias": [], "lower": [], "upper": []}
+    for draw in draws:
+        take = np.concatenate([members[i] for i in draw])
+        b = bland_altman_coded(d[take], np.repeat(rank, sizes[draw]))
+        out["bias"].append(b.bias)
+        out["lower"].append(b.lower)
+        out["upper"].append(b.upper)
+    return {k: np.asarray(v, float) for k, v in out.items()}
 
 
 def clinical_table(points: Table, seed: int = 0, n_boot: int = N_BOOTSTRAP) -> Table:
@@ -115,22 +135,18 @@ def clinical_table(points: Table, seed: int = 0, n_boot: int = N_BOOTSTRAP) -> T
         subj = points["subject"][idx].astype(str)
         ba = bland_altman_repeated(d, subj)
         labels = list(dict.fromkeys(subj.tolist()))
-        boot: dict[str, list[float]] = {"bias": [], "lower": [], "upper": []}
+        boot: dict[str, np.ndarray] = {k: np.zeros(0) for k in ("bias", "lower", "upper")}
         if len(labels) >= 2:
             members = [np.flatnonzero(subj == s) for s in labels]
-            sizes = np.array([len(m) for m in members])
-            # Relabel so that a subject drawn twice is two subjects: draw j is subject j,
-            # coded by the rank of the text "j" ("10" before "2"), the order in which the
-            # labels were once sorted as text, so that the sums and the CIs are unchanged.
-            rank = np.argsort(np.argsort([str(j) for j in range(len(labels))], kind="stable"))
-            for _ in range(n_boot):
-                draw = rng.integers(0, len(labels), len(labels))
-                take = np.concatenate([members[i] for i in draw])
-                fake = np.repeat(rank, sizes[draw])
-                b = bland_altman_coded(d[take], fake)
-                boot["bias"].append(b.bias)
-                boot["lower"].append(b.lower)
-                boot["upper"].append(b.upper)
+            # One (n_boot, k) draw gives the same stream as n_boot draws of k (checked in
+            # the tests); a subject drawn twice is two subjects.
+            draws = rng.integers(0, len(labels), (n_boot, len(labels)))
+            if np.all(np.isfinite(d)):
+                boot["bias"], boot["lower"], boot["upper"] = bland_altman_resampled(
+                    d, members, draws
+                )
+            else:
+                boot = _bootstrap_loop(d, members, draws)
         icc = icc_a1(points["gold"][idx].astype(float), points["estimate"][idx].astype(float))
         row = dict(zip(keys, key, strict=True))
         bias_ci, low_ci, high_ci = (_percentile_ci(boot[k]) for k in ("bias", "lower", "upper"))
