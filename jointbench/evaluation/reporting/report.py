@@ -329,23 +329,44 @@ def _figures(
     n_series = int(output.get("timeseries", 12))
     if frames is not None and len(frames) and n_series > 0:
         estimators = frames.unique("estimator")
-        for trial in _spread_trials(frames)[:n_series]:
+        by_trial = _trial_rows(frames)
+        for trial in _spread_trials(frames, by_trial)[:n_series]:
+            # Each figure gets its trial's rows only: selecting from the whole per-frame
+            # table (millions of rows) once per figure cost more than drawing it.
             path = plots.trial_timeseries(
-                frames, trial, estimators, fig_dir / "timeseries" / f"{plots.slug(trial)}.png"
+                frames.take(by_trial[trial]),
+                trial,
+                estimators,
+                fig_dir / "timeseries" / f"{plots.slug(trial)}.png",
             )
             if path:
                 made.append((f"Time series: {trial}", path))
     return [(title, str(Path(p).relative_to(out_dir))) for title, p in made]
 
 
-def _spread_trials(frames: Table) -> list[str]:
+def _trial_rows(frames: Table) -> dict[str, np.ndarray]:
+    """Row indices of each trial (ascending), keyed in order of first appearance.
+
+    One factorisation of the trial column instead of a comparison of every row per trial.
+    """
+    code = frames.codes(["trial"])
+    order = np.argsort(code, kind="stable")
+    groups = np.split(order, np.flatnonzero(np.diff(code[order])) + 1) if len(order) else []
+    groups.sort(key=lambda idx: idx[0])
+    return {frames["trial"][idx[0]]: idx for idx in groups}
+
+
+def _spread_trials(frames: Table, by_trial: dict[str, np.ndarray] | None = None) -> list[str]:
     """Trials in round-robin order over exercises (the first of each, then the second...),
-    so that a few time-series figures show every exercise."""
+    so that a few time-series figures show every exercise.
+
+    ``by_trial`` is :func:`_trial_rows` of ``frames`` if already computed.
+    """
+    by_trial = _trial_rows(frames) if by_trial is None else by_trial
     by_exercise: dict[str, list[str]] = {}
-    first = frames.take(np.unique(frames["trial"], return_index=True)[1])
-    order = np.argsort([frames.unique("trial").index(t) for t in first["trial"]])
-    for trial, exercise in zip(first["trial"][order], first["exercise"][order], strict=True):
-        by_exercise.setdefault(exercise, []).append(trial)
+    exercise = frames["exercise"]
+    for trial, idx in by_trial.items():
+        by_exercise.setdefault(exercise[idx[0]], []).append(trial)
     out = []
     for k in range(max((len(v) for v in by_exercise.values()), default=0)):
         out += [v[k] for v in by_exercise.values() if k < len(v)]
