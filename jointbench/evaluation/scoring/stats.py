@@ -168,30 +168,44 @@ def _orders(frames: Table) -> dict[str, Sequence]:
     }
 
 
+#: The columns that make one instant of one angle: two estimators' rows are paired on them.
+PAIR_KEYS = ("trial", "seed", "side", "joint", "component", "frame")
+
+
 def pair_errors(
-    frames: Table, baseline: str, estimator: str
+    frames: Table, baseline: str, estimator: str, codes: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, Table]:
     """Errors of two estimators on the same instants.
 
-    Rows are matched on ``trial, seed, side, joint, component, frame``.
+    Rows are matched on :data:`PAIR_KEYS` (``trial, seed, side, joint, component,
+    frame``).
+
+    Parameters
+    ----------
+    frames : Table
+        The per-frame table.
+    baseline, estimator : str
+        The two estimators' labels.
+    codes : array of int, shape (N,), optional
+        ``frames.codes(PAIR_KEYS)``, for a caller that pairs several estimators of the
+        same table (computed here if not given; the result is the same either way).
 
     Returns
     -------
     baseline_error, estimator_error : array, shape (M,)
     rows : Table
-        The baseline's matched rows (for their grouping columns).
+        The baseline's matched rows (for their grouping columns), ordered by their keys.
     """
-    keys = ["trial", "seed", "side", "joint", "component", "frame"]
-    is_b = frames["estimator"] == baseline
-    is_e = frames["estimator"] == estimator
-    sub = frames.take(is_b | is_e)
-    code = sub.codes(keys)
-    sel_b = sub["estimator"] == baseline
-    idx_b = np.flatnonzero(sel_b)
-    idx_e = np.flatnonzero(~sel_b)
-    _, ib, ie = np.intersect1d(code[idx_b], code[idx_e], assume_unique=True, return_indices=True)
-    rows_b = sub.take(idx_b[ib])
-    err_e = sub["error"][idx_e[ie]].astype(float)
+    if codes is None:
+        codes = frames.codes(list(PAIR_KEYS))
+    idx_b = np.flatnonzero(frames["estimator"] == baseline)
+    idx_e = np.flatnonzero(frames["estimator"] == estimator)
+    # Codes of the whole table order rows as the codes of the two estimators' rows alone
+    # would (both are lexicographic in the sorted values of each key), so the pairing and
+    # its order are the same as from codes of the subset.
+    _, ib, ie = np.intersect1d(codes[idx_b], codes[idx_e], assume_unique=True, return_indices=True)
+    rows_b = frames.take(idx_b[ib])
+    err_e = frames["error"][idx_e[ie]].astype(float)
     return rows_b["error"].astype(float), err_e, rows_b
 
 
@@ -421,8 +435,9 @@ def paired_points(
     """
     text = ("baseline", "estimator", "side", "joint", "component")
     parts = []
+    codes = frames.codes(list(PAIR_KEYS)) if len(frames) and len(pairs) else None
     for baseline, estimator in pairs if len(frames) else []:
-        err_b, err_e, rows = pair_errors(frames, baseline, estimator)
+        err_b, err_e, rows = pair_errors(frames, baseline, estimator, codes)
         for (side, joint, component), idx in rows.groups(["side", "joint", "component"]):
             if (joint, component) not in SCATTER_COMPONENTS:
                 continue
