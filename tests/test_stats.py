@@ -106,3 +106,41 @@ def test_comparison_table_pairs_instants():
     assert math.isclose(rows["all"]["statistic"], stats.wilcoxon(delta_all).statistic)
     assert rows["all"]["n"] == 6
     assert math.isclose(rows["all"]["se"], delta_all.std(ddof=1) / math.sqrt(6))
+
+
+def test_pair_errors_with_the_whole_tables_codes_pairs_as_without():
+    # Codes of the whole table (three estimators, shuffled rows, one instant missing for b) must
+    # give the same pairs, in the same order, as codes of the two estimators' rows alone.
+    from jointbench.evaluation.scoring import stats as st
+    from jointbench.evaluation.tables import Table
+
+    rng = np.random.default_rng(4)
+    rows = [
+        (est, trial, 0, side, "hip", comp, f)
+        for est in ("a", "b", "c")
+        for trial in ("t2", "t10", "t1")
+        for side in ("right", "left")
+        for comp in ("flexion", "module")
+        for f in range(7)
+        if not (est == "b" and trial == "t10" and f == 3)
+    ]
+    order = rng.permutation(len(rows))
+    cols = list(zip(*[rows[i] for i in order], strict=True))
+    names = ["estimator", "trial", "seed", "side", "joint", "component", "frame"]
+    table = Table(
+        {
+            n: np.array(c, dtype=object if n not in ("seed", "frame") else int)
+            for n, c in zip(names, cols, strict=True)
+        }
+    )
+    table = table.with_column("error", rng.normal(size=len(table)))
+    codes = table.codes(list(st.PAIR_KEYS))
+    for b, e in (("a", "b"), ("c", "a"), ("b", "c")):
+        eb0, ee0, r0 = st.pair_errors(table, b, e)
+        sub = table.take((table["estimator"] == b) | (table["estimator"] == e))
+        eb1, ee1, r1 = st.pair_errors(sub, b, e)
+        eb2, ee2, r2 = st.pair_errors(table, b, e, codes)
+        assert len(eb0) == 3 * 2 * 2 * 7 - (2 * 2 if "b" in (b, e) else 0)
+        for x, y in ((eb0, eb1), (eb0, eb2), (ee0, ee1), (ee0, ee2)):
+            np.testing.assert_array_equal(x, y)
+        assert r0["trial"].tolist() == r1["trial"].tolist() == r2["trial"].tolist()
