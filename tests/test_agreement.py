@@ -100,3 +100,79 @@ def test_icc_a1_is_pingouins_icc2_and_the_closed_form():
     assert icc.ci_low < icc.value < icc.ci_high and icc.n_targets == 30
     assert "absolute agreement" in icc.form
     assert np.isnan(agreement.icc_a1(gold[:2], est[:2]).value)
+
+
+def test_bland_altman_resampled_matches_one_resample_at_a_time():
+    # Unequal subject sizes, so the per-subject shortcut is exercised with weights.
+    rng = np.random.default_rng(3)
+    sizes = [3, 5, 1, 4, 6, 2, 3, 7, 2, 4, 3]
+    subj = np.repeat(np.arange(len(sizes)), sizes)
+    d = rng.normal(2.0, 3.0, len(subj)) + rng.normal(0.0, 2.0, len(sizes))[subj]
+    members = [np.flatnonzero(subj == s) for s in range(len(sizes))]
+    draws = rng.integers(0, len(sizes), (200, len(sizes)))
+    bias, lower, upper = agreement.bland_altman_resampled(d, members, draws)
+    for b, draw in enumerate(draws):
+        take = np.concatenate([members[i] for i in draw])
+        codes = np.repeat(np.arange(len(draw)), [len(members[i]) for i in draw])
+        ref = agreement.bland_altman_coded(d[take], codes)
+        np.testing.assert_allclose(
+            [bias[b], lower[b], upper[b]], [ref.bias, ref.lower, ref.upper], rtol=1e-12
+        )
+
+
+def test_bland_altman_resampled_one_repetition_each_has_no_within_variance():
+    # n == k: the within-subject mean square is undefined and counts as 0, as in the
+    # one-at-a-time form.
+    d = np.array([1.0, 4.0, -2.0])
+    members = [np.array([0]), np.array([1]), np.array([2])]
+    draws = np.array([[0, 1, 2], [2, 2, 0]])
+    bias, lower, upper = agreement.bland_altman_resampled(d, members, draws)
+    for b, draw in enumerate(draws):
+        ref = agreement.bland_altman_coded(d[draw], np.arange(3))
+        np.testing.assert_allclose([bias[b], lower[b], upper[b]], [ref.bias, ref.lower, ref.upper])
+
+
+def test_bland_altman_resampled_refuses_nan():
+    with pytest.raises(ValueError, match="finite"):
+        agreement.bland_altman_resampled(
+            np.array([1.0, np.nan]), [np.array([0]), np.array([1])], np.array([[0, 1]])
+        )
+
+
+def test_one_block_of_draws_is_the_stream_of_one_draw_per_resample():
+    # clinical_table draws (n_boot, k) at once; its CIs keep the seed's meaning only if
+    # that is the same stream as n_boot draws of k.
+    for k in (2, 3, 7, 8, 11):
+        one, block = np.random.default_rng(11), np.random.default_rng(11)
+        rows = np.stack([one.integers(0, k, k) for _ in range(50)])
+        np.testing.assert_array_equal(rows, block.integers(0, k, (50, k)))
+
+
+def _pingouin_icc_a1(gold: np.ndarray, est: np.ndarray) -> tuple[float, float, float]:
+    n = len(gold)
+    frame = pd.DataFrame(
+        {"t": np.tile(np.arange(n), 2), "r": np.repeat([0, 1], n), "y": np.r_[gold, est]}
+    )
+    with np.errstate(all="ignore"):
+        ref = pingouin.intraclass_corr(frame, targets="t", raters="r", ratings="y")
+    ref = ref.set_index("Type")
+    ref = ref.loc["ICC(A,1)" if "ICC(A,1)" in ref.index else "ICC2"]
+    ci = ref["CI95"] if "CI95" in ref.index else ref["CI95%"]
+    return float(ref["ICC"]), float(ci[0]), float(ci[1])
+
+
+@pytest.mark.parametrize("case", range(12))
+def test_icc_a1_closed_form_is_pingouins_row_and_ci(case):
+    # Sizes, scales and disagreements that vary, so the CI formula is exercised widely;
+    # the last two have a zero residual mean square: identical ratings (a CI of [1, 1]),
+    # then a constant offset (no CI).
+    rng = np.random.default_rng(100 + case)
+    n = int(rng.integers(3, 80))
+    gold = rng.normal(40, 8, n)
+    est = gold * rng.uniform(0.3, 1.7) + rng.normal(rng.uniform(-5, 5), rng.uniform(0.1, 12), n)
+    if case >= 10:
+        est = gold + (0.0 if case == 10 else 2.5)
+    icc = agreement.icc_a1(gold, est)
+    value, low, high = _pingouin_icc_a1(gold, est)
+    assert icc.value == pytest.approx(value, rel=1e-12, abs=1e-12)
+    np.testing.assert_array_equal([icc.ci_low, icc.ci_high], [low, high])
