@@ -146,33 +146,3 @@ def test_one_block_of_draws_is_the_stream_of_one_draw_per_resample():
         one, block = np.random.default_rng(11), np.random.default_rng(11)
         rows = np.stack([one.integers(0, k, k) for _ in range(50)])
         np.testing.assert_array_equal(rows, block.integers(0, k, (50, k)))
-
-
-def _pingouin_icc_a1(gold: np.ndarray, est: np.ndarray) -> tuple[float, float, float]:
-    n = len(gold)
-    frame = pd.DataFrame(
-        {"t": np.tile(np.arange(n), 2), "r": np.repeat([0, 1], n), "y": np.r_[gold, est]}
-    )
-    with np.errstate(all="ignore"):
-        ref = pingouin.intraclass_corr(frame, targets="t", raters="r", ratings="y")
-    ref = ref.set_index("Type")
-    ref = ref.loc["ICC(A,1)" if "ICC(A,1)" in ref.index else "ICC2"]
-    ci = ref["CI95"] if "CI95" in ref.index else ref["CI95%"]
-    return float(ref["ICC"]), float(ci[0]), float(ci[1])
-
-
-@pytest.mark.parametrize("case", range(12))
-def test_icc_a1_closed_form_is_pingouins_row_and_ci(case):
-    # Sizes, scales and disagreements that vary, so the CI formula is exercised widely;
-    # the last two have a zero residual mean square: identical ratings (a CI of [1, 1]),
-    # then a constant offset (no CI).
-    rng = np.random.default_rng(100 + case)
-    n = int(rng.integers(3, 80))
-    gold = rng.normal(40, 8, n)
-    est = gold * rng.uniform(0.3, 1.7) + rng.normal(rng.uniform(-5, 5), rng.uniform(0.1, 12), n)
-    if case >= 10:
-        est = gold + (0.0 if case == 10 else 2.5)
-    icc = agreement.icc_a1(gold, est)
-    value, low, high = _pingouin_icc_a1(gold, est)
-    assert icc.value == pytest.approx(value, rel=1e-12, abs=1e-12)
-    np.testing.assert_array_equal([icc.ci_low, icc.ci_high], [low, high])

@@ -14,7 +14,7 @@ repetition (see ``validation-statistics.md``):
 * Bland–Altman bias and 95% limits of agreement with repeated measures per subject
   (Bland & Altman 2007, the "true value varies" case; Parker et al. 2020), and the ICC(A,1)
   (McGraw & Wong 1996 two-way random, absolute agreement, single rater = Shrout–Fleiss
-  ICC(2,1)), pingouin's formulas computed directly.
+  ICC(2,1)) through ``pingouin.intraclass_corr``.
 
 References
 ----------
@@ -31,6 +31,7 @@ coefficients for reliability research. J Chiropr Med 15:155-163.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -305,26 +306,21 @@ class ICC:
     form: str = "ICC(A,1): two-way random effects, absolute agreement, single rater"
 
 
-#: Decimals of the ICC's CI bounds: what ``pingouin.intraclass_corr`` reports by default
-#: (its option ``round.column.CI95``), which this module once called and the tables kept.
-ICC_CI_DECIMALS = 2
-
-
 def icc_a1(gold: np.ndarray, estimate: np.ndarray) -> ICC:
     """ICC(A,1) of a parameter measured by the gold standard and an estimator.
 
-    McGraw–Wong ICC(A,1) (= Shrout–Fleiss ICC(2,1)) from the two-way ANOVA mean squares
-    of the targets (repetitions) × 2 raters, with its F-based 95% CI (McGraw & Wong 1996,
-    Table 7), the CI bounds to :data:`ICC_CI_DECIMALS` decimals. The formulas are those of
-    ``pingouin.intraclass_corr`` (its ``ICC(A,1)`` row, checked against it in the tests),
-    computed here directly: pingouin's pandas reshaping and ANOVA took 18 ms a call, most
-    of a study's clinical table, and importing pingouin 2 s of ``jointbench report``.
+    ``pingouin.intraclass_corr`` on the targets (repetitions) × 2 raters, its ICC(A,1)
+    row (McGraw–Wong ICC(A,1) = Shrout–Fleiss ICC(2,1), named ``ICC2`` before pingouin
+    0.7) with its F-based 95% CI.
 
     Parameters
     ----------
     gold, estimate : array, shape (n,)
         The parameter per repetition (degrees); pairs with a NaN are left out.
     """
+    import pandas as pd
+    import pingouin
+
     g, e = np.asarray(gold, float), np.asarray(estimate, float)
     ok = np.isfinite(g) & np.isfinite(e)
     g, e = g[ok], e[ok]
@@ -332,41 +328,30 @@ def icc_a1(gold: np.ndarray, estimate: np.ndarray) -> ICC:
     nan = float("nan")
     if n < 3 or np.ptp(np.concatenate([g, e])) == 0:
         return ICC(nan, nan, nan, n)
-    value, low, high = _icc_a1_with_ci(np.column_stack([g, e]))
-    return ICC(value, low, high, n)
+    data = pd.DataFrame(
+        {
+            "target": np.tile(np.arange(n), 2),
+            "rater": np.repeat(["gold", "estimate"], n),
+            "rating": np.concatenate([g, e]),
+        }
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)  # pingouin's pandas deprecations
+        warnings.simplefilter("ignore", DeprecationWarning)
+        table = pingouin.intraclass_corr(data, targets="target", raters="rater", ratings="rating")
+    row = _icc_a1_row(table)
+    low, high = (float(v) for v in row["CI95" if "CI95" in row.index else "CI95%"])
+    return ICC(float(row["ICC"]), low, high, n)
 
 
-def _icc_a1_with_ci(y: np.ndarray) -> tuple[float, float, float]:
-    """ICC(A,1) and its 95% CI of an ``(n, k)`` ratings array (n targets, k raters)."""
-    import scipy.stats
-
-    n, k = y.shape
-    grand = y.mean()
-    row, col = y.mean(axis=1), y.mean(axis=0)
-    msb = k * np.sum((row - grand) ** 2) / (n - 1)  # targets
-    msj = n * np.sum((col - grand) ** 2) / (k - 1)  # raters
-    resid = y - row[:, None] - col[None, :] + grand
-    mse = np.sum(resid**2) / ((n - 1) * (k - 1))
-    if mse <= 1e-12 * max(msb, msj):
-        # Raters that differ by a constant leave a residual of rounding noise only: it is
-        # 0 (no CI, as pingouin gives), not a CI computed from that noise.
-        mse = np.float64(0.0)
-        if msj <= 1e-12 * msb:
-            # Identical ratings: perfect agreement, a CI of no width (pingouin's too).
-            return 1.0, 1.0, 1.0
-    # numpy scalars throughout, so that a zero mean square gives inf/NaN, not an error.
-    with np.errstate(divide="ignore", invalid="ignore"):
-        icc = (msb - mse) / (msb + (k - 1) * mse + k * (msj - mse) / n)
-        fj = msj / mse
-        a = n * (1 + (k - 1) * icc) - k * icc
-        v = (n - 1) * (k - 1) * (k * icc * fj + a) ** 2 / ((n - 1) * k**2 * icc**2 * fj**2 + a**2)
-        f_upper = scipy.stats.f.ppf(0.975, n - 1, v)
-        f_lower = scipy.stats.f.ppf(0.975, v, n - 1)
-        denom = k * msj + (k * n - k - n) * mse
-        low = n * (msb - f_upper * mse) / (f_upper * denom + n * msb)
-        high = n * (f_lower * msb - mse) / (denom + n * f_lower * msb)
-    low, high = np.round([low, high], ICC_CI_DECIMALS)
-    return float(icc), float(low), float(high)
+def _icc_a1_row(table):
+    """The ICC(A,1) row of ``pingouin.intraclass_corr``: named ``ICC(A,1)`` from
+    pingouin 0.7, ``ICC2`` (Shrout–Fleiss) before."""
+    by_type = table.set_index("Type")
+    for name in ("ICC(A,1)", "ICC2"):
+        if name in by_type.index:
+            return by_type.loc[name]
+    raise ValueError(f"pingouin.intraclass_corr gave no ICC(A,1) row: {list(by_type.index)}")
 
 
 def icc_a1_point(ratings: np.ndarray) -> float:
