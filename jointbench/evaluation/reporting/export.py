@@ -83,8 +83,7 @@ def estimated_angles(
     out = {}
     for joint in joints:
         _side, kind = metrics.joint_kind(joint)
-        angles = metrics.joint_angles(joint, metrics.estimated_rotations(states, joint))
-        out[joint] = limits.wrap_to_range(kind, angles)
+        out[joint] = limits.wrap_to_range(kind, metrics.estimated_angles(states, joint))
     return out
 
 

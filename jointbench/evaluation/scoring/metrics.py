@@ -202,6 +202,16 @@ def estimated_rotations(states: np.ndarray, joint: str) -> np.ndarray:
     return out
 
 
+def estimated_angles(states: np.ndarray, joint: str) -> np.ndarray:
+    """A joint's anatomical angles in each estimated state, (T, 19) -> (T, 3) radians.
+
+    Flexion, abduction, rotation in jointbench's convention (:func:`joint_angles` of
+    :func:`estimated_rotations`); NaN for NaN states. Scoring, intervals and the exports
+    all read an estimate's angles through this.
+    """
+    return joint_angles(joint, estimated_rotations(states, joint))
+
+
 def error_components(joint: str, estimate: np.ndarray, gold: np.ndarray) -> np.ndarray:
     """Error attitude components against full gold rotations.
 

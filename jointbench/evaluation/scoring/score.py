@@ -80,7 +80,7 @@ def interval_map(joints: tuple[str, ...]) -> IntervalMap:
     def angles(states: np.ndarray) -> np.ndarray:
         states = np.atleast_2d(np.asarray(states, float))
         return np.stack(
-            [metrics.joint_angles(j, metrics.estimated_rotations(states, j)) for j in joints],
+            [metrics.estimated_angles(states, j) for j in joints],
             axis=1,
         )
 
@@ -121,8 +121,7 @@ def estimate_trial_lag(
         if settings.reference == "positions":
             sensor_signal = alignment.positions_angle(observations.points, angle)
         else:
-            rot = metrics.estimated_rotations(trajectory.states, joint)
-            sensor_signal = metrics.joint_angles(joint, rot)[:, comp]
+            sensor_signal = metrics.estimated_angles(trajectory.states, joint)[:, comp]
     if settings.lag == "fixed":
         return alignment.correlation_at_lag(
             observations.time, sensor_signal, gold.time, gold_signal, settings.lag_s

@@ -123,7 +123,7 @@ def unit_frames(result: UnitResult) -> Table:
             if joint in result.scores:
                 continue
             _side, kind = metrics.joint_kind(joint)
-            angles = metrics.joint_angles(joint, metrics.estimated_rotations(states, joint))
+            angles = metrics.estimated_angles(states, joint)
             missing = np.full((t, n3), np.nan)
             parts.append(
                 _joint_rows(
