@@ -44,15 +44,15 @@ import numpy as np
 from jointbench.evaluation.tables import Table, format_column, parse_column
 from jointbench.types.errors import ReportError
 
-#: The formats of ``output.frames_format``, the default first.
-FRAMES_FORMATS: tuple[str, ...] = ("csv", "csv.gz", "parquet")
-DEFAULT_FORMAT = "csv"
-#: Format -> the file it writes in the output folder.
+#: Format of ``output.frames_format`` -> the file it writes in the output folder.
 FRAMES_FILES: dict[str, str] = {
     "csv": "frames.csv",
     "csv.gz": "frames.csv.gz",
     "parquet": "frames.parquet",
 }
+#: The formats, the default first.
+FRAMES_FORMATS: tuple[str, ...] = tuple(FRAMES_FILES)
+DEFAULT_FORMAT = FRAMES_FORMATS[0]
 #: The temporary files :func:`write_frames` writes before renaming (a study's outputs too).
 TEMP_FILES: tuple[str, ...] = tuple(f"{name}.tmp" for name in FRAMES_FILES.values())
 #: What to install for ``parquet``.
