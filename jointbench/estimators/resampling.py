@@ -20,6 +20,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from jointbench.models.kernels.resampling import systematic_index
 from jointbench.types.errors import UnknownNameError
 
 Scheme = Callable[[np.ndarray, np.random.Generator], np.ndarray]
@@ -91,6 +92,12 @@ def systematic(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     n = len(cumulative)
     positions = (rng.random() + np.arange(n)) / n
     return _select(cumulative, positions, "right")
+
+
+def compiled_systematic(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """:func:`systematic` by the compiled kernel: the same indices, bit for bit, and the
+    same one ``rng.random()`` (the numba backend's scheme for ``"systematic"``)."""
+    return systematic_index(weights, rng.random())
 
 
 def residual(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:

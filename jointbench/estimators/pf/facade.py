@@ -429,12 +429,13 @@ class ParticleFilter(Estimator):
             )
         else:
             proposal = Bootstrap(trimming, noise_model, motion_params)
-        resampler = Resampler(
-            resampling.get_scheme(self.resampling),
-            resampling.get_trigger(self.trigger),
-            self.ess_threshold,
-            compiled=self.compiled,
+        # The numba backend resamples systematically by the compiled kernel (same indices).
+        scheme = (
+            resampling.compiled_systematic
+            if self.compiled and self.resampling == "systematic"
+            else resampling.get_scheme(self.resampling)
         )
+        resampler = Resampler(scheme, resampling.get_trigger(self.trigger), self.ess_threshold)
         if self.anneal_layers > 1:
             weighting: OnePass | AdaptiveAnnealing = AdaptiveAnnealing(
                 self.anneal_layers,

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jointbench.estimators.pf.state import Cloud, logsumexp
-from jointbench.estimators.resampling import Scheme, Trigger, always, systematic
+from jointbench.estimators.resampling import Scheme, Trigger, always
 
 
 @dataclass(frozen=True)
@@ -28,8 +28,6 @@ class Resampler:
     scheme: Scheme
     trigger: Trigger
     threshold: float
-    #: Systematic resampling by the compiled kernel (the same indices, bit for bit).
-    compiled: bool = False
 
     def due(self, weights: np.ndarray) -> bool:
         """Whether the trigger fires on normalised ``weights`` (N,)."""
@@ -44,9 +42,4 @@ class Resampler:
         """``cloud`` resampled by the scheme (weights uniform, ancestry re-indexed)."""
         weights = np.exp(cloud.log_weights - logsumexp(cloud.log_weights))
         weights = weights / weights.sum()
-        if self.compiled and self.scheme is systematic:
-            # only the numba backend gets here
-            from jointbench.models.kernels.resampling import systematic_index
-
-            return cloud.resampled(systematic_index(weights, rng.random()))
         return cloud.resampled(self.scheme(weights, rng))
