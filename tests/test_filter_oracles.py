@@ -20,55 +20,21 @@ from jointbench.models import rotations
 from jointbench.models.calibration import Calibration
 from jointbench.models.kinematics import forward_kinematics
 from jointbench.models.skeleton import JOINT_SLICES, N_DOF, N_OBS, N_POINTS, Skeleton
+from jointbench.testing import linear_gaussian
 
 # --- UKF core == Kalman filter on a linear toy ---------------------------------
 
 
-def _random_spd(rng: np.random.Generator, n: int, scale: float) -> np.ndarray:
-    a = rng.standard_normal((n, n))
-    return scale * (a @ a.T / n + 0.5 * np.eye(n))
-
-
-def _kalman_filter(a, h, q, r, x0, p0, zs, masks):
-    """Textbook Kalman filter, updating with the observed rows only."""
-    x, p = x0.copy(), p0.copy()
-    out = []
-    for z, m in zip(zs, masks, strict=True):
-        x = a @ x
-        p = a @ p @ a.T + q
-        loglik = 0.0
-        if m.any():
-            hm, rm = h[m], r[np.ix_(m, m)]
-            s = hm @ p @ hm.T + rm
-            k = p @ hm.T @ np.linalg.inv(s)
-            nu = z[m] - hm @ x
-            x = x + k @ nu
-            p = p - k @ s @ k.T
-            _, logdet = np.linalg.slogdet(2 * np.pi * s)
-            loglik = -0.5 * (nu @ np.linalg.solve(s, nu) + logdet)
-        out.append((x.copy(), p.copy(), loglik))
-    return out
-
-
 @pytest.mark.parametrize("alpha", [1.0, 0.5])
 def test_ukf_core_equals_kalman_filter_on_linear_model(alpha: float) -> None:
-    rng = np.random.default_rng(42)
-    dx, dz, steps = 4, 5, 12
-    a = np.eye(dx) + 0.1 * rng.standard_normal((dx, dx))
-    h = rng.standard_normal((dz, dx))
-    q = _random_spd(rng, dx, 0.05)
-    r = _random_spd(rng, dz, 0.2)
-    x0 = rng.standard_normal(dx)
-    p0 = _random_spd(rng, dx, 1.0)
-    zs = rng.standard_normal((steps, dz))
-    masks = np.ones((steps, dz), bool)
-    masks[3, [1, 4]] = False  # partial
-    masks[6] = False  # nothing observed: predict only
-    masks[9, 0] = False
+    problem = linear_gaussian.random_problem(np.random.default_rng(42), steps=12)
+    problem.masks[9, 0] = False
 
-    model = linear_model(a, h, q, r)
-    kf = make_filter(model, x0, p0, alpha=alpha, beta=2.0, kappa=0.0)
-    expected = _kalman_filter(a, h, q, r, x0, p0, zs, masks)
+    model = linear_model(problem.a, problem.h, problem.q, problem.r)
+    kf = make_filter(model, problem.x0, problem.p0, alpha=alpha, beta=2.0, kappa=0.0)
+    kalman = linear_gaussian.kalman_filter(problem)
+    expected = zip(kalman.filtered_x, kalman.filtered_p, kalman.log_likelihood, strict=True)
+    zs, masks = problem.zs, problem.masks
     for z, m, (x_ref, p_ref, ll_ref) in zip(zs, masks, expected, strict=True):
         result = filter_step(kf, model, z, m)
         np.testing.assert_allclose(kf.x, x_ref, rtol=0, atol=1e-9)

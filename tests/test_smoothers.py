@@ -30,62 +30,26 @@ from jointbench.models import rotations
 from jointbench.models.calibration import Calibration
 from jointbench.models.kinematics import forward_kinematics
 from jointbench.models.skeleton import JOINT_SLICES, N_DOF, N_POINTS, Skeleton
+from jointbench.testing import linear_gaussian
 from jointbench.testing.checks import check_online_declaration
 from jointbench.testing.recordings import noiseless_recording
 
 # --- the linear-Gaussian toy -----------------------------------------------------
 
 
-def _random_spd(rng: np.random.Generator, n: int, scale: float) -> np.ndarray:
-    a = rng.standard_normal((n, n))
-    return scale * (a @ a.T / n + 0.5 * np.eye(n))
-
-
-def _kalman_rts(a, h, q, r, x0, p0, zs, masks):
-    """Textbook Kalman filter (observed rows only), then the RTS smoother (Rauch et al. 1965)."""
-    xs, ps, xp, pp = [], [], [], []
-    x, p = x0.copy(), p0.copy()
-    for z, m in zip(zs, masks, strict=True):
-        x, p = a @ x, a @ p @ a.T + q
-        xp.append(x.copy())
-        pp.append(p.copy())
-        if m.any():
-            hm, rm = h[m], r[np.ix_(m, m)]
-            k = p @ hm.T @ np.linalg.inv(hm @ p @ hm.T + rm)
-            x = x + k @ (z[m] - hm @ x)
-            p = p - k @ hm @ p
-        xs.append(x.copy())
-        ps.append(p.copy())
-    sx, sp = [xs[-1]], [ps[-1]]
-    for k in range(len(zs) - 2, -1, -1):
-        g = ps[k] @ a.T @ np.linalg.inv(pp[k + 1])
-        sx.insert(0, xs[k] + g @ (sx[0] - xp[k + 1]))
-        sp.insert(0, ps[k] + g @ (sp[0] - pp[k + 1]) @ g.T)
-    return np.array(xs), np.array(ps), np.array(sx), np.array(sp)
-
-
 @pytest.fixture(params=[1.0, 0.5], ids=["alpha1", "alpha0.5"])
 def linear_toy(request):
-    rng = np.random.default_rng(42)
-    dx, dz, steps = 4, 5, 15
-    a = np.eye(dx) + 0.1 * rng.standard_normal((dx, dx))
-    h = rng.standard_normal((dz, dx))
-    q = _random_spd(rng, dx, 0.05)
-    r = _random_spd(rng, dz, 0.2)
-    x0 = rng.standard_normal(dx)
-    p0 = _random_spd(rng, dx, 1.0)
-    zs = rng.standard_normal((steps, dz))
-    masks = np.ones((steps, dz), bool)
-    masks[3, [1, 4]] = False  # partial
-    masks[6] = False  # nothing observed: predict only
-    model = linear_model(a, h, q, r)
-    kf = make_filter(model, x0, p0, alpha=request.param, beta=2.0, kappa=0.0)
+    problem = linear_gaussian.random_problem(np.random.default_rng(42), steps=15)
+    model = linear_model(problem.a, problem.h, problem.q, problem.r)
+    kf = make_filter(model, problem.x0, problem.p0, alpha=request.param, beta=2.0, kappa=0.0)
     xs, ps = [], []
-    for z, m in zip(zs, masks, strict=True):
+    for z, m in zip(problem.zs, problem.masks, strict=True):
         filter_step(kf, model, z, m)
         xs.append(kf.x.copy())
         ps.append(kf.P.copy())
-    reference = _kalman_rts(a, h, q, r, x0, p0, zs, masks)
+    kalman = linear_gaussian.kalman_filter(problem)
+    smoothed = linear_gaussian.rts_smoother(problem, kalman)
+    reference = (kalman.filtered_x, kalman.filtered_p, *smoothed)
     return kf, model, np.array(xs), np.array(ps), reference
 
 

@@ -5,6 +5,8 @@
 - :mod:`.recordings`: the noiseless synthetic recording the checks use, and holes in it.
 - :mod:`.standins`: trivial estimators and a tiny study document for harness tests.
 - :mod:`.study_outputs`: two study output folders hold the same results.
+- :mod:`.linear_gaussian`: a random linear-Gaussian problem, its Kalman filter and RTS
+  smoother (the closed form the UKF and its smoother are tested against).
 
 Nothing else in the package imports this one (it sits on top of the layers), and it does
 not import pytest until :func:`parametrize_with_checks` is called.
