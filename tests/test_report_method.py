@@ -102,3 +102,30 @@ def test_overview_shows_each_joints_own_n(n_hip, n_knee):
     row = [c.strip() for c in lines[2].strip("|").split("|")]
     assert header[-2:] == ["n hip", "n knee"]
     assert row[-2:] == [str(n_hip), str(n_knee)]
+
+
+def test_method_names_each_estimators_noise_model_and_its_training():
+    prov = _prov(["angles"], ["plug-in-gait"], {"source": "ui-prmd", "gold": "plug-in-gait"})
+    prov["resolved_config"] |= {
+        "noise": {"model": "paper"},
+        "training": {"scheme": "leave-subject-out", "obs_source": "static"},
+        "estimators": [
+            {"name": "geometric", "label": "geometric"},
+            {"name": "pf", "label": "pf-real", "noise": "trained"},
+            {"name": "ukf", "label": "ukf", "noise": "noise/lab.toml"},
+        ],
+    }
+    text = "\n".join(report.method_md(prov))
+    assert "- Noise model: De Rosario et al. (2014), Table 1, except:" in text
+    assert "  - pf-real: trained leave-subject-out: on each trial, the model trained" in text
+    assert "on the other subjects' recordings only" in text
+    assert "Σy from static frames, as the paper" in text
+    assert "  - ukf: `noise/lab.toml`." in text
+    assert "geometric:" not in text
+
+
+def test_method_says_when_every_filter_ran_with_the_papers_noise_model():
+    prov = _prov(["rotations"], ["jointbench"], {"source": "synthetic"})
+    prov["resolved_config"]["noise"] = {"model": "paper"}
+    text = "\n".join(report.method_md(prov))
+    assert "- Noise model of every filter: De Rosario et al. (2014), Table 1." in text

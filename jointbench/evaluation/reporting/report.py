@@ -782,11 +782,46 @@ def method_md(prov: dict) -> list[str]:
                 f"- Unverified gold components ({', '.join(f'`{n}`' for n in partial)}) were "
                 + ("compared as given." if unverified else "left out (scoring.unverified = false).")
             )
+    lines += _noise_md(resolved)
     lines.append(
         "- Summaries: mean and percentiles (linear interpolation) over finite values; "
         "frames without an estimate or a gold value are left out (n counts the rest)."
     )
     return [*lines, ""]
+
+
+#: How a fold's Σy was trained (``[training] obs_source``).
+_OBS_SOURCE_TEXT = {
+    "static": "Σy from static frames, as the paper",
+    "motion-markers": "Σy from motion residuals against the marker joint centres",
+}
+
+
+def _noise_md(resolved: dict) -> list[str]:
+    """Which noise model (Σθ, Σy) each estimator ran with: a reviewer asks what was
+    trained on which subjects."""
+    model = resolved.get("noise", {}).get("model", "paper")
+    default = "De Rosario et al. (2014), Table 1" if model == "paper" else f"`{model}`"
+    own = {
+        e.get("label", e.get("name")): e["noise"]
+        for e in resolved.get("estimators", [])
+        if e.get("noise") and e.get("noise") != model
+    }
+    if not own:
+        return [f"- Noise model of every filter: {default}."]
+    lines = [f"- Noise model: {default}, except:"]
+    training = resolved.get("training", {})
+    for label, noise in own.items():
+        if noise == "trained":
+            source = _OBS_SOURCE_TEXT.get(training.get("obs_source"), training.get("obs_source"))
+            lines.append(
+                f"  - {label}: trained {training.get('scheme', '?')}: on each trial, the model "
+                f"trained on the other subjects' recordings only ({source}; "
+                "training/fold-<subject>/noise.toml)."
+            )
+        else:
+            lines.append(f"  - {label}: `{noise}`.")
+    return lines
 
 
 # --- per-repetition errors and particle-filter diagnostics -------------------------------
