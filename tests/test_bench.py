@@ -28,19 +28,26 @@ def _lines(text: str) -> list[dict]:
 
 def test_config_and_reference_cases(one_core, capsys) -> None:
     argv = ["--estimator", "pf", "--particles", "16", "--frames", "20", "--warmup", "2",
-            "--reference", "--config", str(CONFIGS / "estimators" / "pf-real.toml"),
+            "--repeat", "3", "--reference",
+            "--config", str(CONFIGS / "estimators" / "pf-real.toml"),
             "--noise-model", str(CONFIGS / "noise" / "uiprmd-s01.toml")]  # fmt: skip
     assert benchmark.main(argv) == 0
     ref, pf, real = _lines(capsys.readouterr().out)
     assert (ref["estimator"], ref["params"]) == ("reference", {"particles": 16})
     assert 0 < ref["frames"] <= 20 and ref["frames_per_s"] > 0
     assert (pf["estimator"], pf["params"]) == ("pf", {"particles": 16})
-    assert pf["vs_reference"] == pytest.approx(pf["frames_per_s"] / ref["frames_per_s"], abs=1e-3)
+    # Paired rounds, one per --repeat: the ratio is their median; the
+    # best-of ratio is kept beside it.
+    rounds = pf["vs_reference_rounds"]
+    assert len(rounds) == 3 and all(r > 0 for r in rounds)
+    assert pf["vs_reference"] == pytest.approx(sorted(rounds)[1], abs=1e-3)
+    best = pf["frames_per_s"] / ref["frames_per_s"]
+    assert pf["vs_reference_best"] == pytest.approx(best, abs=1e-3)
     # The shipped config, as configured: its label, its own particle count (512), no
     # reference at that count in this run, so no ratio.
     assert real["estimator"] == "pf-real" and real["params"]["particles"] == 512
     assert real["params"]["sampling"] == "partitioned"
-    assert "vs_reference" not in real
+    assert not any(key.startswith("vs_reference") for key in real)
 
 
 def test_a_bad_config_path_is_one_clean_error(one_core, capsys) -> None:

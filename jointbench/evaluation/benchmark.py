@@ -24,7 +24,11 @@ Also, on request:
     random walk, forward kinematics, full-covariance Gaussian likelihood, systematic
     resampling, nothing else) at each ``--particles`` count, on the same recording and
     noise model, in the same run: ``"estimator": "reference"``. Every ``pf`` case then
-    also prints ``"vs_reference"``, its frames/s over the reference's at its particle count.
+    also prints its frames/s over the reference's at its particle count, paired in time:
+    ``--repeat`` rounds each time the reference and then ``pf`` back to back on the same
+    recording, so that a change of machine load between them moves both.
+    ``"vs_reference"`` is the median of the rounds' ratios, ``"vs_reference_rounds"`` all
+    of them, and ``"vs_reference_best"`` the ratio of the two best-of-``--repeat`` figures.
 
 ``--kernels``
     A particle-filter-like step loop (random walk, range-of-motion check, likelihood,
@@ -48,6 +52,7 @@ import argparse
 import dataclasses
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -124,7 +129,10 @@ def _parser() -> argparse.ArgumentParser:
         "--repeat",
         type=int,
         default=1,
-        help="timed runs per case; the fastest is reported (default 1)",
+        help=(
+            "timed runs per case; the fastest is reported, and with --reference as "
+            "many paired rounds against it (default 1)"
+        ),
     )
     p.add_argument(
         "--set",
@@ -392,6 +400,30 @@ def time_reference(recording: Recording, particles: int, repeat: int, seed: int)
     return _result("reference", {"particles": int(particles)}, len(y), len(y) / fps)
 
 
+def paired_ratios(
+    name: str,
+    params: dict[str, Any],
+    recording: Recording,
+    particles: int,
+    rounds: int,
+    seed: int,
+    where: str = "--set",
+) -> list[float]:
+    """Per round, an estimator's frames/s over the reference kernel's, timed back to back.
+
+    On a shared machine the load drifts over a run; timing the two in separate blocks
+    lets the drift land on one of them only (last session's ratio swung 0.91-1.45 while
+    ``pf``'s own frames/s moved by 3%). Each round times one reference run and then one
+    estimator run (both already compiled by the caller's warm-up) on the same recording.
+    """
+    ratios = []
+    for _ in range(rounds):
+        ref = time_reference(recording, particles, 1, seed)["frames_per_s"]
+        est = time_estimator(name, params, recording, 0, 1, seed, where=where)["frames_per_s"]
+        ratios.append(est / ref)
+    return ratios
+
+
 def _config_cases(paths: Sequence[str]) -> list[tuple[str, str, dict[str, Any]]]:
     """(label, registry name, params) of each estimator config file."""
     from jointbench.estimators import registry
@@ -578,17 +610,22 @@ def run(args: argparse.Namespace) -> int:
             reference[int(n)] = result["frames_per_s"]
             _emit(result)
 
-    def emit_vs_reference(result: dict[str, Any], name: str) -> None:
+    def emit_vs_reference(
+        result: dict[str, Any], name: str, params: dict[str, Any], rec: Recording, where: str
+    ) -> None:
         n = result["params"].get("particles")
         if name == "pf" and reference:
             n = 512 if n is None else int(n)  # the registered default
             if n in reference:
-                result["vs_reference"] = round(result["frames_per_s"] / reference[n], 3)
+                ratios = paired_ratios(name, params, rec, n, args.repeat, args.seed, where)
+                result["vs_reference"] = round(float(statistics.median(ratios)), 3)
+                result["vs_reference_rounds"] = [round(r, 3) for r in ratios]
+                result["vs_reference_best"] = round(result["frames_per_s"] / reference[n], 3)
         _emit(result)
 
     for name, params in _cases(names, args.particles, overrides):
         result = time_estimator(name, params, recording, args.warmup, args.repeat, args.seed)
-        emit_vs_reference(result, name)
+        emit_vs_reference(result, name, params, recording, "--set")
     if configs:
         from dataclasses import replace
 
@@ -600,7 +637,7 @@ def run(args: argparse.Namespace) -> int:
         for label, name, params in configs:
             result = time_estimator(name, params, config_recording, args.warmup, args.repeat,
                                     args.seed, label=label, where=label)  # fmt: skip
-            emit_vs_reference(result, name)
+            emit_vs_reference(result, name, params, config_recording, label)
     if args.kernels:
         for n in args.particles:
             for kernels in ("fast", "numpy"):
