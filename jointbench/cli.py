@@ -5,13 +5,18 @@ report.md); 2 bad input (a missing file, a bad config, a recording or calibratio
 cannot be used), always one message on stderr and never a traceback; 3 an internal
 error (``--debug`` shows its traceback); 130 interrupted (a study resumes with
 ``--resume``).
+
+An interrupted process exits within :data:`EXIT_GRACE_S` of its one-line message, even
+if something in the interpreter's own exit would wait forever (:func:`console_main`).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,6 +24,8 @@ from pathlib import Path
 from jointbench.types.errors import ConfigError, JointbenchError
 
 EXIT_OK, EXIT_FAILED_UNITS, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+#: Seconds an interrupted process's normal exit may take before it is cut short.
+EXIT_GRACE_S = 10.0
 
 DESCRIPTION = """\
 Compare joint-angle estimators for Kinect-style skeleton trackers against a
@@ -701,5 +708,39 @@ def _bench(args: argparse.Namespace) -> int:
     return int(benchmarks.main(list(args.args)) or 0)
 
 
+def bounded_exit(code: int, grace_s: float = EXIT_GRACE_S) -> None:
+    """End the process with ``code`` after ``grace_s`` seconds if it has not ended by then.
+
+    The interpreter's exit joins the process pool's manager thread and the queues'
+    feeder threads without a bound (``concurrent.futures``' and ``multiprocessing``'s
+    exit hooks). The executor's abort kills the workers and unblocks the one pipe known
+    to wedge, but a stopped study once still hung after its message (1 run in about 12,
+    under load): a daemon thread makes the exit bounded whatever else is left waiting.
+    Every result was written by then; the exit hooks get ``grace_s`` to run as usual.
+    """
+
+    def cut_short() -> None:
+        time.sleep(grace_s)
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(code)
+
+    threading.Thread(target=cut_short, name="jointbench-exit-deadline", daemon=True).start()
+
+
+def console_main() -> int:
+    """The ``jointbench`` console script: :func:`main`, with an interrupted exit bounded.
+
+    Only here, not in :func:`main`, which tests and other programs call in-process.
+    """
+    code = main()
+    if code == EXIT_INTERRUPTED:
+        bounded_exit(code)
+    return code
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console_main())

@@ -545,3 +545,17 @@ def test_without_flock_a_live_holder_blocks_and_a_dead_one_is_stale(tmp_path):
     lock.write_text(json.dumps({"pid": dead.pid, "host": host, "time": 0, "command": "c"}))
     outdir._acquire_exclusive(tmp_path, lock)
     assert json.loads(lock.read_text())["pid"] == os.getpid()
+
+
+def test_an_interrupted_exit_is_bounded_even_if_a_thread_never_ends(tmp_path):
+    # The interpreter joins non-daemon threads at exit: one that never ends would hang
+    # the process forever, as a wedged pool thread did once after Ctrl-C's message.
+    script = (
+        "import sys, threading\n"
+        "from jointbench import cli\n"
+        "threading.Thread(target=threading.Event().wait).start()\n"
+        "cli.bounded_exit(cli.EXIT_INTERRUPTED, 0.5)\n"
+        "sys.exit(cli.EXIT_INTERRUPTED)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", script], timeout=30, capture_output=True)
+    assert proc.returncode == 130, proc.stderr
