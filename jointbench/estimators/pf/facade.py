@@ -43,7 +43,7 @@ from jointbench.estimators.pf.resampler import Resampler
 from jointbench.estimators.pf.smc import Components, smc_step
 from jointbench.estimators.pf.smoothing import FixedLagSmoother, NoSmoothing
 from jointbench.estimators.pf.state import Cloud
-from jointbench.estimators.pf.weighting import AdaptiveAnnealing, OnePass
+from jointbench.estimators.pf.weighting import AdaptiveAnnealing, CompiledOnePass, OnePass
 from jointbench.models.fitting import NumpyKinematics, Whitener
 from jointbench.models.skeleton import N_DOF, N_OBS, N_POINTS, Skeleton
 
@@ -153,7 +153,9 @@ class ParticleFilter(Estimator):
         :func:`~jointbench.estimators.pf.likelihood.build_likelihood`.
     weighting
         :class:`~jointbench.estimators.pf.weighting.OnePass`, or ``AdaptiveAnnealing``
-        when ``anneal_layers > 1``.
+        when ``anneal_layers > 1``, or ``CompiledOnePass`` (weighing and resampling each
+        stage in one call) for compiled partitioned sampling resampling systematically
+        at every stage.
     resampler
         :class:`~jointbench.estimators.pf.resampler.Resampler` (``resampling``,
         ``trigger``, ``ess_threshold``).
@@ -436,14 +438,26 @@ class ParticleFilter(Estimator):
             else resampling.get_scheme(self.resampling)
         )
         resampler = Resampler(scheme, resampling.get_trigger(self.trigger), self.ess_threshold)
+        # Partitioned sampling resampling systematically after every stage: each stage's
+        # weighing and resampling in one compiled call (issue 16; equal to rounding, so
+        # these configs' streams are not the numpy path's: see CompiledOnePass).
+        fused = (
+            self.compiled
+            and self.sampling != "joint"
+            and self.resampling == "systematic"
+            and self.trigger == "always"
+            and self.anneal_layers <= 1
+        )
         if self.anneal_layers > 1:
-            weighting: OnePass | AdaptiveAnnealing = AdaptiveAnnealing(
+            weighting: OnePass | CompiledOnePass | AdaptiveAnnealing = AdaptiveAnnealing(
                 self.anneal_layers,
                 self.anneal_ess,
                 self.anneal_jitter,
                 resampler,
                 Diffusion(trimming, backend, noise_model),
             )
+        elif fused:
+            weighting = CompiledOnePass()
         else:
             weighting = OnePass()
         smoother = (
@@ -462,6 +476,7 @@ class ParticleFilter(Estimator):
             smoother=smoother,
             backend=backend,
             covariance=self.covariance,
+            fused_stages=fused,
             # The paper's filter keeps its four diagnostics; the variants report more.
             report_stages=(
                 self.sampling != "joint" or self.anneal_layers > 1 or self.fit_fraction > 0

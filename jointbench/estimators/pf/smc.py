@@ -34,7 +34,7 @@ from jointbench.estimators.pf.proposals import Bootstrap, Stage
 from jointbench.estimators.pf.resampler import Resampler
 from jointbench.estimators.pf.smoothing import FixedLagSmoother, NoSmoothing
 from jointbench.estimators.pf.state import Cloud
-from jointbench.estimators.pf.weighting import AdaptiveAnnealing, OnePass
+from jointbench.estimators.pf.weighting import AdaptiveAnnealing, CompiledOnePass, OnePass
 from jointbench.estimators.resampling import effective_sample_size
 
 
@@ -57,12 +57,16 @@ class Components:
     stages: tuple[Stage, ...]
     proposal: Bootstrap
     likelihood: StageLikelihood
-    weighting: OnePass | AdaptiveAnnealing
+    weighting: OnePass | CompiledOnePass | AdaptiveAnnealing
     resampler: Resampler
     smoother: NoSmoothing | FixedLagSmoother
     backend: Backend
     covariance: bool
     report_stages: bool
+    #: Weigh and resample the stages before the last in one compiled call
+    #: (``CompiledOnePass.weigh_resample``; the facade sets it for a compiled
+    #: ``weighting`` with systematic resampling at every stage).
+    fused_stages: bool = False
 
 
 def smc_step(
@@ -111,13 +115,17 @@ def smc_step(
         injected += proposed.injected
         if not observed:
             continue
-        weighed = c.weighting.weigh(stage, cloud, log_g, rng)
-        cloud = weighed.cloud
+        fuse = c.fused_stages and k < len(c.stages) - 1
+        if fuse:
+            weighed, cloud = c.weighting.weigh_resample(stage, cloud, log_g, rng)
+        else:
+            weighed = c.weighting.weigh(stage, cloud, log_g, rng)
+            cloud = weighed.cloud
         increment += weighed.increment
         layers += weighed.layers
         ess_min = min(ess_min, weighed.ess_min)
-        resampled |= weighed.resampled
-        if k < len(c.stages) - 1 and c.resampler.due_for(cloud):
+        resampled |= weighed.resampled or fuse
+        if not fuse and k < len(c.stages) - 1 and c.resampler.due_for(cloud):
             cloud = c.resampler.resample(cloud, rng)
             resampled = True
     weights = cloud.weights()

@@ -95,6 +95,68 @@ class OnePass:
 
 
 @dataclass(frozen=True)
+class CompiledOnePass:
+    """:class:`OnePass` by the compiled kernel, and fused with systematic resampling.
+
+    The numba backend's weighting of the partitioned stages
+    (:func:`jointbench.models.kernels.weighing.weigh`): the same log-weights, increment
+    and ESS to rounding (about 1e-15 relative), and with :meth:`weigh_resample` the
+    indices of systematic resampling from the same one ``rng.random()``, in one call
+    instead of a dozen numpy ones per stage (issue 16). Numpy's SIMD ``exp`` and pairwise
+    sums are not matched bit for bit, so an ancestor can differ where a position falls
+    within rounding of a cumulative weight: the random stream of the filters that use it
+    is not the numpy path's.
+    """
+
+    def weigh(
+        self,
+        stage: Stage,
+        cloud: Cloud,
+        log_g: StageLogG,
+        rng: np.random.Generator,
+    ) -> Weighed:
+        """Weigh ``cloud`` by the stage's likelihood; prior weights kept if all are 0."""
+        return self._weigh(stage, cloud, log_g, None)[0]
+
+    def weigh_resample(
+        self,
+        stage: Stage,
+        cloud: Cloud,
+        log_g: StageLogG,
+        rng: np.random.Generator,
+    ) -> tuple[Weighed, Cloud]:
+        """:meth:`weigh`, then systematic resampling (one ``rng.random()``, as the
+        ``"systematic"`` scheme draws after the weighing).
+
+        Returns
+        -------
+        Weighed
+            The weighted cloud (before resampling) and its bookkeeping.
+        Cloud
+            Resampled: equal weights, ancestry re-indexed.
+        """
+        from jointbench.models.kernels import resampling as resampling_kernels
+
+        u = rng.random()
+        weighed, index = self._weigh(stage, cloud, log_g, u)
+        if index is None:  # every particle impossible: resample the prior weights
+            index = resampling_kernels.systematic_index(cloud.weights(), u)
+        return weighed, weighed.cloud.resampled(index)
+
+    @staticmethod
+    def _weigh(
+        stage: Stage, cloud: Cloud, log_g: StageLogG, u: float | None
+    ) -> tuple[Weighed, np.ndarray | None]:
+        from jointbench.models.kernels import weighing  # late: numba compiles on first use
+
+        g = log_g(stage, cloud.particles.thetas)
+        total, log_weights, ess, index = weighing.weigh(cloud.log_weights, g, u)
+        if not np.isfinite(total):
+            return Weighed(cloud, -np.inf, 1, np.inf, False), None
+        return Weighed(cloud.with_log_weights(log_weights), total, 1, ess, False), index
+
+
+@dataclass(frozen=True)
 class AdaptiveAnnealing:
     """Up to ``layers`` likelihood layers, each keeping the ESS at ``ess`` × N.
 
