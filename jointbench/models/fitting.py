@@ -639,3 +639,67 @@ def geometric_pose(
     ):
         state[s] = rotvec
     return GeometricPose(state, limbs, tuple(straight))
+
+
+#: :func:`geometric_state`'s constant tables (the kernel's ``trunk``, ``limbs``, ``bones``
+#: and ``axes``), built on first use.
+_GEOMETRIC_TABLES: list[tuple[np.ndarray, ...]] = []
+
+
+def _geometric_tables() -> tuple[np.ndarray, ...]:
+    if not _GEOMETRIC_TABLES:
+        limbs = np.array(
+            [
+                (i_prox, i_mid, i_dist, JOINT_SLICES[prox].start, JOINT_SLICES[rev].start)
+                for prox, rev, _upper, i_prox, i_mid, i_dist in _LIMB_POINTS
+            ],
+            dtype=np.int64,
+        )
+        bones = np.array([BONE_DIRECTIONS[upper] for _p, _r, upper, *_ in _LIMB_POINTS], float)
+        axes = np.array([REVOLUTE_AXES[rev] for _p, rev, *_ in _LIMB_POINTS], float)
+        trunk = np.array(_TRUNK_POINTS, dtype=np.int64)
+        _GEOMETRIC_TABLES.append((trunk, limbs, bones, axes))
+    return _GEOMETRIC_TABLES[0]
+
+
+def geometric_state(
+    skeleton: Skeleton,
+    points: np.ndarray,
+    tracked: np.ndarray,
+    *,
+    straight_threshold: float = np.deg2rad(10.0),
+) -> np.ndarray:
+    """``geometric_pose(skeleton, points, tracked).state`` in one compiled call.
+
+    Without a previous frame's limb rotations (a straight limb's axial rotation is
+    then the smallest rotation from the reference posture), as the particle filter's
+    fit proposal asks for it at every frame (issue 16). Equal to
+    :func:`geometric_pose`'s state to rounding
+    (:mod:`jointbench.models.kernels.geometric`; tested to 1e-12 rad).
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+        For the trunk's reference frame.
+    points : array, shape (12, 3)
+        ``skeleton.POINTS`` relative to the trunk joint, body axes, metres.
+    tracked : array of bool, shape (12,)
+    straight_threshold : float
+        Radians.
+
+    Returns
+    -------
+    array, shape (19,)
+        Radians; NaN for joints whose points are missing.
+    """
+    from jointbench.models.kernels import geometric  # late: numba compiles on first use
+
+    points = np.asarray(points, dtype=float).reshape(len(POINTS), 3)
+    ok = np.asarray(tracked, bool) & np.isfinite(points).all(axis=1)
+    reference = _reference_frame(skeleton)
+    if reference is None:
+        return np.full(N_DOF, np.nan)
+    trunk, limbs, bones, axes = _geometric_tables()
+    return geometric.geometric_state(
+        points, ok, reference, trunk, limbs, bones, axes, straight_threshold
+    )

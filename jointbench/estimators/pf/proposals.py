@@ -20,7 +20,13 @@ from jointbench.estimators import motion as motion_models
 from jointbench.estimators.likelihoods import Partition
 from jointbench.estimators.motion import ParticleState, RangeOfMotionLike
 from jointbench.estimators.pf.state import Cloud
-from jointbench.models.fitting import NumpyKinematics, Whitener, fit_pose, geometric_pose
+from jointbench.models.fitting import (
+    NumpyKinematics,
+    Whitener,
+    fit_pose,
+    geometric_pose,
+    geometric_state,
+)
 from jointbench.models.skeleton import N_DOF, N_POINTS, Skeleton
 
 if TYPE_CHECKING:
@@ -171,9 +177,11 @@ class FitMixture(Bootstrap):
         start = last_estimate
         if self.source == "geometric":
             tracked = mask.reshape(N_POINTS, 3).all(axis=1)
-            pose = geometric_pose(
-                self.skeleton, y.reshape(N_POINTS, 3), tracked, compiled=self.backend.compiled
-            ).state
+            points = y.reshape(N_POINTS, 3)
+            if self.backend.compiled:  # one call, equal to rounding (issue 16)
+                pose = geometric_state(self.skeleton, points, tracked)
+            else:
+                pose = geometric_pose(self.skeleton, points, tracked, compiled=False).state
             return np.where(np.isfinite(pose), pose, start)
         project = None if self.trimming.rom is None else self.trimming.project_one
         return fit_pose(
