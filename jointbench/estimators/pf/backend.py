@@ -70,6 +70,7 @@ class CompiledBox:
         self.rom = rom
         self._within_box = manifold.within_box
         self._within_anatomical = rom_kernels.within_anatomical
+        self._restricted: dict[bytes, StageBox] = {}
 
     def within(self, thetas: np.ndarray, space: str) -> np.ndarray:
         """``rom.within(thetas, space)``, shape (N,) bool."""
@@ -78,6 +79,48 @@ class CompiledBox:
         if space != "attitude":
             return self.rom.within(thetas, space)  # its error for an unknown space
         return self._within_box(np.ascontiguousarray(thetas), self.rom.lower, self.rom.upper)
+
+    def clamp(self, thetas: np.ndarray, space: str) -> np.ndarray:
+        """``rom.clamp(thetas, space)``, shape (N, 19)."""
+        return self.rom.clamp(thetas, space)
+
+    def restricted(self, dofs: np.ndarray) -> StageBox:
+        """This range of motion judging only the joints of ``dofs`` (a partitioned stage)."""
+        key = np.asarray(dofs, dtype=np.int64).tobytes()
+        box = self._restricted.get(key)
+        if box is None:  # a run has a handful of partitions
+            box = StageBox(self, dofs)
+            self._restricted[key] = box
+        return box
+
+
+class StageBox:
+    """A :class:`CompiledBox` whose anatomical ``within`` judges only some joints.
+
+    A partitioned stage moves only its own joints, and every other joint was trimmed by
+    its own stage, so the stage's joints alone decide whether a proposal is inside
+    (issue 16: the whole-state check cost a limb stage four times its own joints'). The
+    answer is the whole-state check's whenever the unmoved joints are inside; a state
+    whose unmoved joint is outside (only possible if a clamp left it a rounding outside
+    its bound) is judged on the stage's joints, where the whole-state check would have
+    redrawn the stage's joints for nothing and clamped again. ``clamp`` clamps the whole
+    state, which leaves joints inside unchanged bit for bit. The attitude space (a cheap
+    box) is checked whole.
+    """
+
+    def __init__(self, box: CompiledBox, dofs: np.ndarray) -> None:
+        from jointbench.models.kernels import rom as rom_kernels
+
+        self.box = box
+        self.rom = box.rom
+        self._joints = rom_kernels.joint_flags(dofs)
+        self._within_joints = rom_kernels.within_anatomical_joints
+
+    def within(self, thetas: np.ndarray, space: str) -> np.ndarray:
+        """Whether each state's stage joints are inside (``space`` "anatomical"), (N,) bool."""
+        if space == "anatomical":
+            return self._within_joints(thetas, self.rom, self._joints)
+        return self.box.within(thetas, space)
 
     def clamp(self, thetas: np.ndarray, space: str) -> np.ndarray:
         """``rom.clamp(thetas, space)``, shape (N, 19)."""

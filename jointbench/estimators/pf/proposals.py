@@ -69,8 +69,13 @@ class RomTrimming:
         rng: np.random.Generator,
         noise_model: NoiseModel,
         params: motion_models.MotionParams,
+        dofs: np.ndarray | None = None,
     ) -> motion_models.Trimmed:
-        """Sample ``motion`` from ``previous`` and trim (see ``motion.propagate_trimmed``)."""
+        """Sample ``motion`` from ``previous`` and trim (see ``motion.propagate_trimmed``).
+
+        ``dofs``: the DOFs ``motion`` moves (a partitioned stage's), judged alone where
+        the ranges allow it (:meth:`for_dofs`); None: the whole state.
+        """
         return motion_models.propagate_trimmed(
             previous,
             motion,
@@ -78,24 +83,38 @@ class RomTrimming:
             rng,
             noise_model,
             params,
-            self.rom,
+            self.for_dofs(dofs),
             self.space,
             self.redraws,
         )
+
+    def for_dofs(self, dofs: np.ndarray | None) -> RangeOfMotionLike | None:
+        """The ranges judging the joints of ``dofs`` only, if they can (the compiled
+        backend's ``StageBox``); otherwise, or for all 19 DOFs, the ranges themselves."""
+        restricted = getattr(self.rom, "restricted", None)
+        if dofs is None or restricted is None or len(dofs) == N_DOF:
+            return self.rom
+        return restricted(dofs)
 
     def clamp(self, thetas: np.ndarray) -> np.ndarray:
         """``thetas`` (N, 19) with the out-of-range rows clamped onto the ranges."""
         return self.clamp_counted(thetas)[0]
 
-    def clamp_counted(self, thetas: np.ndarray) -> tuple[np.ndarray, int]:
-        """:meth:`clamp` and how many rows it clamped (0: ``thetas`` itself returned)."""
-        if self.rom is None:
+    def clamp_counted(
+        self, thetas: np.ndarray, dofs: np.ndarray | None = None
+    ) -> tuple[np.ndarray, int]:
+        """:meth:`clamp` and how many rows it clamped (0: ``thetas`` itself returned).
+
+        ``dofs``: the DOFs that moved (see :meth:`propagate`); None: the whole state.
+        """
+        rom = self.for_dofs(dofs)
+        if rom is None:
             return thetas, 0
-        out = ~self.rom.within(thetas, self.space)
+        out = ~rom.within(thetas, self.space)
         count = int(np.count_nonzero(out))
         if count:
             thetas = thetas.copy()
-            thetas[out] = self.rom.clamp(thetas[out], self.space)
+            thetas[out] = rom.clamp(thetas[out], self.space)
         return thetas, count
 
     def project_one(self, theta: np.ndarray) -> np.ndarray:
@@ -134,7 +153,12 @@ class Bootstrap:
     ) -> Proposed:
         """Propagate ``previous`` through ``stage``'s motion, trimmed."""
         trimmed = self.trimming.propagate(
-            previous, stage.motion, rng, self.noise_model, self.motion_params
+            previous,
+            stage.motion,
+            rng,
+            self.noise_model,
+            self.motion_params,
+            stage.partition.dofs,
         )
         return Proposed(trimmed.state, trimmed.clamped, 0)
 
@@ -224,7 +248,7 @@ class FitMixture(Bootstrap):
             drawn = self.backend.integrate(np.tile(context, (n_fit, 1)), delta)
             thetas = state.thetas[index]  # integer indexing: already a copy
             thetas[:, dofs] = drawn[:, dofs]
-        thetas, clamped = self.trimming.clamp_counted(thetas)
+        thetas, clamped = self.trimming.clamp_counted(thetas, dofs)
         if clamped == 0 and state.velocities is None:
             # No extra state and nothing clamped: the rows agree with the proposal off the
             # stage's DOFs, so moved_to (a merge on the stage's DOFs) would return them.

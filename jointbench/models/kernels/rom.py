@@ -34,6 +34,7 @@ from jointbench.models.kernels.scalar import (
     select_float,
 )
 from jointbench.models.limits import RangeOfMotion
+from jointbench.models.skeleton import JOINT_SLICES
 
 #: Radians: a polynomial angle this close to a bound is left to the reference. The
 #: polynomials' angles are within about 1e-15 rad of libm's and numpy's, so a margin a
@@ -198,6 +199,107 @@ def within_anatomical(thetas: np.ndarray, rom: RangeOfMotion) -> np.ndarray:
     count = _anatomical_codes_kernel(thetas, rom.anatomical_lower, rom.anatomical_upper, codes)
     out = codes == INSIDE
     if count:  # a few in a thousand near the limits
+        undecided = np.flatnonzero(codes == UNDECIDED)
+        out[undecided] = rom.within(thetas[undecided], "anatomical")
+    return out
+
+
+# --- some joints only (the partitioned stages: issue 16) -------------------------------
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy")
+def _fast_block_some(states, count: int, lower, upper, joints, inside, sure) -> None:
+    """:func:`_fast_block` over the joints flagged in ``joints`` (9, skeleton order).
+
+    Joint by joint over the block's rows (each inner loop branch-free, as above), so a
+    stage that moves one limb checks that limb's one or two joints instead of nine.
+    """
+    for i in range(count):
+        inside[i] = 1.0
+        sure[i] = 1.0
+    for joint in range(9):
+        if joints[joint] == 0:
+            continue
+        if joint == 0 or joint == 5 or joint == 7:  # trunk, hips: Z-X'-Y'' (left mirrored)
+            s = 0 if joint == 0 else (11 if joint == 5 else 15)
+            sign = -1.0 if joint == 7 else 1.0
+            for i in range(count):
+                a, b = _fast_zxy(states, i, s, sign, lower, upper)
+                inside[i] *= select_float(a, 1.0, 0.0)
+                sure[i] *= select_float(b, 1.0, 0.0)
+        elif joint == 1 or joint == 3:  # shoulders: boxes
+            s = 3 if joint == 1 else 7
+            for i in range(count):
+                a, b = _fast_box3(states, i, s, lower, upper)
+                inside[i] *= select_float(a, 1.0, 0.0)
+                sure[i] *= select_float(b, 1.0, 0.0)
+        else:  # elbows and knees: ranges
+            r = 6 if joint == 2 else (10 if joint == 4 else (14 if joint == 6 else 18))
+            for i in range(count):
+                inside[i] *= select_float(_fast_range1(states, i, r, lower, upper), 1.0, 0.0)
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _anatomical_codes_some_kernel(thetas, lower, upper, joints, out) -> int:
+    """:func:`_anatomical_codes_kernel` on the flagged joints only."""
+    undecided = 0
+    states = np.empty(19 * BLOCK)
+    inside = np.empty(BLOCK)
+    sure = np.empty(BLOCK)
+    n = thetas.shape[0]
+    for start in range(0, n, BLOCK):
+        count = min(BLOCK, n - start)
+        load_block(thetas, start, count, states)
+        _fast_block_some(states, count, lower, upper, joints, inside, sure)
+        for i in range(count):
+            code = INSIDE if inside[i] != 0.0 else OUTSIDE
+            if sure[i] != 0.0:
+                out[start + i] = code
+            else:
+                out[start + i] = UNDECIDED
+                undecided += 1
+    return undecided
+
+
+def joint_flags(dofs: np.ndarray) -> np.ndarray:
+    """Per joint of ``skeleton.JOINT_SLICES`` (9), 1 if any of ``dofs`` is one of its DOFs."""
+    dofs = set(int(d) for d in np.asarray(dofs).ravel())
+    return np.array(
+        [int(any(d in dofs for d in range(s.start, s.stop))) for s in JOINT_SLICES.values()],
+        dtype=np.int64,
+    )
+
+
+def within_anatomical_joints(
+    thetas: np.ndarray, rom: RangeOfMotion, joints: np.ndarray
+) -> np.ndarray:
+    """:func:`within_anatomical` judged on some joints only.
+
+    Whether each state's flagged joints are inside their anatomical ranges; the other
+    joints are not looked at. For the partitioned stages, which move only their own
+    joints (the others were trimmed by their own stages): a state whose unmoved joints
+    are inside gets the answer of the whole-state check. The few states the polynomials
+    leave undecided are decided by ``rom.within`` on the whole state.
+
+    Parameters
+    ----------
+    thetas : array, shape (N, 19)
+        States, radians.
+    rom : RangeOfMotion
+    joints : array of int, shape (9,)
+        :func:`joint_flags` of the DOFs to judge.
+
+    Returns
+    -------
+    array of bool, shape (N,)
+    """
+    thetas = as_states(thetas)
+    codes = np.empty(thetas.shape[0], dtype=np.int8)
+    count = _anatomical_codes_some_kernel(
+        thetas, rom.anatomical_lower, rom.anatomical_upper, joints, codes
+    )
+    out = codes == INSIDE
+    if count:
         undecided = np.flatnonzero(codes == UNDECIDED)
         out[undecided] = rom.within(thetas[undecided], "anatomical")
     return out
