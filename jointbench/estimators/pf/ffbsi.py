@@ -36,7 +36,7 @@ import numpy as np
 from jointbench.estimators.intervals import cloud_intervals
 from jointbench.estimators.pf.state import Cloud
 from jointbench.models import rotations
-from jointbench.models.skeleton import JOINT_SLICES
+from jointbench.models.skeleton import JOINT_SLICES, N_DOF
 from jointbench.types.contract import Estimate, IntervalMap
 
 #: The diagnostics key of the distinct particles among the backward paths at a frame.
@@ -79,8 +79,13 @@ def transition_log_density(
     targets = np.atleast_2d(np.asarray(targets, float))
     particles = np.asarray(particles, float)
     inv_sd = 1.0 / np.maximum(np.asarray(step_sd, float), MIN_STEP_SD)
-    if compiled:
+    short_blocks = block_starts is None or np.all(np.diff(np.r_[block_starts, N_DOF]) < 8)
+    if compiled and short_blocks:  # one call, the same numbers (issue 16)
         from jointbench.models.kernels import manifold  # late: numba compiles on first use
+
+        return manifold.transition_log_density(targets, particles, inv_sd, block_starts)
+    if compiled:
+        from jointbench.models.kernels import manifold
 
         squares = np.empty((len(targets), *particles.shape))
         for j, target in enumerate(targets):

@@ -304,6 +304,120 @@ def _difference_kernel(origin, thetas, out):
 
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _transition_kernel(targets, particles, inv_sd, block_of, n_blocks, out):
+    """``out[j, i, b] = -½ Σ_{k in b} (difference(targets[j], particles[i])_k inv_sd_k)²``.
+
+    The additions in numpy's order, so the result is ``transition_log_density``'s bit
+    for bit: one block (``n_blocks`` 1) is numpy's pairwise sum of 19 terms (eight
+    running sums, combined pairwise, then the last three added); several blocks are
+    ``np.add.reduceat``'s per block: its first term plus the running sum of the others
+    (blocks of fewer than 8 DOFs, where numpy's pairwise sum is a running sum).
+    """
+    quats = np.empty((5, 4))
+    states = np.empty(19 * BLOCK)
+    result = np.empty(19 * BLOCK)
+    terms = np.empty(19)
+    sums = np.empty(n_blocks)
+    heads = np.empty(n_blocks)
+    started = np.zeros(n_blocks, dtype=np.bool_)
+    n = particles.shape[0]
+    b = BLOCK
+    for j in range(targets.shape[0]):
+        origin = targets[j]
+        for q in range(5):
+            sph = SPH[q]
+            quat = quat_from_rotvec(origin[sph], origin[sph + 1], origin[sph + 2])
+            for k in range(4):
+                quats[q, k] = quat[k]
+        for start in range(0, n, BLOCK):
+            count = min(BLOCK, n - start)
+            load_block(particles, start, count, states)
+            _difference_block(states, count, quats, origin, result)
+            for i in range(count):
+                for k in range(19):
+                    v = result[k * b + i] * inv_sd[k]
+                    terms[k] = v * v
+                if n_blocks == 1:
+                    r0 = terms[0] + terms[8]
+                    r1 = terms[1] + terms[9]
+                    r2 = terms[2] + terms[10]
+                    r3 = terms[3] + terms[11]
+                    r4 = terms[4] + terms[12]
+                    r5 = terms[5] + terms[13]
+                    r6 = terms[6] + terms[14]
+                    r7 = terms[7] + terms[15]
+                    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+                    total += terms[16]
+                    total += terms[17]
+                    total += terms[18]
+                    out[j, start + i, 0] = -0.5 * total
+                else:
+                    # reduceat: a block's first term plus the running sum of the others
+                    for m in range(n_blocks):
+                        started[m] = False
+                        sums[m] = 0.0
+                    for k in range(19):
+                        m = block_of[k]
+                        if not started[m]:
+                            heads[m] = terms[k]
+                            started[m] = True
+                        else:
+                            sums[m] += terms[k]
+                    for m in range(n_blocks):
+                        out[j, start + i, m] = -0.5 * (heads[m] + sums[m])
+
+
+def transition_log_density(
+    targets: np.ndarray,
+    particles: np.ndarray,
+    inv_sd: np.ndarray,
+    block_starts: np.ndarray | None = None,
+) -> np.ndarray:
+    """The random walk's log transition density between every target and particle.
+
+    ``-½ |difference(targets_j, particles_i) / step_sd|²`` (per block of DOFs), the
+    FFBSi backward kernel (:func:`jointbench.estimators.pf.ffbsi.transition_log_density`,
+    equal to its numpy steps bit for bit: the same tangent vectors and the additions in
+    numpy's order) in one call, without its (M, N, 19) temporaries (issue 16).
+
+    Parameters
+    ----------
+    targets : array, shape (M, 19)
+        Radians.
+    particles : array, shape (N, 19)
+        Radians.
+    inv_sd : array, shape (19,)
+        ``1 / step_sd``, 1/rad.
+    block_starts : array of int, shape (B,), optional
+        First DOF of each block, ascending from 0, every block shorter than 8 DOFs.
+
+    Returns
+    -------
+    array, shape (M, N), or (M, N, B) with ``block_starts``
+    """
+    targets = as_states(np.atleast_2d(targets), "targets")
+    particles = as_states(particles, "particles")
+    inv_sd = np.ascontiguousarray(inv_sd, dtype=np.float64)
+    if inv_sd.shape != (N_DOF,):
+        raise ValueError(f"inv_sd must have shape ({N_DOF},), got {inv_sd.shape}")
+    if block_starts is None:
+        block_of = np.zeros(N_DOF, dtype=np.int64)
+        n_blocks = 1
+    else:
+        starts = np.asarray(block_starts, dtype=np.int64)
+        lengths = np.diff(np.r_[starts, N_DOF])
+        if starts.ndim != 1 or len(starts) == 0 or starts[0] != 0 or np.any(lengths <= 0):
+            raise ValueError(f"block_starts must ascend from 0 within {N_DOF}, got {starts}")
+        if np.any(lengths >= 8):
+            raise ValueError("blocks must be shorter than 8 DOFs (numpy's running sums)")
+        block_of = np.repeat(np.arange(len(starts), dtype=np.int64), lengths)
+        n_blocks = len(starts)
+    out = np.empty((targets.shape[0], particles.shape[0], n_blocks))
+    _transition_kernel(targets, particles, inv_sd, block_of, n_blocks, out)
+    return out[:, :, 0] if block_starts is None else out
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
 def _covariance_kernel(origin, thetas, weights, cov):
     """``cov = sum_i w_i d_i d_i^T`` with ``d_i = difference(origin, thetas[i])`` (19, 19).
 
