@@ -352,9 +352,8 @@ def _transition_kernel(targets, particles, inv_sd, block_of, n_blocks, out):
                 s0, s1, s2 = inv_sd[sph], inv_sd[sph + 1], inv_sd[sph + 2]
                 for i in range(count):
                     o = 4 * q * b + i
-                    x, y, z, w = quat_product(
-                        -ax, -ay, -az, aw, block[o], block[o + b], block[o + 2 * b], block[o + 3 * b]
-                    )
+                    bx, by, bz, bw = block[o], block[o + b], block[o + 2 * b], block[o + 3 * b]
+                    x, y, z, w = quat_product(-ax, -ay, -az, aw, bx, by, bz, bw)
                     c0, c1, c2 = rotvec_from_quat(x, y, z, w)
                     v0 = c0 * s0
                     v1 = c1 * s1
