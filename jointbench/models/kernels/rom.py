@@ -261,6 +261,10 @@ def _anatomical_codes_some_kernel(thetas, lower, upper, joints, out) -> int:
     return undecided
 
 
+#: DOFs per joint of ``skeleton.JOINT_SLICES`` (a flag per joint repeated over its DOFs).
+_JOINT_SIZES = np.array([s.stop - s.start for s in JOINT_SLICES.values()])
+
+
 def joint_flags(dofs: np.ndarray) -> np.ndarray:
     """Per joint of ``skeleton.JOINT_SLICES`` (9), 1 if any of ``dofs`` is one of its DOFs."""
     dofs = set(int(d) for d in np.asarray(dofs).ravel())
@@ -279,7 +283,7 @@ def within_anatomical_joints(
     joints are not looked at. For the partitioned stages, which move only their own
     joints (the others were trimmed by their own stages): a state whose unmoved joints
     are inside gets the answer of the whole-state check. The few states the polynomials
-    leave undecided are decided by ``rom.within`` on the whole state.
+    leave undecided are decided by ``rom.inside_dof`` on the flagged joints' DOFs.
 
     Parameters
     ----------
@@ -301,5 +305,7 @@ def within_anatomical_joints(
     out = codes == INSIDE
     if count:
         undecided = np.flatnonzero(codes == UNDECIDED)
-        out[undecided] = rom.within(thetas[undecided], "anatomical")
+        judged = np.repeat(np.asarray(joints) != 0, _JOINT_SIZES)
+        inside = rom.inside_dof(thetas[undecided], "anatomical")[:, judged]
+        out[undecided] = np.all(inside, axis=1)
     return out
