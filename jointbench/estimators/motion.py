@@ -37,8 +37,10 @@ with a bounded cost); ``"clamp"`` clamps at once; ``"none"`` leaves them.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
+from types import ModuleType
 from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import numpy as np
@@ -109,11 +111,19 @@ class MotionParams(NamedTuple):
     compiled: bool = False
 
 
+@functools.cache
+def compiled_manifold() -> ModuleType:
+    """:mod:`jointbench.models.kernels.manifold`, imported on first use (numba compiles
+    then) and looked up once: a per-call ``from ... import`` costs microseconds, and the
+    partitioned filter's stages call the walk several times per frame."""
+    from jointbench.models.kernels import manifold
+
+    return manifold
+
+
 def _integrate(params: MotionParams, thetas: np.ndarray, deltas: np.ndarray) -> np.ndarray:
     if params.compiled:
-        from jointbench.models.kernels import manifold
-
-        return manifold.integrate(thetas, deltas)
+        return compiled_manifold().integrate(thetas, deltas)
     return rotations.integrate(thetas, deltas)
 
 
@@ -159,9 +169,8 @@ def random_walk(
 ) -> ParticleState:
     """One random-walk step: ``θ_t = integrate(θ_{t-1}, N(0, diag(step_sd²)))``."""
     if params.compiled:  # the same draws, in the same order, fused with the integrate
-        from jointbench.models.kernels import manifold
-
-        return ParticleState(manifold.random_walk(state.thetas, noise_model.step_sd, rng))
+        walk = compiled_manifold().random_walk
+        return ParticleState(walk(state.thetas, noise_model.step_sd, rng))
     step = _tangent_noise(len(state), rng, noise_model)
     return ParticleState(_integrate(params, state.thetas, step))
 
@@ -180,9 +189,8 @@ def random_walk_some(
     it integrates only the moved joints, in numpy it merges.
     """
     if params.compiled:
-        from jointbench.models.kernels import manifold
-
-        moved = manifold.random_walk(state.thetas, noise_model.step_sd, rng, dofs=dofs)
+        walk = compiled_manifold().random_walk
+        moved = walk(state.thetas, noise_model.step_sd, rng, dofs=dofs)
         return ParticleState(moved)
     step = np.zeros(state.thetas.shape)
     step[:, dofs] = rng.standard_normal((len(state), len(dofs))) * noise_model.step_sd[dofs]

@@ -22,6 +22,7 @@ not poison the whole cloud).
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -78,6 +79,15 @@ class WholeBodyGaussian:
         return _no_nan(self.log_likelihood(thetas, y, mask))
 
 
+@functools.cache
+def _compiled_kernels():
+    """The compiled FK and point-likelihood kernels, imported on first use (numba compiles
+    then) and looked up once (a per-call import costs microseconds; five stages a frame)."""
+    from jointbench.models.kernels import kinematics, points
+
+    return kinematics, points
+
+
 class Pointwise:
     """``"gaussian-blockdiag"`` or ``"student-t"``: a sum of per-point terms.
 
@@ -111,9 +121,7 @@ class Pointwise:
         return _no_nan(terms[:, partition.points].sum(axis=1))
 
     def _compiled_log_g(self, partition, whole_body, thetas, y, mask) -> np.ndarray:
-        # only the numba backend gets here
-        from jointbench.models.kernels import kinematics, points
-
+        kinematics, points = _compiled_kernels()  # only the numba backend gets here
         key = ("" if whole_body else partition.name, mask.tobytes())
         hit = self._summed.get(key)
         if hit is None:  # a recording has a few tracking patterns: cache them

@@ -238,10 +238,10 @@ class FitMixture(Bootstrap):
         dofs = stage.partition.dofs
         normals = rng.standard_normal((n_fit, len(dofs)))
         if self.backend.compiled:  # the same numbers in one call (models.kernels.manifold)
-            from jointbench.models.kernels import manifold
-
             scale = self.spread * self.noise_model.step_sd
-            thetas = manifold.draws_around(state.thetas, index, context, normals, dofs, scale)
+            thetas = motion_models.compiled_manifold().draws_around(
+                state.thetas, index, context, normals, dofs, scale
+            )
         else:
             delta = np.zeros((n_fit, N_DOF))
             delta[:, dofs] = normals * (self.spread * self.noise_model.step_sd[dofs])

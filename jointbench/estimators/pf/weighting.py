@@ -9,6 +9,7 @@ diffusing the particles between layers.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -94,6 +95,15 @@ class OnePass:
         return Weighed(weighed, float(total), 1, weighed.ess(), False)
 
 
+@functools.cache
+def _weighing():
+    """:mod:`jointbench.models.kernels.weighing`, imported on first use (numba compiles
+    then) and looked up once (a per-call import costs microseconds; five calls a frame)."""
+    from jointbench.models.kernels import weighing
+
+    return weighing
+
+
 @dataclass(frozen=True)
 class CompiledOnePass:
     """:class:`OnePass` by the compiled kernel, and fused with systematic resampling.
@@ -135,11 +145,11 @@ class CompiledOnePass:
         Cloud
             Resampled: equal weights, ancestry re-indexed.
         """
-        from jointbench.models.kernels import resampling as resampling_kernels
-
         u = rng.random()
         weighed, index = self._weigh(stage, cloud, log_g, u)
         if index is None:  # every particle impossible: resample the prior weights
+            from jointbench.models.kernels import resampling as resampling_kernels
+
             index = resampling_kernels.systematic_index(cloud.weights(), u)
         return weighed, weighed.cloud.resampled(index)
 
@@ -147,10 +157,8 @@ class CompiledOnePass:
     def _weigh(
         stage: Stage, cloud: Cloud, log_g: StageLogG, u: float | None
     ) -> tuple[Weighed, np.ndarray | None]:
-        from jointbench.models.kernels import weighing  # late: numba compiles on first use
-
         g = log_g(stage, cloud.particles.thetas)
-        total, log_weights, ess, index = weighing.weigh(cloud.log_weights, g, u)
+        total, log_weights, ess, index = _weighing().weigh(cloud.log_weights, g, u)
         if not np.isfinite(total):
             return Weighed(cloud, -np.inf, 1, np.inf, False), None
         return Weighed(cloud.with_log_weights(log_weights), total, 1, ess, False), index
