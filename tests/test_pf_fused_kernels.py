@@ -252,3 +252,34 @@ def test_transition_log_density_long_blocks_take_the_numpy_path() -> None:
         manifold.transition_log_density(targets, particles, 1 / step_sd, starts)
     got = ffbsi.transition_log_density(targets, particles, step_sd, True, starts)
     np.testing.assert_array_equal(got, _numpy_steps(targets, particles, step_sd, starts))
+
+
+# --- a stage's FK fused with its point likelihood ------------------------------------------
+
+
+@pytest.mark.parametrize("density", ["gaussian", "student-t"])
+def test_fk_point_log_g_is_the_fk_then_the_sum_bit_for_bit(density: str) -> None:
+    from jointbench.estimators.likelihoods import PointLikelihood
+    from jointbench.models.kernels import kinematics, points
+
+    rng = np.random.default_rng(41)
+    skeleton = Skeleton.default()
+    cov = np.diag(rng.uniform(1e-4, 4e-4, 3 * N_POINTS))
+    pl = PointLikelihood(skeleton, cov, density, 4.0)
+    code = points.GAUSSIAN if density == "gaussian" else points.STUDENT_T
+    chain = kinematics.chain_constants(skeleton)
+    thetas = rng.normal(0.0, 0.4, (200, N_DOF))  # not a multiple of the block of 64
+    thetas[3, 12] = np.nan  # a NaN posture weighs nothing
+    y = forward_kinematics(skeleton, rng.normal(0.0, 0.4, (1, N_DOF)))[0]
+    y += rng.normal(0.0, 0.02, y.shape)
+    cases = [p.points for p in body_partitions()] + [np.arange(N_POINTS), np.array([7, 2])]
+    for summed in cases:
+        summed = np.asarray(summed, dtype=np.int64)
+        levels = kinematics.limb_levels(summed)
+        fk = kinematics.forward_kinematics_some(skeleton, thetas, levels, chain=chain)
+        want = points.point_log_g(fk, y, summed, pl.whitening, pl.log_norm, code, pl.dof)
+        got = points.fk_point_log_g(
+            thetas, chain, levels, y, summed, pl.whitening, pl.log_norm, code, pl.dof
+        )
+        np.testing.assert_array_equal(got, want)
+        assert np.isfinite(got).sum() > 150

@@ -133,15 +133,17 @@ class Pointwise:
                 self._summed[key] = hit
         summed, levels = hit
         pl = self.point_likelihood
+        density = points.GAUSSIAN if pl.density == "gaussian" else points.STUDENT_T
         if pl.forward_kinematics is kinematics.forward_kinematics:
             # Only the summed points' chains (a stage weighs one limb's points, or the
-            # trunk's attachments): the same values on them, bit for bit (issue 16).
+            # trunk's attachments), fused with their sum: the same values as the FK of
+            # those points and point_log_g, bit for bit (issue 16).
             if self._chain is None:
                 self._chain = kinematics.chain_constants(pl.skeleton)
-            fk = kinematics.forward_kinematics_some(pl.skeleton, thetas, levels, chain=self._chain)
-        else:
-            fk = pl.forward_kinematics(pl.skeleton, thetas)
-        density = points.GAUSSIAN if pl.density == "gaussian" else points.STUDENT_T
+            return points.fk_point_log_g(
+                thetas, self._chain, levels, y, summed, pl.whitening, pl.log_norm, density, pl.dof
+            )
+        fk = pl.forward_kinematics(pl.skeleton, thetas)
         return points.point_log_g(fk, y, summed, pl.whitening, pl.log_norm, density, pl.dof)
 
 

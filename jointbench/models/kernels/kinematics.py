@@ -185,6 +185,12 @@ def _fk_some_kernel(thetas, chain, limbs, out):
         store_block(pts, start, count, out)
 
 
+#: Public names of the block helpers the fused FK + likelihood kernel shares
+#: (:mod:`jointbench.models.kernels.points`).
+rt_tuple = _rt_tuple
+store9 = _store9
+
+
 def limb_levels(points: np.ndarray) -> np.ndarray:
     """The ``limbs`` levels (4,) that compute ``points`` (indices into the 12)."""
     chosen = np.zeros(12, dtype=bool)

@@ -23,7 +23,15 @@ import math
 import numpy as np
 from numba import njit
 
-from jointbench.models.kernels.scalar import CACHE
+from jointbench.models.kernels.kinematics import (
+    ATTACHMENT,
+    SKIP,
+    limb_constants,
+    limb_points,
+    rt_tuple,
+    store9,
+)
+from jointbench.models.kernels.scalar import BLOCK, CACHE, as_states, load_block, mv, rotmat
 from jointbench.models.skeleton import N_OBS, N_POINTS
 
 #: ``density`` codes of :func:`point_log_g`.
@@ -90,6 +98,132 @@ def point_log_g(
     out = np.empty(fk.shape[0])
     _point_log_g_kernel(
         fk,
+        np.ascontiguousarray(y, dtype=np.float64),
+        np.ascontiguousarray(points, dtype=np.int64),
+        np.ascontiguousarray(whitening, dtype=np.float64),
+        np.ascontiguousarray(log_norm, dtype=np.float64),
+        int(density),
+        float(nu),
+        out,
+    )
+    return out
+
+
+# --- the stage's forward kinematics fused with its likelihood (issue 16) ---------------
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _fk_log_g_kernel(thetas, chain, limbs, y, points, whitening, log_norm, density, nu, out):
+    """``_point_log_g_kernel`` of ``kinematics._fk_some_kernel``'s points, per block.
+
+    The FK is ``_fk_some_kernel``'s, operation for operation (its points stay in the
+    block's structure of arrays, row ``3k + c`` the coordinate c of point k, instead of
+    going through an (N, 36) array), and the sum ``_point_log_g_kernel``'s: the result
+    is theirs bit for bit.
+    """
+    b = BLOCK
+    half_nu3 = 0.5 * (nu + 3.0)
+    states = np.empty(19 * b)
+    rts = np.empty(9 * b)
+    pts = np.empty(36 * b)
+    n = thetas.shape[0]
+    for start in range(0, n, b):
+        count = min(b, n - start)
+        load_block(thetas, start, count, states)
+        for i in range(count):
+            rt = rotmat(states[i], states[b + i], states[2 * b + i])
+            for j in range(9):
+                rts[j * b + i] = rt[j]
+        for k in range(4):
+            level = limbs[k]
+            if level == SKIP:
+                continue
+            c = limb_constants(chain, k)
+            s = 3 + 4 * k
+            o = 9 * k
+            if level == ATTACHMENT:
+                for i in range(count):
+                    q0, q1, q2 = mv(rt_tuple(rts, i), c[0], c[1], c[2])
+                    pts[o * b + i] = q0
+                    pts[(o + 1) * b + i] = q1
+                    pts[(o + 2) * b + i] = q2
+            else:
+                for i in range(count):
+                    p = limb_points(
+                        rt_tuple(rts, i),
+                        c,
+                        states[s * b + i],
+                        states[(s + 1) * b + i],
+                        states[(s + 2) * b + i],
+                        states[(s + 3) * b + i],
+                    )
+                    store9(pts, o, i, p)
+        for i in range(count):
+            total = 0.0
+            for m in range(points.shape[0]):
+                k = points[m]
+                r0 = y[3 * k] - pts[(3 * k) * b + i]
+                r1 = y[3 * k + 1] - pts[(3 * k + 1) * b + i]
+                r2 = y[3 * k + 2] - pts[(3 * k + 2) * b + i]
+                q = 0.0
+                for j in range(3):
+                    w = whitening[k, j, 0] * r0 + whitening[k, j, 1] * r1 + whitening[k, j, 2] * r2
+                    q += w * w
+                if density == 0:
+                    total += log_norm[k] - 0.5 * q
+                else:
+                    total += log_norm[k] - half_nu3 * math.log1p(q / nu)
+            out[start + i] = -np.inf if math.isnan(total) else total
+
+
+def fk_point_log_g(
+    thetas: np.ndarray,
+    chain: np.ndarray,
+    limbs: np.ndarray,
+    y: np.ndarray,
+    points: np.ndarray,
+    whitening: np.ndarray,
+    log_norm: np.ndarray,
+    density: int,
+    nu: float,
+) -> np.ndarray:
+    """:func:`point_log_g` of :func:`kinematics.forward_kinematics_some`, in one call.
+
+    ``point_log_g(forward_kinematics_some(skeleton, thetas, limbs, chain=chain), y, points,
+    ...)`` bit for bit, without the (N, 36) positions between them (a partitioned stage
+    weighs one limb's points: the two calls, their array and their checks cost more
+    than the arithmetic).
+
+    Parameters
+    ----------
+    thetas : array, shape (N, 19)
+        Radians.
+    chain : array, shape (4, 12)
+        ``kinematics.chain_constants(skeleton)``.
+    limbs : array of int, shape (4,)
+        ``kinematics.limb_levels(points)`` (or any levels computing every point summed).
+    y : array, shape (36,)
+        The observation, metres.
+    points : array of int, shape (k,)
+        The points summed, every one tracked.
+    whitening, log_norm, density, nu
+        As :func:`point_log_g`.
+
+    Returns
+    -------
+    array, shape (N,)
+    """
+    thetas = as_states(thetas)
+    limbs = np.ascontiguousarray(limbs, dtype=np.int64)
+    if limbs.shape != (4,) or chain.shape != (4, 12):
+        raise ValueError("limbs must have shape (4,) and chain (4, 12)")
+    if whitening.shape != (N_POINTS, 3, 3) or log_norm.shape != (N_POINTS,):
+        raise ValueError("whitening must have shape (12, 3, 3) and log_norm (12,)")
+    out = np.empty(thetas.shape[0])
+    _fk_log_g_kernel(
+        thetas,
+        np.ascontiguousarray(chain, dtype=np.float64),
+        limbs,
         np.ascontiguousarray(y, dtype=np.float64),
         np.ascontiguousarray(points, dtype=np.int64),
         np.ascontiguousarray(whitening, dtype=np.float64),
