@@ -4,8 +4,10 @@
 kinematics of many states), :mod:`.likelihood` (the Gaussian fused with the FK),
 :mod:`.manifold` (integrate, random walk, mean, difference, covariance, range check),
 :mod:`.pose` (one state: FK with Jacobian, box clamp, the pose solver) and
-:mod:`.matrices` (rotation matrices to vectors) and :mod:`.resampling` (systematic
-resampling indices). The passthrough estimator's per-frame
+:mod:`.matrices` (rotation matrices to vectors), :mod:`.resampling` (systematic
+resampling indices), :mod:`.weighing` (a stage's weighing with its resampling),
+:mod:`.points` (point-wise likelihoods, with the stage's FK) and :mod:`.geometric` (the
+posture read off one frame's points). The passthrough estimator's per-frame
 kernel sits beside it (:mod:`jointbench.estimators.passthrough_kernels`).
 
 Every kernel computes the math of its numpy reference and is tested equal to it
@@ -21,6 +23,13 @@ kernel                         reference
 :func:`random_walk`            ``rotations.integrate(θ, step_sd * rng.standard_normal(θ.shape))``
 :func:`draws_around`           the fit proposal's numpy redraw around a posture, bit for bit
 :func:`systematic_index`       ``estimators.resampling.systematic``, bit for bit
+``weighing.weigh``             ``pf.weighting.OnePass`` then systematic resampling (to
+                               rounding; the same ancestors on the reference trials)
+``points.fk_point_log_g``      ``point_log_g`` of ``forward_kinematics_some``, bit for bit
+``rom.within_anatomical_       ``RangeOfMotion.inside_dof(θ, "anatomical")`` on some
+joints``                       joints (a partitioned stage's), decision for decision
+``geometric.geometric_state``  ``fitting.geometric_pose(...).state`` (to 1e-12 rad)
+``transition_log_density``     FFBSi's numpy transition density, bit for bit
 :func:`difference`             :func:`jointbench.models.rotations.difference` (one origin)
 :func:`weighted_mean`          :func:`jointbench.models.rotations.weighted_mean`
 :func:`tangent_covariance`     :func:`jointbench.models.rotations.tangent_covariance`
