@@ -26,10 +26,10 @@ kernel                         reference
 ``weighing.weigh``             ``pf.weighting.OnePass`` then systematic resampling (to
                                rounding; the same ancestors on the reference trials)
 ``points.fk_point_log_g``      ``point_log_g`` of ``forward_kinematics_some``, bit for bit
-``rom.within_anatomical_       ``RangeOfMotion.inside_dof(θ, "anatomical")`` on some
-joints``                       joints (a partitioned stage's), decision for decision
+``within_anatomical_joints``   ``RangeOfMotion.inside_dof(θ, "anatomical")`` on some
+                               joints (a partitioned stage's), decision for decision
 ``geometric.geometric_state``  ``fitting.geometric_pose(...).state`` (to 1e-12 rad)
-``transition_log_density``     FFBSi's numpy transition density, bit for bit
+``transition_log_density``     FFBSi's transition density (numpy steps), bit for bit
 :func:`difference`             :func:`jointbench.models.rotations.difference` (one origin)
 :func:`weighted_mean`          :func:`jointbench.models.rotations.weighted_mean`
 :func:`tangent_covariance`     :func:`jointbench.models.rotations.tangent_covariance`
