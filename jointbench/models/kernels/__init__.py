@@ -11,7 +11,8 @@ posture read off one frame's points). The passthrough estimator's per-frame
 kernel sits beside it (:mod:`jointbench.estimators.passthrough_kernels`).
 
 Every kernel computes the math of its numpy reference and is tested equal to it
-(``tests/test_fast_kernels.py``, to 1e-10 or better on random states, near-pi included):
+(``tests/test_fast_kernels.py``, to 1e-10 or better on random states, near-pi included;
+issue 16's in ``tests/test_pf_fused_kernels.py``):
 
 =============================  ===========================================================
 kernel                         reference
