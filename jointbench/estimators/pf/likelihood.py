@@ -22,6 +22,7 @@ not poison the whole cloud).
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -78,6 +79,15 @@ class WholeBodyGaussian:
         return _no_nan(self.log_likelihood(thetas, y, mask))
 
 
+@functools.cache
+def _compiled_kernels():
+    """The compiled FK and point-likelihood kernels, imported on first use (numba compiles
+    then) and looked up once (a per-call import costs microseconds; five stages a frame)."""
+    from jointbench.models.kernels import kinematics, points
+
+    return kinematics, points
+
+
 class Pointwise:
     """``"gaussian-blockdiag"`` or ``"student-t"``: a sum of per-point terms.
 
@@ -111,9 +121,7 @@ class Pointwise:
         return _no_nan(terms[:, partition.points].sum(axis=1))
 
     def _compiled_log_g(self, partition, whole_body, thetas, y, mask) -> np.ndarray:
-        # only the numba backend gets here
-        from jointbench.models.kernels import kinematics, points
-
+        kinematics, points = _compiled_kernels()  # only the numba backend gets here
         key = ("" if whole_body else partition.name, mask.tobytes())
         hit = self._summed.get(key)
         if hit is None:  # a recording has a few tracking patterns: cache them
@@ -125,15 +133,17 @@ class Pointwise:
                 self._summed[key] = hit
         summed, levels = hit
         pl = self.point_likelihood
+        density = points.GAUSSIAN if pl.density == "gaussian" else points.STUDENT_T
         if pl.forward_kinematics is kinematics.forward_kinematics:
             # Only the summed points' chains (a stage weighs one limb's points, or the
-            # trunk's attachments): the same values on them, bit for bit (issue 16).
+            # trunk's attachments), fused with their sum: the same values as the FK of
+            # those points and point_log_g, bit for bit (issue 16).
             if self._chain is None:
                 self._chain = kinematics.chain_constants(pl.skeleton)
-            fk = kinematics.forward_kinematics_some(pl.skeleton, thetas, levels, chain=self._chain)
-        else:
-            fk = pl.forward_kinematics(pl.skeleton, thetas)
-        density = points.GAUSSIAN if pl.density == "gaussian" else points.STUDENT_T
+            return points.fk_point_log_g(
+                thetas, self._chain, levels, y, summed, pl.whitening, pl.log_norm, density, pl.dof
+            )
+        fk = pl.forward_kinematics(pl.skeleton, thetas)
         return points.point_log_g(fk, y, summed, pl.whitening, pl.log_norm, density, pl.dof)
 
 

@@ -20,7 +20,13 @@ from jointbench.estimators import motion as motion_models
 from jointbench.estimators.likelihoods import Partition
 from jointbench.estimators.motion import ParticleState, RangeOfMotionLike
 from jointbench.estimators.pf.state import Cloud
-from jointbench.models.fitting import NumpyKinematics, Whitener, fit_pose, geometric_pose
+from jointbench.models.fitting import (
+    NumpyKinematics,
+    Whitener,
+    fit_pose,
+    geometric_pose,
+    geometric_state,
+)
 from jointbench.models.skeleton import N_DOF, N_POINTS, Skeleton
 
 if TYPE_CHECKING:
@@ -63,8 +69,13 @@ class RomTrimming:
         rng: np.random.Generator,
         noise_model: NoiseModel,
         params: motion_models.MotionParams,
+        dofs: np.ndarray | None = None,
     ) -> motion_models.Trimmed:
-        """Sample ``motion`` from ``previous`` and trim (see ``motion.propagate_trimmed``)."""
+        """Sample ``motion`` from ``previous`` and trim (see ``motion.propagate_trimmed``).
+
+        ``dofs``: the DOFs ``motion`` moves (a partitioned stage's), judged alone where
+        the ranges allow it (:meth:`for_dofs`); None: the whole state.
+        """
         return motion_models.propagate_trimmed(
             previous,
             motion,
@@ -72,24 +83,38 @@ class RomTrimming:
             rng,
             noise_model,
             params,
-            self.rom,
+            self.for_dofs(dofs),
             self.space,
             self.redraws,
         )
+
+    def for_dofs(self, dofs: np.ndarray | None) -> RangeOfMotionLike | None:
+        """The ranges judging the joints of ``dofs`` only, if they can (the compiled
+        backend's ``StageBox``); otherwise, or for all 19 DOFs, the ranges themselves."""
+        restricted = getattr(self.rom, "restricted", None)
+        if dofs is None or restricted is None or len(dofs) == N_DOF:
+            return self.rom
+        return restricted(dofs)
 
     def clamp(self, thetas: np.ndarray) -> np.ndarray:
         """``thetas`` (N, 19) with the out-of-range rows clamped onto the ranges."""
         return self.clamp_counted(thetas)[0]
 
-    def clamp_counted(self, thetas: np.ndarray) -> tuple[np.ndarray, int]:
-        """:meth:`clamp` and how many rows it clamped (0: ``thetas`` itself returned)."""
-        if self.rom is None:
+    def clamp_counted(
+        self, thetas: np.ndarray, dofs: np.ndarray | None = None
+    ) -> tuple[np.ndarray, int]:
+        """:meth:`clamp` and how many rows it clamped (0: ``thetas`` itself returned).
+
+        ``dofs``: the DOFs that moved (see :meth:`propagate`); None: the whole state.
+        """
+        rom = self.for_dofs(dofs)
+        if rom is None:
             return thetas, 0
-        out = ~self.rom.within(thetas, self.space)
+        out = ~rom.within(thetas, self.space)
         count = int(np.count_nonzero(out))
         if count:
             thetas = thetas.copy()
-            thetas[out] = self.rom.clamp(thetas[out], self.space)
+            thetas[out] = rom.clamp(thetas[out], self.space)
         return thetas, count
 
     def project_one(self, theta: np.ndarray) -> np.ndarray:
@@ -128,7 +153,12 @@ class Bootstrap:
     ) -> Proposed:
         """Propagate ``previous`` through ``stage``'s motion, trimmed."""
         trimmed = self.trimming.propagate(
-            previous, stage.motion, rng, self.noise_model, self.motion_params
+            previous,
+            stage.motion,
+            rng,
+            self.noise_model,
+            self.motion_params,
+            stage.partition.dofs,
         )
         return Proposed(trimmed.state, trimmed.clamped, 0)
 
@@ -171,9 +201,11 @@ class FitMixture(Bootstrap):
         start = last_estimate
         if self.source == "geometric":
             tracked = mask.reshape(N_POINTS, 3).all(axis=1)
-            pose = geometric_pose(
-                self.skeleton, y.reshape(N_POINTS, 3), tracked, compiled=self.backend.compiled
-            ).state
+            points = y.reshape(N_POINTS, 3)
+            if self.backend.compiled:  # one call, equal to rounding (issue 16)
+                pose = geometric_state(self.skeleton, points, tracked)
+            else:
+                pose = geometric_pose(self.skeleton, points, tracked, compiled=False).state
             return np.where(np.isfinite(pose), pose, start)
         project = None if self.trimming.rom is None else self.trimming.project_one
         return fit_pose(
@@ -206,17 +238,17 @@ class FitMixture(Bootstrap):
         dofs = stage.partition.dofs
         normals = rng.standard_normal((n_fit, len(dofs)))
         if self.backend.compiled:  # the same numbers in one call (models.kernels.manifold)
-            from jointbench.models.kernels import manifold
-
             scale = self.spread * self.noise_model.step_sd
-            thetas = manifold.draws_around(state.thetas, index, context, normals, dofs, scale)
+            thetas = motion_models.compiled_manifold().draws_around(
+                state.thetas, index, context, normals, dofs, scale
+            )
         else:
             delta = np.zeros((n_fit, N_DOF))
             delta[:, dofs] = normals * (self.spread * self.noise_model.step_sd[dofs])
             drawn = self.backend.integrate(np.tile(context, (n_fit, 1)), delta)
             thetas = state.thetas[index]  # integer indexing: already a copy
             thetas[:, dofs] = drawn[:, dofs]
-        thetas, clamped = self.trimming.clamp_counted(thetas)
+        thetas, clamped = self.trimming.clamp_counted(thetas, dofs)
         if clamped == 0 and state.velocities is None:
             # No extra state and nothing clamped: the rows agree with the proposal off the
             # stage's DOFs, so moved_to (a merge on the stage's DOFs) would return them.
