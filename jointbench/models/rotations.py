@@ -263,6 +263,18 @@ def from_anatomical(angles: np.ndarray, side: str) -> np.ndarray:
     return _mirror(m.reshape(*angles.shape[:-1], 3, 3), side)
 
 
+def mirror_matrix(side: str) -> np.ndarray:
+    """The change of axes :func:`anatomical_angles` applies to a ``side`` joint, (3, 3).
+
+    ``M R M`` is what the angles are read from: the sagittal mirror (z -> -z) that
+    :func:`_mirror` applies on the left, the identity on the right. For compiled kernels
+    that take the convention as an argument instead of repeating it.
+    """
+    if side not in ("right", "left"):
+        raise ValueError(f"side must be 'right' or 'left', got {side!r}")
+    return _MIRROR.copy() if side == "left" else np.eye(3)
+
+
 def _mirror(matrix: np.ndarray, side: str) -> np.ndarray:
     if side == "right":
         return matrix

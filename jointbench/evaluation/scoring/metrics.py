@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jointbench.models import rotations
+from jointbench.models.kernels.anatomical import AnatomicalMap
 
 #: Joints the harness can score, with their side and anatomical name.
 SCORABLE_JOINTS: dict[str, tuple[str, str]] = {
@@ -71,6 +72,54 @@ def _anatomical(kind: str, side: str, matrices: np.ndarray) -> np.ndarray:
         p = _ELBOW_AXES[side]
         return rotations.anatomical_angles(p @ matrices @ p.T, "right") * _ANATOMICAL_SIGNS[kind]
     return rotations.anatomical_angles(matrices, side) * _ANATOMICAL_SIGNS[kind]
+
+
+def anatomical_frame(joint: str) -> tuple[np.ndarray, np.ndarray]:
+    """A joint's convention as numbers: its change of axes and its signs.
+
+    :func:`joint_angles` reads a joint rotation ``R`` as the right-side Z-X'-Y'' angles
+    of ``T R Tᵀ`` times ``signs``; this returns that ``T`` and ``signs`` from the same
+    definitions (:data:`_ELBOW_AXES`, the sagittal mirror of
+    :func:`jointbench.models.rotations.anatomical_angles`, :data:`_ANATOMICAL_SIGNS`),
+    for the compiled map (:func:`anatomical_map`), which takes them as arguments.
+
+    Parameters
+    ----------
+    joint : str
+        A key of :data:`SCORABLE_JOINTS`.
+
+    Returns
+    -------
+    frame : array, shape (3, 3)
+        ``T``: entries 0 and ±1.
+    signs : array, shape (3,)
+        Factor of flexion, abduction, rotation.
+    """
+    side, kind = joint_kind(joint)
+    frame = _ELBOW_AXES[side] if kind == "elbow" else rotations.mirror_matrix(side)
+    return frame.copy(), _ANATOMICAL_SIGNS[kind].copy()
+
+
+def anatomical_map(joints: tuple[str, ...]) -> AnatomicalMap:
+    """The compiled :func:`estimated_angles` of several joints at once.
+
+    Parameters
+    ----------
+    joints : tuple of str
+        Keys of :data:`SCORABLE_JOINTS`.
+
+    Returns
+    -------
+    AnatomicalMap
+        Callable, states (N, 19) -> (N, J, 3) radians, equal to stacking
+        ``estimated_angles(states, joint)`` over ``joints`` (to 1e-12 rad, tested);
+        NaN rows for non-finite states.
+    """
+    joints = tuple(joints)
+    pairs = [anatomical_frame(j) for j in joints]
+    frames = np.array([f for f, _ in pairs]).reshape(len(joints), 3, 3)
+    signs = np.array([s for _, s in pairs]).reshape(len(joints), 3)
+    return AnatomicalMap(joints, frames, signs)
 
 
 def _from_anatomical(kind: str, side: str, angles: np.ndarray) -> np.ndarray:

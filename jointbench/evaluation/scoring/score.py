@@ -76,15 +76,10 @@ def interval_map(joints: tuple[str, ...]) -> IntervalMap:
     joints = tuple(joints)
     for joint in joints:
         metrics.joint_kind(joint)  # an unscorable joint fails here, named
-
-    def angles(states: np.ndarray) -> np.ndarray:
-        states = np.atleast_2d(np.asarray(states, float))
-        return np.stack(
-            [metrics.estimated_angles(states, j) for j in joints],
-            axis=1,
-        )
-
-    return IntervalMap(joints=joints, angles=angles)
+    # The compiled metrics.estimated_angles of all the joints at once (tested equal to it
+    # to 1e-12 rad): a filter applies this to 512 particles or 39 sigma-like states
+    # every frame, where scipy's per-joint path cost ~20 ms a frame.
+    return IntervalMap(joints=joints, angles=metrics.anatomical_map(joints))
 
 
 def gold_angles_of(gold: GoldStandard, joint: str, unverified: bool = False) -> np.ndarray:
