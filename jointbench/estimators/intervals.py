@@ -17,12 +17,15 @@ Radians throughout. :mod:`jointbench.evaluation.scoring.coverage` scores the int
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
+from numba import njit
 from scipy import stats
 
-from jointbench.models import rotations
+from jointbench.models import fast, rotations
+from jointbench.models.kernels.scalar import CACHE
 from jointbench.types.contract import INTERVAL_LEVEL, IntervalMap
 
 
@@ -76,7 +79,9 @@ def angle_jacobian(
     state = np.asarray(state, float)
     n = state.shape[-1]
     deltas = np.concatenate([np.eye(n) * step, -np.eye(n) * step])
-    moved = rotations.integrate(np.broadcast_to(state, deltas.shape), deltas)
+    # The compiled integrate (equal to rotations.integrate to ~1e-15, tested in
+    # test_fast_kernels.py): scipy's cost more than the rest of a UKF frame's interval.
+    moved = fast.integrate(np.broadcast_to(state, deltas.shape), deltas)
     values = np.asarray(angle_fn(moved), float).reshape(2 * n, -1)
     diff = rotations.wrap_angle(values[:n] - values[n:])
     return (diff / (2.0 * step)).T
@@ -110,6 +115,43 @@ def covariance_interval(
     return gaussian_intervals(centre, np.sqrt(np.maximum(var, 0.0)), interval_map.level)
 
 
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _quantile_kernel(angles, w, tail, out) -> None:
+    """Per column of ``angles`` (N, K), the circular mean and the two tail bounds.
+
+    ``w`` (N,) is normalised; ``out`` (K, 2) receives ``centre + d[lo]`` and
+    ``centre + d[hi]``, ``d`` the wrapped differences from the weighted circular mean
+    sorted ascending and ``lo`` / ``hi`` the first indices whose cumulative weight
+    reaches ``tail`` / ``1 - tail`` (the last when rounding leaves it short).
+    """
+    n, k_cols = angles.shape
+    diff = np.empty(n)
+    for k in range(k_cols):
+        re = 0.0
+        im = 0.0
+        for i in range(n):
+            re += w[i] * math.cos(angles[i, k])
+            im += w[i] * math.sin(angles[i, k])
+        centre = math.atan2(im, re)
+        for i in range(n):
+            diff[i] = (angles[i, k] - centre + math.pi) % (2 * math.pi) - math.pi
+        order = np.argsort(diff)
+        cdf = 0.0
+        lo = n - 1
+        hi = n - 1
+        found_lo = False
+        for r in range(n):
+            cdf += w[order[r]]
+            if not found_lo and not cdf < tail:
+                lo = r
+                found_lo = True
+            if not cdf < 1.0 - tail:
+                hi = r
+                break
+        out[k, 0] = centre + diff[order[lo]]
+        out[k, 1] = centre + diff[order[hi]]
+
+
 def particle_intervals(
     angles: np.ndarray, weights: np.ndarray, level: float = INTERVAL_LEVEL
 ) -> np.ndarray:
@@ -118,7 +160,7 @@ def particle_intervals(
     Parameters
     ----------
     angles : array, shape (N, K)
-        Each particle's angles, radians.
+        Each particle's angles, radians; finite.
     weights : array, shape (N,)
         Non-negative, any positive sum.
     level : float
@@ -128,25 +170,22 @@ def particle_intervals(
     array, shape (K, 2)
         Radians; the bounds are the circular mean plus the weighted quantiles of the
         wrapped differences from it. NaN when the weights are not usable.
+
+    Notes
+    -----
+    Compiled (one pass per column: the mean, the sort, the cumulative weight), where
+    the numpy version cost ~10 ms a frame at 512 particles x 24 angles. The bounds are
+    those of a per-column ``np.searchsorted`` on the cumulative weights (tested); the
+    circular mean is summed in order, not by BLAS, so it may differ in the last bit.
     """
-    angles = np.asarray(angles, float)
+    angles = np.ascontiguousarray(angles, dtype=np.float64)
     w = np.asarray(weights, float)
     if w.sum() <= 0 or not np.isfinite(w).all():
         return np.full((angles.shape[1], 2), np.nan)
-    w = w / w.sum()
-    centre = np.angle(w @ np.exp(1j * angles))
-    diff = rotations.wrap_angle(angles - centre)
-    tail = (1.0 - level) / 2.0
-    order = np.argsort(diff, axis=0)
-    sorted_diff = np.take_along_axis(diff, order, axis=0)
-    cdf = np.cumsum(w[order], axis=0)
-    # The first index whose cumulative weight reaches each tail: on a non-decreasing cdf,
-    # the count of entries below it (np.searchsorted(..., side="left") per column).
-    last = len(w) - 1
-    cols = np.arange(angles.shape[1])
-    lo = np.minimum((cdf < tail).sum(axis=0), last)
-    hi = np.minimum((cdf < 1.0 - tail).sum(axis=0), last)
-    return np.stack([centre + sorted_diff[lo, cols], centre + sorted_diff[hi, cols]], axis=-1)
+    w = np.ascontiguousarray(w / w.sum())
+    out = np.empty((angles.shape[1], 2))
+    _quantile_kernel(angles, w, (1.0 - level) / 2.0, out)
+    return out
 
 
 def cloud_intervals(
