@@ -151,6 +151,7 @@ def run_unit(spec: UnitSpec) -> UnitResult:
     """Run and score one unit; never raises for a bad trial or estimator (see module doc)."""
     meta = _identity_meta(spec)
     started = time.perf_counter()
+    cpu_started = time.process_time()
     try:
         trial = sources.load_trial(spec.data, spec.trial)
         meta.update(
@@ -208,6 +209,7 @@ def run_unit(spec: UnitSpec) -> UnitResult:
         n_partial=int(trajectory.partial.sum()),
         run_s=run_s,
         total_s=time.perf_counter() - started,
+        cpu_s=time.process_time() - cpu_started,  # this worker's CPU, for benchmarks
     )
     return UnitResult(
         unit_id=spec.unit_id,
