@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 from scipy import stats
 
-from jointbench.models import fast, rotations
+from jointbench.models import rotations
 from jointbench.models.kernels.scalar import CACHE
 from jointbench.types.contract import INTERVAL_LEVEL, IntervalMap
 
@@ -79,9 +79,11 @@ def angle_jacobian(
     state = np.asarray(state, float)
     n = state.shape[-1]
     deltas = np.concatenate([np.eye(n) * step, -np.eye(n) * step])
-    # The compiled integrate (equal to rotations.integrate to ~1e-15, tested in
-    # test_fast_kernels.py): scipy's cost more than the rest of a UKF frame's interval.
-    moved = fast.integrate(np.broadcast_to(state, deltas.shape), deltas)
+    # scipy's integrate, not the compiled one (fast.integrate, ~0.3 ms less a frame): the
+    # joints a step does not move are still round-tripped through a quaternion, and that
+    # last-bit noise over the 2e-6 step is part of the Jacobian (~5e-11). The compiled
+    # integrate rounds differently, which moved the UKF's study intervals by 1.5e-8 deg.
+    moved = rotations.integrate(np.broadcast_to(state, deltas.shape), deltas)
     values = np.asarray(angle_fn(moved), float).reshape(2 * n, -1)
     diff = rotations.wrap_angle(values[:n] - values[n:])
     return (diff / (2.0 * step)).T
