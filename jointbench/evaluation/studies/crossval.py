@@ -15,6 +15,8 @@ a resumed study re-trains (deterministically) and finds its units done.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,8 +78,15 @@ def _subjects(data: DataSettings | None) -> list[str]:
     return [subject_of(data, k) for k in sources.trial_keys(data)]
 
 
-def train_fold(tcfg: TrainingConfig, fold: folds_mod.Fold) -> FoldModel:
+def train_fold(
+    tcfg: TrainingConfig,
+    fold: folds_mod.Fold,
+    load: Callable[[DataSettings, TrialKey, bool], Trial] = sources.load_trial,
+) -> FoldModel:
     """Train one fold's noise model on its training subjects' trials only.
+
+    ``load`` reads a trial (``sources.load_trial``'s signature); :func:`train_folds`
+    passes one that reads each trial once for all its folds.
 
     Raises
     ------
@@ -89,8 +98,8 @@ def train_fold(tcfg: TrainingConfig, fold: folds_mod.Fold) -> FoldModel:
     static_keys = [] if motion else _fold_keys(tcfg.static, fold)
     cyclic_keys = _fold_keys(tcfg.cyclic, fold)
     folds_mod.check_disjoint(fold, {k.id: s for k, s in (*static_keys, *cyclic_keys)})
-    static = [sources.load_trial(tcfg.static, k, False) for k, _ in static_keys]
-    cyclic = [sources.load_trial(tcfg.cyclic, k, True) for k, _ in cyclic_keys]
+    static = [load(tcfg.static, k, False) for k, _ in static_keys]
+    cyclic = [load(tcfg.cyclic, k, True) for k, _ in cyclic_keys]
     model = _train(tcfg, static, cyclic)
     model = NoiseModel(
         step_sd=model.step_sd,
@@ -129,8 +138,13 @@ def train_folds(config: StudyConfig) -> dict[str, FoldModel]:
     tcfg = config.training.config
     scored = [subject_of(config.data, k) for k in sources.trial_keys(config.data)]
     pool = sorted(set(_subjects(tcfg.static)) | set(_subjects(tcfg.cyclic)))
+    # Each trial trains every fold but the one holding its subject out: read once for
+    # all folds (n - 1 reads of each file with n subjects cost ~3 minutes at eight; the
+    # trials are immutable). Held only while training, then freed.
+    load = functools.cache(sources.load_trial)
     return {
-        fold.held_out: train_fold(tcfg, fold) for fold in folds_mod.leave_subject_out(scored, pool)
+        fold.held_out: train_fold(tcfg, fold, load)
+        for fold in folds_mod.leave_subject_out(scored, pool)
     }
 
 
