@@ -82,6 +82,15 @@ def interval_map(joints: tuple[str, ...]) -> IntervalMap:
     return IntervalMap(joints=joints, angles=metrics.anatomical_map(joints))
 
 
+def scored_joints(gold: GoldStandard, joints: tuple[str, ...]) -> tuple[str, ...]:
+    """The requested joints the gold standard has, in the requested order.
+
+    What :func:`score_trajectory` scores; also the joints worth an estimator's intervals
+    (intervals of a joint without gold are never scored).
+    """
+    return tuple(j for j in joints if j in gold.rotations or j in gold.angles)
+
+
 def gold_angles_of(gold: GoldStandard, joint: str, unverified: bool = False) -> np.ndarray:
     """The gold standard's anatomical angles of a joint on its own time base, (Tg, 3) rad
     (components of an unverified convention NaN unless ``unverified``)."""
@@ -200,7 +209,7 @@ def score_trajectory(
     ScoringError
         The gold standard has none of the joints, or lacks the lag's reference joint.
     """
-    present = [j for j in joints if j in gold.rotations or j in gold.angles]
+    present = scored_joints(gold, tuple(joints))
     if not present:
         raise ScoringError(
             f"the gold standard has none of the scored joints {', '.join(joints)} "

@@ -31,7 +31,7 @@ import numpy as np
 from jointbench.estimators import base, registry
 from jointbench.evaluation.data import sanity
 from jointbench.evaluation.scoring import alignment
-from jointbench.evaluation.scoring.score import interval_map, score_trajectory
+from jointbench.evaluation.scoring.score import interval_map, score_trajectory, scored_joints
 from jointbench.evaluation.scoring.stats import comparison_table, summary_table
 from jointbench.evaluation.studies import crossval, outdir, sources
 from jointbench.evaluation.studies.calibration import apply_offset_policy
@@ -173,10 +173,11 @@ def run_unit(spec: UnitSpec) -> UnitResult:
             f"trial {trial.id}",
         )
         rng = unit_rng(spec)
+        # Intervals only for the joints that will be scored (UI-PRMD's Plug-in-Gait has
+        # 4 of the 8): the filters' per-frame intervals cost in proportion to the joints.
+        imap = interval_map(scored_joints(trial.gold, spec.joints) or spec.joints)
         run_started = time.perf_counter()
-        trajectory = base.run(
-            estimator, observations, calibration, spec.noise.model, rng, interval_map(spec.joints)
-        )
+        trajectory = base.run(estimator, observations, calibration, spec.noise.model, rng, imap)
         run_s = time.perf_counter() - run_started
         # a lag file's lag for this trial; lag warnings recorded.
         settings = alignment.settings_for_trial(spec.alignment, trial.id)
