@@ -53,6 +53,40 @@ def test_estimate_lag_recovers_a_known_lag(true_lag):
     np.testing.assert_allclose((aligned - 0.4) / 1.3, _motion(sensor_time), atol=0.01)
 
 
+def _per_lag_correlations(sensor_time, sensor, gold_time, gold, lags, need):
+    """The lag search's correlations one resampling per lag (its definition)."""
+    out = np.full(len(lags), np.nan)
+    for i, lag in enumerate(lags):
+        g = alignment.resample_angles(gold_time, gold, sensor_time + lag)
+        ok = np.isfinite(g) & np.isfinite(sensor)
+        if ok.sum() >= need:
+            a, b = sensor[ok] - sensor[ok].mean(), g[ok] - g[ok].mean()
+            out[i] = a @ b / np.sqrt((a @ a) * (b @ b))
+    return out
+
+
+@pytest.mark.parametrize("block_values", [1 << 20, 100, 1])
+def test_estimate_lag_is_the_per_lag_search(monkeypatch, block_values):
+    # The blocked resampling gives the very correlations of one resampling per lag (so
+    # the same lag, bit for bit), however the lags are cut into blocks, gaps included.
+    monkeypatch.setattr(alignment, "_LAG_BLOCK_VALUES", block_values)
+    rng = np.random.default_rng(7)
+    sensor_time = np.arange(70) / 30.0
+    gold_time = np.arange(-50, 300) / 100.0
+    sensor = _motion(sensor_time) + rng.normal(0, 0.02, 70)
+    gold = _motion(gold_time - 0.23)
+    sensor[[3, 40, 41]] = np.nan
+    gold[100:110] = np.nan
+    est = alignment.estimate_lag(sensor_time, sensor, gold_time, gold, max_lag_s=1.0)
+    step = 0.5 * 0.01
+    lags = np.arange(-200, 201) * step
+    corr = _per_lag_correlations(sensor_time, sensor, gold_time, gold, lags, 35)
+    best = int(np.nanargmax(corr))
+    assert est.correlation == corr[best]
+    assert abs(est.lag_s - lags[best]) <= step / 2  # the parabolic refinement's reach
+    assert abs(est.lag_s - 0.23) < 0.02
+
+
 def test_estimate_lag_stays_inside_its_window():
     t = np.arange(0, 6, 1 / 30)
     gold_time = np.arange(-3, 10, 1 / 100)

@@ -255,6 +255,10 @@ def resample_rotations(time: np.ndarray, matrices: np.ndarray, new_time: np.ndar
 # --- lag ---------------------------------------------------------------------------
 
 
+#: Resampled values per block of candidate lags in :func:`estimate_lag` (8 MB of floats).
+_LAG_BLOCK_VALUES = 1 << 20
+
+
 def _correlation(a: np.ndarray, b: np.ndarray) -> float:
     a = a - a.mean()
     b = b - b.mean()
@@ -304,12 +308,21 @@ def estimate_lag(
     need = max(3, int(np.ceil(min_overlap * len(sensor_time))))
     corr = np.full(len(lags), np.nan)
     overlap = np.zeros(len(lags), int)
-    for i, lag in enumerate(lags):
-        g = resample_angles(gold_time, gold_signal, sensor_time + lag)
-        ok = np.isfinite(g) & np.isfinite(sensor_signal)
-        overlap[i] = int(ok.sum())
-        if overlap[i] >= need:
-            corr[i] = _correlation(sensor_signal[ok], g[ok])
+    sensor_ok = np.isfinite(sensor_signal)
+    # The gold resampled at every candidate lag in a few calls (a block of lags at a
+    # time, bounded memory): the same elementwise arithmetic as one call per lag, ~600
+    # calls a trial before. The correlations stay one per lag, on each lag's overlap.
+    block = max(1, _LAG_BLOCK_VALUES // max(1, len(sensor_time)))
+    for start in range(0, len(lags), block):
+        chunk = lags[start : start + block]
+        shifted = (sensor_time[None, :] + chunk[:, None]).ravel()
+        resampled = resample_angles(gold_time, gold_signal, shifted).reshape(len(chunk), -1)
+        for offset, g in enumerate(resampled):
+            i = start + offset
+            ok = np.isfinite(g) & sensor_ok
+            overlap[i] = int(ok.sum())
+            if overlap[i] >= need:
+                corr[i] = _correlation(sensor_signal[ok], g[ok])
     if not np.isfinite(corr).any():
         return LagEstimate(0.0, np.nan, 0)
     best = int(np.nanargmax(corr))
