@@ -3,8 +3,9 @@
 What a worker does for one unit, measured: :func:`jointbench.evaluation.studies.runner.
 run_unit` on a unit of the planned study, then :func:`~jointbench.evaluation.studies.units.
 save_unit` of its result. One unit of each estimator is run first, unprofiled, so that
-numba's kernels are loaded (or compiled) and the trial caches are warm, as in a worker
-after its first units. Planning (training the leave-subject-out folds) is timed apart.
+numba's kernels are loaded (or compiled), as in a worker after its first units; the
+profiled unit pays its trial's reading and calibration unless ``--cached``. Planning
+(training the leave-subject-out folds) is timed apart.
 
 Run from the repository root::
 
@@ -37,6 +38,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     parser.add_argument("--top", type=int, default=25)
     parser.add_argument("--sort", default="tottime", choices=["tottime", "cumulative"])
+    parser.add_argument(
+        "--cached",
+        action="store_true",
+        help="run another unit of the same trial first, so its calibration is cached (a "
+        "worker's later units of a trial); default: the unit pays it (its first unit)",
+    )
     args = parser.parse_args(argv)
 
     config = load_study(args.config, args.overrides)
@@ -51,6 +58,9 @@ def main(argv: list[str] | None = None) -> int:
                 return 2
             warm, unit = chosen[-1], chosen[0]
             runner.run_unit(warm)  # kernels loaded, caches filled
+            if args.cached:
+                other = next(s for s in specs if s.trial == unit.trial and s is not unit)
+                runner.run_unit(other)
             profile = cProfile.Profile()
             cpu, wall = time.process_time(), time.perf_counter()
             profile.enable()
