@@ -150,3 +150,37 @@ def test_a_study_writes_each_fold_before_its_units_and_resumes(tmp_path: Path) -
         assert len(ids) == 20 and all(f"_{other}_" in t for t in ids)
     again = runner.run_study(config, resume=True, executor=serial)
     assert again.ran == 0 and again.skipped == 20
+
+
+@needs_sample
+def test_train_folds_reads_each_trial_once_and_trains_the_same_models(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Three subjects (s03 a copy of s01's hurdle steps 1-4): each trial trains two of the
+    # three folds, and is read once for both; each fold's model is the one train_fold
+    # gives reading every trial itself.
+    root = tmp_path / "ui-prmd"
+    for path in (SAMPLE / "Segmented Movements").rglob("m02_s0[12]_e0[1-4]_*"):
+        rel = path.relative_to(SAMPLE)
+        for name in {path.name, path.name.replace("_s01_", "_s03_")}:
+            (root / rel.parent).mkdir(parents=True, exist_ok=True)
+            (root / rel.parent / name).symlink_to(path)
+    doc = _doc(root)
+    doc["data"]["repetitions"] = [1, 2, 3, 4]
+    config = parse_study(doc, "lso.toml")
+    reads: list[tuple[str, bool]] = []
+    real = crossval.sources.load_trial
+
+    def counting(data, key, require_gold=True):
+        reads.append((key.id, require_gold))
+        return real(data, key, require_gold)
+
+    monkeypatch.setattr(crossval.sources, "load_trial", counting)
+    models = crossval.train_folds(config)
+    assert sorted(models) == ["s01", "s02", "s03"]
+    assert len(reads) == len(set(reads)) == 24  # 12 trials, as static and as cyclic
+    for subject, fold_model in models.items():
+        alone = crossval.train_fold(config.training.config, fold_model.fold, real)
+        np.testing.assert_array_equal(alone.noise.model.obs_cov, fold_model.noise.model.obs_cov)
+        np.testing.assert_array_equal(alone.noise.model.step_sd, fold_model.noise.model.step_sd)
+        assert alone.cyclic_ids == fold_model.cyclic_ids and subject == fold_model.fold.held_out
