@@ -176,7 +176,8 @@ def particle_intervals(
     Notes
     -----
     Compiled (one pass per column: the mean, the sort, the cumulative weight), where
-    the numpy version cost ~10 ms a frame at 512 particles x 24 angles. The bounds are
+    the numpy version cost ~16 ms a frame at 512 particles x 24 angles (1.6 ms
+    compiled, both measured at a load of ~8 on 2 cores). The bounds are
     those of a per-column ``np.searchsorted`` on the cumulative weights (tested); the
     circular mean is summed in order, not by BLAS, so it may differ in the last bit.
     """

@@ -78,7 +78,8 @@ def interval_map(joints: tuple[str, ...]) -> IntervalMap:
         metrics.joint_kind(joint)  # an unscorable joint fails here, named
     # The compiled metrics.estimated_angles of all the joints at once (tested equal to it
     # to 1e-12 rad): a filter applies this to 512 particles or 39 sigma-like states
-    # every frame, where scipy's per-joint path cost ~20 ms a frame.
+    # every frame, where scipy's per-joint path cost ~44 ms a call at 512 states x 8 joints
+    # (2-3 ms compiled; both at a load of ~8 on 2 cores).
     return IntervalMap(joints=joints, angles=metrics.anatomical_map(joints))
 
 
