@@ -76,15 +76,20 @@ def interval_map(joints: tuple[str, ...]) -> IntervalMap:
     joints = tuple(joints)
     for joint in joints:
         metrics.joint_kind(joint)  # an unscorable joint fails here, named
+    # The compiled metrics.estimated_angles of all the joints at once (tested equal to it
+    # to 1e-12 rad): a filter applies this to 512 particles or 39 sigma-like states
+    # every frame, where scipy's per-joint path cost ~44 ms a call at 512 states x 8 joints
+    # (2-3 ms compiled; both at a load of ~8 on 2 cores).
+    return IntervalMap(joints=joints, angles=metrics.anatomical_map(joints))
 
-    def angles(states: np.ndarray) -> np.ndarray:
-        states = np.atleast_2d(np.asarray(states, float))
-        return np.stack(
-            [metrics.estimated_angles(states, j) for j in joints],
-            axis=1,
-        )
 
-    return IntervalMap(joints=joints, angles=angles)
+def scored_joints(gold: GoldStandard, joints: tuple[str, ...]) -> tuple[str, ...]:
+    """The requested joints the gold standard has, in the requested order.
+
+    What :func:`score_trajectory` scores; also the joints worth an estimator's intervals
+    (intervals of a joint without gold are never scored).
+    """
+    return tuple(j for j in joints if j in gold.rotations or j in gold.angles)
 
 
 def gold_angles_of(gold: GoldStandard, joint: str, unverified: bool = False) -> np.ndarray:
@@ -205,7 +210,7 @@ def score_trajectory(
     ScoringError
         The gold standard has none of the joints, or lacks the lag's reference joint.
     """
-    present = [j for j in joints if j in gold.rotations or j in gold.angles]
+    present = scored_joints(gold, tuple(joints))
     if not present:
         raise ScoringError(
             f"the gold standard has none of the scored joints {', '.join(joints)} "
