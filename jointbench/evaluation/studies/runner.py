@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import functools
 import json
+import tempfile
 import time
 import traceback
 from collections.abc import Callable
@@ -48,6 +49,7 @@ from jointbench.evaluation.studies.results import (
     scored_frames,
     trials_table,
 )
+from jointbench.evaluation.studies.shared_cache import computed_once
 from jointbench.evaluation.studies.sources import TrialKey
 from jointbench.evaluation.studies.units import (
     UnitResult,
@@ -59,6 +61,7 @@ from jointbench.evaluation.studies.units import (
     unit_rng,
 )
 from jointbench.evaluation.tables import Table
+from jointbench.types.recordings import Trial
 
 UNITS_DIR = "units"
 
@@ -136,24 +139,45 @@ def _identity_meta(spec: UnitSpec) -> dict:
     }
 
 
-@functools.lru_cache(maxsize=4)
-def _calibrated(data: DataSettings, key: TrialKey, n_static: int, theta0: str):
-    """(calibration, observations) of a trial, cached per process: calibration is
-    deterministic and the same for every estimator and seed of the trial."""
+@functools.lru_cache(maxsize=8)
+def _trial(data: DataSettings, key: TrialKey) -> Trial:
+    """A trial, cached per process: a trial's units run one after another (plan order)."""
+    return sources.load_trial(data, key)
+
+
+def _calibrate(data: DataSettings, key: TrialKey, n_static: int, theta0: str):
     from jointbench.models.calibration import calibrate_stream, to_observations
 
-    trial = sources.load_trial(data, key)
+    trial = _trial(data, key)
     calibration = calibrate_stream(trial.sensor, n_static=n_static, theta0=theta0)
     return calibration, to_observations(trial.sensor, calibration)
 
 
-def run_unit(spec: UnitSpec) -> UnitResult:
-    """Run and score one unit; never raises for a bad trial or estimator (see module doc)."""
+@functools.lru_cache(maxsize=4)
+def _calibrated(
+    data: DataSettings, key: TrialKey, n_static: int, theta0: str, shared: str | None = None
+):
+    """(calibration, observations) of a trial: deterministic and the same for every
+    estimator and seed of the trial, so computed once per process, and once per run of a
+    study's units when the runner gives a ``shared`` folder (:mod:`.shared_cache`)."""
+    return computed_once(
+        Path(shared) if shared else None,
+        ("calibration", key, n_static, theta0),
+        lambda: _calibrate(data, key, n_static, theta0),
+    )
+
+
+def run_unit(spec: UnitSpec, shared: str | None = None) -> UnitResult:
+    """Run and score one unit; never raises for a bad trial or estimator (see module doc).
+
+    ``shared`` is the run's folder for results its workers compute once
+    (:func:`run_units` makes it); the unit's result does not depend on it.
+    """
     meta = _identity_meta(spec)
     started = time.perf_counter()
     cpu_started = time.process_time()
     try:
-        trial = sources.load_trial(spec.data, spec.trial)
+        trial = _trial(spec.data, spec.trial)
         meta.update(
             subject=trial.meta.subject,
             exercise=trial.meta.exercise,
@@ -163,7 +187,7 @@ def run_unit(spec: UnitSpec) -> UnitResult:
         if trial.gold is None:
             raise ValueError(f"trial {trial.id} has no gold standard to score against")
         calibration, observations = _calibrated(
-            spec.data, spec.trial, spec.calibration.n_static, spec.calibration.theta0
+            spec.data, spec.trial, spec.calibration.n_static, spec.calibration.theta0, shared
         )
         estimator = registry.build(spec.estimator.name, spec.estimator.params)
         sanity.check_estimator_inputs(  # fail, never score empty lines
@@ -302,9 +326,16 @@ def run_units(
     failed = 0
     if progress:
         progress(Progress(skipped, len(specs), 0, skipped, None))
+    # Trials and calibrations cached by key must not outlive a run in this process (a
+    # file may change between runs; forked workers inherit this process's caches).
+    _trial.cache_clear()
+    _calibrated.cache_clear()
     ex = make_executor(executor) if isinstance(executor, ExecutorSettings) else executor
-    with ex:
-        for n, (i, result) in enumerate(ex.imap_unordered(run_unit, todo), start=1):
+    # Calibrations computed once for all workers (removed with the run; not an output).
+    shared = tempfile.TemporaryDirectory(prefix="jointbench-shared-")
+    with shared, ex:  # the workers stop before the folder goes
+        unit = functools.partial(run_unit, shared=shared.name)
+        for n, (i, result) in enumerate(ex.imap_unordered(unit, todo), start=1):
             if isinstance(result, UnitLost):
                 result = _lost_unit(todo[i], result.message)
             save_unit(units_dir, result)
