@@ -10,11 +10,9 @@ N-subject study, while its scores say nothing new.
 It then runs, as shipped (leave-subject-out training per fold, 2 workers)::
 
     jointbench study configs/studies/ui-prmd.toml --set data.root=TMP \\
-        --set data.subjects=[1,...,N] --set training.config=TMP/training.toml
+        --set data.subjects=[1,...,N]
 
-where ``TMP/training.toml`` is ``configs/training/ui-prmd.toml`` with its ``root`` keys
-pointed at the copy (the shipped file names the shared sample by a path relative to the
-current directory, so without it every fold would train on s01-s02 only, or fail).
+(``data.root`` moves the training file's selections too: ``[training] data_root``).
 
 Printed: the study's wall time, the machine's load before and after, the unit count, and
 per estimator the units' CPU seconds (``cpu_s``: the worker's process time over each unit,
@@ -79,15 +77,6 @@ def build_copy(source: Path, dest: Path, n_subjects: int) -> int:
     return count
 
 
-def training_config(dest: Path, root: Path) -> Path:
-    """The shipped UI-PRMD training config with every ``root`` pointed at ``root``."""
-    text = (REPO / "configs" / "training" / "ui-prmd.toml").read_text()
-    text = re.sub(r'(?m)^root\s*=\s*".*"', f'root = "{root}"', text)
-    path = dest / "training.toml"
-    path.write_text(text)
-    return path
-
-
 def per_estimator(units: Path) -> dict[str, dict[str, float]]:
     """Per estimator: units, CPU seconds and estimator wall seconds, from the unit files."""
     sys.path.insert(0, str(REPO))
@@ -121,7 +110,6 @@ def main(argv: list[str] | None = None) -> int:
         tmp = Path(tmp)
         root = tmp / "ui-prmd"
         n_files = build_copy(args.data, root, args.subjects)
-        training = training_config(tmp, root)
         out = args.keep or tmp / "study"
         if args.keep is not None and out.exists():
             shutil.rmtree(out)
@@ -136,8 +124,6 @@ def main(argv: list[str] | None = None) -> int:
             f"data.root={root}",
             "--set",
             f"data.subjects=[{subjects}]",
-            "--set",
-            f"training.config={training}",
             "--workers",
             str(args.workers),
             "--out",

@@ -184,3 +184,27 @@ def test_train_folds_reads_each_trial_once_and_trains_the_same_models(
         np.testing.assert_array_equal(alone.noise.model.obs_cov, fold_model.noise.model.obs_cov)
         np.testing.assert_array_equal(alone.noise.model.step_sd, fold_model.noise.model.step_sd)
         assert alone.cyclic_ids == fold_model.cyclic_ids and subject == fold_model.fold.held_out
+
+
+@needs_sample
+def test_a_study_pointed_at_another_copy_trains_on_that_copy(tmp_path: Path) -> None:
+    # --set data.root=/data/UI-PRMD must move the training file's selections too: its own
+    # roots (the shared sample) would otherwise train every fold on the sample, silently.
+    training = tmp_path / "training.toml"
+    training.write_text(
+        f'[static]\nsource = "ui-prmd"\nroot = "{SAMPLE}"\n\n'
+        f'[cyclic]\nsource = "ui-prmd"\nroot = "{SAMPLE}"\nmovements = [2]\n'
+    )
+    elsewhere = tmp_path / "full-copy"
+    elsewhere.mkdir()
+    (elsewhere / "Segmented Movements").symlink_to(SAMPLE / "Segmented Movements", True)
+    doc = _doc(elsewhere)
+    doc["training"]["config"] = str(training)
+    tcfg = parse_study(doc, "lso.toml").training.config
+    assert tcfg.static.root == tcfg.cyclic.root == elsewhere
+    doc["training"]["data_root"] = "file"  # the roots the file gives, on purpose
+    tcfg = parse_study(doc, "lso.toml").training.config
+    assert Path(tcfg.static.root) == Path(tcfg.cyclic.root) == SAMPLE
+    doc["training"]["data_root"] = "mine"
+    with pytest.raises(ConfigError, match="training.data_root"):
+        parse_study(doc, "lso.toml")

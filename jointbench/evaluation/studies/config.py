@@ -95,6 +95,9 @@ relative to the configs folder (``jointbench/configs``; then the current directo
                                       # scored with a model trained on the other subjects
     config = "training/ui-prmd.toml"  # its [static]/[cyclic] selections, cut per fold
                                       # (default: the study's [data] for both)
+    data_root = "study"               # study | file: the file's selections of the study's
+                                      # source read from the study's data.root, or from
+                                      # the roots the file gives
     obs_source = "static"             # static | motion-markers (Σy from Kinect-minus-marker
                                       # joint-centre residuals in motion); default: the file's
     # an estimator takes its fold's model with noise = "trained"; the models are written
@@ -273,6 +276,8 @@ class StudyTraining:
     config: TrainingConfig | None = None
     #: The training file it came from (None: the study's own data).
     config_file: str | None = None
+    #: ``"study"``: the file's selections of the study's source read the study's root.
+    data_root: str = "study"
 
 
 #: ``[[estimators]] noise = "trained"``: the entry gets its fold's trained model. The same
@@ -1080,8 +1085,31 @@ def _parse_study_training(
         )
     if sec.obs_source is not None:
         tcfg = dataclasses.replace(tcfg, obs_source=sec.obs_source)
+    if sec.config is not None and sec.data_root == "study":
+        tcfg = dataclasses.replace(
+            tcfg,
+            static=_on_study_root(tcfg.static, data),
+            cyclic=_on_study_root(tcfg.cyclic, data),
+        )
     file = None if sec.config is None else tcfg.path
-    return StudyTraining(scheme=sec.scheme, config=tcfg, config_file=file)
+    return StudyTraining(scheme=sec.scheme, config=tcfg, config_file=file, data_root=sec.data_root)
+
+
+def _on_study_root(selection: DataSettings | None, data: DataSettings) -> DataSettings | None:
+    """A training selection of the study's own source, read from the study's root.
+
+    A study pointed at a full copy of its data (``--set data.root=...``) must not train
+    on the sample its training file names, silently; a selection of another source is
+    left as it is.
+    """
+    if (
+        selection is not None
+        and type(selection) is type(data)
+        and hasattr(selection, "root")
+        and hasattr(data, "root")
+    ):
+        return dataclasses.replace(selection, root=data.root)
+    return selection
 
 
 def _resolved_training(training: StudyTraining) -> dict[str, Any]:
@@ -1091,4 +1119,5 @@ def _resolved_training(training: StudyTraining) -> dict[str, Any]:
     out = {"scheme": training.scheme, "obs_source": training.config.obs_source}
     if training.config_file is not None:
         out["config"] = training.config_file
+        out["data_root"] = training.data_root
     return out

@@ -206,6 +206,7 @@ class OutputSection(Schema):
 TRAINING_SCHEMES = ("none", "leave-subject-out")
 #: What trains Σy: static frames (the paper) or motion residuals against the marker gold.
 OBS_SOURCES = ("static", "motion-markers")
+TRAINING_DATA_ROOTS = ("study", "file")
 
 
 class TrainingFile(Schema):
@@ -234,3 +235,7 @@ class StudyTrainingSection(Schema):
     # the training subjects; default: the study's own [data] serves as both selections.
     config: str | None = None
     obs_source: Literal[OBS_SOURCES] | None = None  # default: the training file's
+    # Where the training file's selections of the study's own source read their files:
+    # "study" (the study's data.root, so that --set data.root moves training and scoring
+    # together) or "file" (the roots the training file gives).
+    data_root: Literal[TRAINING_DATA_ROOTS] = "study"
