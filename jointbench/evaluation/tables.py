@@ -11,9 +11,12 @@ CSV files are comma-separated with one header row; a missing number is an empty 
 from __future__ import annotations
 
 import csv
+import gzip
+import importlib
 import os
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
+from types import ModuleType
 from typing import TextIO
 
 import numpy as np
@@ -149,13 +152,42 @@ class Table:
         w.writerows(zip(*cells, strict=True))
 
     @classmethod
-    def read_csv(cls, path: str | Path, text: Sequence[str] = ()) -> Table:
-        """Read a table written by :meth:`to_csv`.
+    def read_csv(
+        cls, path: str | Path, text: Sequence[str] = (), compression: str | None = None
+    ) -> Table:
+        """Read a table written by :meth:`to_csv` (or by :meth:`write_csv`, gzip-compressed).
 
         Numeric-looking columns become int or float (empty cells NaN), ``true``/``false``
         columns bool, the rest and every column named in ``text`` stay strings.
+
+        With pyarrow installed (the optional ``parquet`` extra), its C++ CSV parser reads
+        the cells; the typing rules are this reader's own either way, so the same file
+        gives the same table with or without it (:func:`_read_csv_arrow`).
+
+        Parameters
+        ----------
+        path : path
+        text : sequence of str
+            Columns that stay text.
+        compression : {None, "gzip"}
+            ``"gzip"``: the file is a gzip-compressed CSV.
+
+        Raises
+        ------
+        ValueError
+            A line with a different number of cells than the header.
         """
         path = Path(path)
+        if compression not in (None, "gzip"):
+            raise ValueError(f"unknown compression {compression!r}; allowed: gzip")
+        fast = _read_csv_arrow(path, text, compression)
+        if fast is not None:
+            return fast
+        # No pyarrow, or a file it does not read as this reader would: the exact reader,
+        # which also gives a malformed file's message.
+        if compression == "gzip":
+            with gzip.open(path, "rt", encoding="utf-8", newline="") as f:
+                return cls.read_csv_stream(f, text, name=str(path))
         with path.open(newline="") as f:
             return cls.read_csv_stream(f, text, name=str(path))
 
@@ -269,3 +301,122 @@ def parse_column(values: Sequence[str]) -> np.ndarray:
         return np.array([float(v) if v != "" else np.nan for v in values], dtype=float)
     except ValueError:
         return np.array(list(values), dtype=object)
+
+
+# --- the CSV reader on pyarrow ---------------------------------------------------------------
+
+#: Cells that Python's ``int`` reads, for which pyarrow's cast gives the same value: ASCII
+#: digits with an optional sign (pyarrow also takes ``0x10``, which ``int`` refuses).
+_INT_CELL = r"^[+-]?[0-9]+$"
+#: Cells that Python's ``float`` reads and pyarrow's cast reads alike (both round
+#: correctly): decimal and exponent notation, ``inf``/``infinity``/``nan`` in any case.
+#: pyarrow alone takes ``nan(123)``; ``float`` alone takes ``" 1.5"`` or ``"1_0.5"``:
+#: those leave the fast path (:func:`_typed_from_arrow`).
+_FLOAT_CELL = (
+    r"^[+-]?(([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?"
+    r"|(?i:inf|infinity|nan))$"
+)
+
+
+def _arrow_modules() -> tuple[ModuleType, ModuleType, ModuleType] | None:
+    """``pyarrow``, ``pyarrow.compute`` and ``pyarrow.csv``, or None without pyarrow."""
+    try:
+        return tuple(
+            importlib.import_module(m) for m in ("pyarrow", "pyarrow.compute", "pyarrow.csv")
+        )
+    except ImportError:
+        return None
+
+
+def _read_csv_arrow(path: Path, text: Sequence[str], compression: str | None) -> Table | None:
+    """:meth:`Table.read_csv` through pyarrow's parser; None where the exact reader must do.
+
+    pyarrow reads every cell as text (no type inference of its own: it would make dates
+    of some cells); each column is then typed by :func:`_typed_from_arrow` as
+    :func:`parse_column` types it. None (the caller then reads with the ``csv`` module)
+    without pyarrow, for a file pyarrow cannot parse (a malformed line, whose message the
+    exact reader gives; bad UTF-8; a truncated gzip), when its header differs from the
+    ``csv`` module's, and for fewer than two columns (where a blank line is a row to
+    pyarrow and a malformed line to the ``csv`` module).
+    """
+    modules = _arrow_modules()
+    if modules is None:
+        return None
+    pa, pc, pacsv = modules
+    try:
+        opener = gzip.open(path, "rt", encoding="utf-8", newline="") if compression else None
+        with opener or path.open(newline="") as f:
+            if f.encoding.lower().replace("-", "") != "utf8":
+                return None  # pyarrow reads UTF-8 only; open() would decode otherwise
+            header = next(csv.reader(f), None)
+    except (OSError, EOFError, UnicodeDecodeError, csv.Error):
+        return None
+    if header is None or len(header) < 2 or len(set(header)) != len(header):
+        return None
+    source = pa.input_stream(str(path), compression="gzip") if compression else str(path)
+    try:
+        data = pacsv.read_csv(
+            source,
+            parse_options=pacsv.ParseOptions(newlines_in_values=True, ignore_empty_lines=False),
+            convert_options=pacsv.ConvertOptions(
+                column_types={name: pa.string() for name in header},
+                strings_can_be_null=False,
+                quoted_strings_can_be_null=False,
+            ),
+        )
+    except (pa.ArrowException, OSError, EOFError, ValueError):
+        return None
+    if data.column_names != header:
+        return None
+    return Table(
+        {
+            name: _text_from_arrow(column) if name in text else _typed_from_arrow(pa, pc, column)
+            for name, column in zip(header, data.columns, strict=True)
+        }
+    )
+
+
+def _text_from_arrow(column) -> np.ndarray:
+    """A pyarrow text column as an object array of ``str``, one object per distinct value.
+
+    Dictionary-encoded first: repeated labels share one ``str`` (hashed once when grouped).
+    """
+    if len(column) == 0:
+        return np.array([], dtype=object)
+    encoded = column.combine_chunks().dictionary_encode()
+    values = np.asarray(encoded.dictionary.to_pylist(), dtype=object)
+    return values[encoded.indices.to_numpy(zero_copy_only=False)]
+
+
+def _typed_from_arrow(pa: ModuleType, pc: ModuleType, column) -> np.ndarray:
+    """A pyarrow text column typed as :func:`parse_column` types the same cells.
+
+    Each rule is decided on the cells as text (vectorised), then converted by pyarrow
+    only where its conversion is known to equal Python's; anything else (say, an
+    integer written ``" 1"``) goes through :func:`parse_column` itself.
+    """
+    if len(column) == 0:
+        return parse_column([])
+    if pc.all(pc.is_in(column, value_set=pa.array(["true", "false"]))).as_py():
+        return pc.equal(column, "true").to_numpy(zero_copy_only=False)
+    if pc.all(pc.match_substring_regex(column, _INT_CELL)).as_py():
+        try:  # pyarrow refuses a leading "+", which int() accepts
+            return pc.cast(pc.replace_substring_regex(column, r"^\+", ""), pa.int64()).to_numpy()
+        except pa.ArrowInvalid:  # beyond int64: as parse_column fails on it
+            return parse_column(column.to_pylist())
+    empty = pc.equal(column, "")
+    numeric = pc.or_(empty, pc.match_substring_regex(column, _FLOAT_CELL))
+    if pc.all(numeric).as_py():
+        cells = pc.if_else(empty, pa.scalar(None, pa.string()), column)
+        try:
+            return pc.cast(cells, pa.float64()).fill_null(np.nan).to_numpy()
+        except pa.ArrowInvalid:  # a spelling of inf or nan pyarrow does not take
+            return parse_column(column.to_pylist())
+    # Some cell is no number pyarrow reads as Python does: text if one of them is no
+    # number to Python either (the common case: a label), else Python decides.
+    for cell in pc.unique(pc.filter(column, pc.invert(numeric))).to_pylist():
+        try:
+            float(cell)
+        except ValueError:
+            return _text_from_arrow(column)
+    return parse_column(column.to_pylist())

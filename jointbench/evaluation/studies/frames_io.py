@@ -242,8 +242,7 @@ def read_frames(path: str | Path, text: tuple[str, ...] | list[str] = ()) -> Tab
         if fmt == "csv":
             return Table.read_csv(path, text=text)
         if fmt == "csv.gz":
-            with gzip.open(path, "rt", encoding="utf-8", newline="") as f:
-                return Table.read_csv_stream(f, text=text, name=str(path))
+            return Table.read_csv(path, text=text, compression="gzip")
         if fmt == "parquet":
             return _read_parquet(path, tuple(text))
     except (EOFError, gzip.BadGzipFile, UnicodeDecodeError) as e:
