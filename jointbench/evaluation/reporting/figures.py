@@ -43,6 +43,24 @@ def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._=-]+", "-", str(text)).strip("-") or "x"
 
 
+def save(fig: Figure, path: Path) -> Path:
+    """Write ``fig`` as PNG at :data:`DPI`, laid out once.
+
+    ``savefig`` on a figure with a layout engine first draws it without rendering, only
+    to run the engine, then draws it again to render: as costly as the rendering itself.
+    The engine is run here instead (at the dpi of the file, as ``savefig`` would) and
+    then switched off, so the one draw is the rendering one; the pixels are the same.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    engine = fig.get_layout_engine()
+    if engine is not None and fig.axes:
+        fig.set_dpi(DPI)
+        engine.execute(fig)
+        fig.set_layout_engine("none")
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
 def _subsample(n: int) -> np.ndarray:
     return np.arange(n) if n <= MAX_POINTS else np.linspace(0, n - 1, MAX_POINTS).astype(int)
 
@@ -100,9 +118,7 @@ def error_scatter(
         ax.set_ylabel(f"{estimator} |error| (deg)")
     axes[0].legend(loc="upper left", markerscale=3, fontsize="small")
     fig.suptitle(f"{estimator} vs {baseline}: below the diagonal, {estimator} is better")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return save(fig, path)
 
 
 def delta_vs_parameter(
@@ -169,9 +185,7 @@ def delta_vs_parameter(
     )
     ax.set_title(f"{family} against {baseline}: mean Δ, {bars}", fontsize="small")
     ax.legend(fontsize="small")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return save(fig, path)
 
 
 def _param_value(params: str, parameter: str) -> float:
@@ -248,9 +262,7 @@ def trial_timeseries(
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(8, len(labels)), fontsize="small")
     fig.suptitle(f"{trial}: estimated and gold-standard angles")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return save(fig, path)
 
 
 def ess_over_time(series: dict[str, np.ndarray], path: Path) -> Path | None:
@@ -288,9 +300,7 @@ def ess_over_time(series: dict[str, np.ndarray], path: Path) -> Path | None:
     ax.set_ylabel("mean ESS (particles)")
     ax.set_title("Effective sample size over the trial (mean over trials)")
     ax.legend(fontsize="small")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return save(fig, path)
 
 
 def bland_altman(points: Table, limits: Table, joint: str, path: Path) -> Path | None:
@@ -337,9 +347,7 @@ def bland_altman(points: Table, limits: Table, joint: str, path: Path) -> Path |
     axes[0].set_ylabel("estimate − gold ROM (deg)")
     axes[0].legend(fontsize="x-small", markerscale=2)
     fig.suptitle(f"{joint} flexion range of motion: bias and 95% limits (repeated measures)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return save(fig, path)
 
 
 def ensemble(table: Table, exercise: str, path: Path) -> Path | None:
@@ -374,9 +382,7 @@ def ensemble(table: Table, exercise: str, path: Path) -> Path | None:
                 ax.set_xlabel("% of the movement")
     axes[0][0].legend(fontsize="x-small")
     fig.suptitle(f"{exercise}: mean ± SD over repetitions")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return save(fig, path)
 
 
 def spm_statistic(stat: Table, baseline: str, estimator: str, path: Path) -> Path | None:
@@ -401,6 +407,4 @@ def spm_statistic(stat: Table, baseline: str, estimator: str, path: Path) -> Pat
         ax.set_xlabel("% of the movement")
     axes[0].set_ylabel("SPM{t}")
     fig.suptitle(f"|error| {baseline} − {estimator}: SPM paired t (positive: {estimator} better)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return save(fig, path)
