@@ -10,7 +10,9 @@ CSV files are comma-separated with one header row; a missing number is an empty 
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import gc
 import gzip
 import importlib
 import os
@@ -215,6 +217,23 @@ class Table:
                 for col, values in zip(header, raw, strict=True)
             }
         )
+
+
+@contextlib.contextmanager
+def frozen_heap() -> Iterator[None]:
+    """Within, the cyclic garbage collector leaves alone every object that existed before.
+
+    A table's text columns are object arrays, which a full collection visits cell by
+    cell: with a study's per-frame table in memory (millions of cells), each one took
+    0.1-0.3 s, and the analysis and figures of a report triggered a dozen. Objects made
+    within are collected as usual; on exit the others are tracked again
+    (``gc.freeze`` / ``gc.unfreeze``). Nothing is kept alive that would be freed.
+    """
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def _as_column(values: Sequence | np.ndarray) -> np.ndarray:

@@ -13,15 +13,17 @@ No pyplot: figures never open a window and need no display.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import re
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullLocator
 
-from jointbench.evaluation.tables import Table
+from jointbench.evaluation.tables import Table, frozen_heap
 
 #: Panels of the Figure 2 analogue: (joint, component) as in the paper's Table 2.
 SCATTER_PANELS = (
@@ -57,8 +59,52 @@ def save(fig: Figure, path: Path) -> Path:
         fig.set_dpi(DPI)
         engine.execute(fig)
         fig.set_layout_engine("none")
+    for ax in fig.axes:
+        _pin_title(ax)
     fig.savefig(path, dpi=DPI)
+    if not gc.isenabled():  # within collected_per_figure: free this figure's cycles now
+        gc.collect(0)
     return path
+
+
+@contextlib.contextmanager
+def collected_per_figure() -> Iterator[None]:
+    """Draw many figures with one young-generation garbage collection per figure.
+
+    A figure is thousands of objects in reference cycles. Drawn one after another with
+    the tables in memory, they set off full collections that visit every cell of the
+    tables' object columns (2-3 s over a report's 37 figures). Within, automatic
+    collection is off, the older objects are frozen (:func:`~jointbench.evaluation.
+    tables.frozen_heap`), and :func:`save` collects the young generation, which then
+    holds little more than the figure just written.
+    """
+    with frozen_heap():
+        enabled = gc.isenabled()
+        gc.disable()
+        try:
+            yield
+        finally:
+            if enabled:
+                gc.enable()
+
+
+def _pin_title(ax) -> None:
+    """Fix an axes' title where matplotlib would place it by itself, at the top (y = 1).
+
+    Before drawing a titled axes, matplotlib works out its y tick labels only to see
+    whether a y offset text (``1e3``) would collide with the title and lift it; that
+    costs as much as drawing the axis. Without an offset text the title stays at y = 1
+    (with its pad), so it is set there and the search is skipped: the same pixels.
+    Called once the layout is final (the ticks depend on the axes' size).
+    """
+    if not ax.get_title() or not ax.get_visible() or ax.child_axes:
+        return
+    axis = ax.yaxis
+    formatter = axis.get_major_formatter()
+    formatter.format_ticks(axis.get_majorticklocs())  # as drawing does: sets the offset
+    if axis.offsetText.get_visible() and formatter.get_offset():
+        return  # matplotlib may lift the title above it: left to matplotlib
+    ax.set_title(ax.get_title(), fontsize=ax.title.get_fontsize(), y=1.0)
 
 
 def _subsample(n: int) -> np.ndarray:

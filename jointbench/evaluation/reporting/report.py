@@ -223,12 +223,13 @@ def render(out_dir: Path, frames: Table | None = None) -> Path:
     prov = read_provenance(out_dir)
     output = prov.get("resolved_config", {}).get("output", {})
     draw = output.get("figures", True)
-    figures = _figures(out_dir, frames, derived, comparisons, output) if draw else []
     ess = derived.get("ess")
-    if ess is not None and len(ess) and draw:
-        path = plots.ess_over_time(_ess_series(ess), out_dir / "figures" / "ess_over_time.png")
-        if path:
-            figures.append(("Effective sample size over time", str(path.relative_to(out_dir))))
+    with plots.collected_per_figure():
+        figures = _figures(out_dir, frames, derived, comparisons, output) if draw else []
+        if ess is not None and len(ess) and draw:
+            path = plots.ess_over_time(_ess_series(ess), out_dir / "figures" / "ess_over_time.png")
+            if path:
+                figures.append(("Effective sample size over time", str(path.relative_to(out_dir))))
     extra = _repetitions_md(derived, bool(_pairs(comparisons)))
     extra += _diagnostics_md(ess)
     text = _markdown(prov, frames, summary, comparisons, trials, figures, out_dir, extra, derived)

@@ -44,7 +44,7 @@ from pathlib import Path
 from jointbench.evaluation.scoring import clinical, coverage, curves, stats, verdict
 from jointbench.evaluation.studies import frames_io, outdir, results
 from jointbench.evaluation.studies.outdir import DERIVED_FILES
-from jointbench.evaluation.tables import Table
+from jointbench.evaluation.tables import Table, frozen_heap
 from jointbench.types.errors import ReportError
 
 #: Derived table name -> file name.
@@ -202,6 +202,19 @@ def analyse(
         Estimator label -> particle count from its config, for labels whose ``params``
         text (overrides and sweeps only) does not name it.
     """
+    with frozen_heap():  # the per-frame table's cells are not revisited by each collection
+        return _analyse(frames, trials, comparisons, diagnostics, correction, seed, particles)
+
+
+def _analyse(
+    frames: Table | None,
+    trials: Table,
+    comparisons: Table,
+    diagnostics: Table | None,
+    correction: str,
+    seed: int,
+    particles: dict[str, float] | None,
+) -> dict[str, Table]:
     pairs = comparison_pairs(comparisons)
     if frames is not None:
         frames = results.scored_frames(frames)  # no statistic sees estimate-only rows
