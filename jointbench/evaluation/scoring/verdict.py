@@ -384,7 +384,7 @@ def mixed_model(d: np.ndarray, groups: Sequence, within: Sequence | None = None)
     within : sequence, length n, optional
         A nested grouping (exercise within subject), as a variance component.
     """
-    import statsmodels.formula.api as smf
+    from statsmodels.regression.mixed_linear_model import MixedLM
 
     d = np.asarray(d, float)
     g = np.asarray([str(x) for x in groups], dtype=object)
@@ -399,23 +399,19 @@ def mixed_model(d: np.ndarray, groups: Sequence, within: Sequence | None = None)
     df = k - 1
     estimate = se = var_g = var_r = nan
     if len(d) > k:
-        import pandas as pd
-
-        data = pd.DataFrame({"d": d, "g": g})
-        vc = None
-        if w is not None and len(set(zip(g.tolist(), w.tolist(), strict=True))) > k:
-            data["w"] = w
-            vc = {"w": "0 + C(w)"}
-        # re_formula="1" is explicit: statsmodels leaves the group intercept out when a
-        # vc_formula is given without it.
+        # What smf.mixedlm("d ~ 1", groups=g, re_formula="1", vc_formula={"w": "0 +
+        # C(w)"}) builds, built directly: the formula machinery cost more than the fit.
+        # The same matrices, in the same order and memory layout, give the same fit.
+        exog_vc = _nested_design(g, w) if w is not None else None
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # convergence chatter; checked below
             try:
-                fit = smf.mixedlm(
-                    "d ~ 1", data, groups=data["g"], re_formula="1", vc_formula=vc
-                ).fit(reml=True)
-                estimate, se = float(fit.fe_params.iloc[0]), float(fit.bse_fe.iloc[0])
-                var_g, var_r = float(fit.cov_re.iloc[0, 0]), float(fit.scale)
+                ones = np.ones((len(d), 1), order="F")  # the formula's layout (see above)
+                fit = MixedLM(d, ones, g, exog_re=ones.copy(order="F"), exog_vc=exog_vc).fit(
+                    reml=True
+                )
+                estimate, se = float(fit.fe_params[0]), float(fit.bse_fe[0])
+                var_g, var_r = float(np.asarray(fit.cov_re)[0, 0]), float(fit.scale)
             except (ValueError, np.linalg.LinAlgError):
                 pass
     fallback = not (np.isfinite(estimate) and np.isfinite(se) and se > 0)
@@ -429,6 +425,32 @@ def mixed_model(d: np.ndarray, groups: Sequence, within: Sequence | None = None)
     t = estimate / se
     p = float(2 * scipy.stats.t.sf(abs(t), df))
     return MixedFit(estimate, se, t, p, float(df), var_g, var_r, fallback)
+
+
+def _nested_design(g: np.ndarray, w: np.ndarray):
+    """The variance component of ``w`` within each group ``g``, as ``vc_formula={"w": "0 +
+    C(w)"}`` builds it: per group (sorted), one indicator column per level of ``w`` in
+    that group (sorted), rows in their order. None when no group holds two levels (the
+    component is then not identifiable and is left out, as before).
+
+    Returns
+    -------
+    statsmodels VCSpec or None
+    """
+    from statsmodels.regression.mixed_linear_model import VCSpec
+
+    k = len(set(g.tolist()))
+    if len(set(zip(g.tolist(), w.tolist(), strict=True))) <= k:
+        return None
+    colnames, mats = [], []
+    for group in sorted(set(g.tolist())):
+        levels = sorted(set(w[g == group].tolist()))
+        rows = w[g == group]
+        # Column-major, as the formula's matrices are: BLAS sums in layout order, and the
+        # fit is then the same to the last bit.
+        mats.append(np.asfortranarray([[float(r == level) for level in levels] for r in rows]))
+        colnames.append([f"C(w)[{level}]" for level in levels])
+    return VCSpec(["w"], [colnames], [mats])
 
 
 def compare(
