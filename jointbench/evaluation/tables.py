@@ -16,6 +16,7 @@ import gc
 import gzip
 import importlib
 import os
+import re
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from types import ModuleType
@@ -416,9 +417,14 @@ def _typed_from_arrow(pa: ModuleType, pc: ModuleType, column) -> np.ndarray:
     """
     if len(column) == 0:
         return parse_column([])
-    if pc.all(pc.is_in(column, value_set=pa.array(["true", "false"]))).as_py():
+    # Each rule needs every cell; the first cell alone rules most columns out.
+    first = column[0].as_py()
+    if (
+        first in ("true", "false")
+        and pc.all(pc.is_in(column, value_set=pa.array(["true", "false"]))).as_py()
+    ):
         return pc.equal(column, "true").to_numpy(zero_copy_only=False)
-    if pc.all(pc.match_substring_regex(column, _INT_CELL)).as_py():
+    if re.match(_INT_CELL, first) and pc.all(pc.match_substring_regex(column, _INT_CELL)).as_py():
         try:  # pyarrow refuses a leading "+", which int() accepts
             return pc.cast(pc.replace_substring_regex(column, r"^\+", ""), pa.int64()).to_numpy()
         except pa.ArrowInvalid:  # beyond int64: as parse_column fails on it
