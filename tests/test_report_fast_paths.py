@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import gc
 import io
+import sys
 import warnings
 
 import numpy as np
@@ -38,14 +39,14 @@ AWKWARD_CSV = "\r\n".join(
 
 
 def _read_both(path, text=(), compression=None) -> tuple[Table, Table]:
-    """(exact reader, pyarrow reader) of one file."""
+    """(exact reader, pyarrow reader) of one file: the exact one as without pyarrow."""
     fast = tables.Table.read_csv(path, text, compression)
-    saved = tables._arrow_modules
-    tables._arrow_modules = lambda: None
-    try:
+    with pytest.MonkeyPatch.context() as mp:
+        for name in [m for m in sys.modules if m == "pyarrow" or m.startswith("pyarrow.")]:
+            mp.delitem(sys.modules, name)
+        for name in ("pyarrow", "pyarrow.compute", "pyarrow.csv"):
+            mp.setitem(sys.modules, name, None)  # import pyarrow fails, as without it
         exact = tables.Table.read_csv(path, text, compression)
-    finally:
-        tables._arrow_modules = saved
     return exact, fast
 
 
@@ -194,3 +195,30 @@ def test_the_collection_contexts_restore_the_collector():
         with figures.collected_per_figure():
             raise RuntimeError("a figure failed")
     assert gc.isenabled() and gc.get_freeze_count() == 0
+
+
+def _engine_at_save(monkeypatch, estimator: str, tmp_path) -> object:
+    seen = []
+    real = figures.save
+
+    def spy(fig, path):
+        seen.append(fig.get_layout_engine())
+        return real(fig, path)
+
+    monkeypatch.setattr(figures, "save", spy)
+    rng = np.random.default_rng(0)
+    pairs = {
+        ("right", "hip", "flexion"): (rng.lognormal(size=50), rng.lognormal(size=50)),
+        ("left", "knee", "flexion"): (rng.lognormal(size=50), rng.lognormal(size=50)),
+    }
+    assert figures.error_scatter(pairs, "geometric", estimator, tmp_path / "s.png")
+    return seen[0]
+
+
+def test_figure2_uses_fixed_margins_unless_a_label_needs_more(monkeypatch, tmp_path):
+    """Fixed margins for labels that fit; a label longer than its axes gets constrained
+    layout (which makes room for it) rather than overrunning its neighbours."""
+    assert _engine_at_save(monkeypatch, "pf-real", tmp_path) is None
+    long = "pf[particles=2048,resampling=systematic,proposal=fit,rom=anatomical]"
+    engine = _engine_at_save(monkeypatch, long, tmp_path)
+    assert type(engine).__name__ == "ConstrainedLayoutEngine"

@@ -137,8 +137,9 @@ def error_scatter(
     panels = [p for p in SCATTER_PANELS if any((s, *p) in pairs for s in SIDE_COLOURS)]
     if not panels:
         return None
-    fig = Figure(figsize=(3.2 * len(panels), 3.4), layout="constrained")
+    fig = Figure(figsize=(3.2 * len(panels), SCATTER_HEIGHT), dpi=DPI)
     axes = fig.subplots(1, len(panels), squeeze=False)[0]
+    _scatter_margins(fig, len(panels))
     for ax, (joint, component) in zip(axes, panels, strict=True):
         top = 1.0
         for side, colour in SIDE_COLOURS.items():
@@ -163,8 +164,49 @@ def error_scatter(
         ax.set_xlabel(f"{baseline} |error| (deg)")
         ax.set_ylabel(f"{estimator} |error| (deg)")
     axes[0].legend(loc="upper left", markerscale=3, fontsize="small")
-    fig.suptitle(f"{estimator} vs {baseline}: below the diagonal, {estimator} is better")
+    title = fig.suptitle(f"{estimator} vs {baseline}: below the diagonal, {estimator} is better")
+    if not _labels_fit(fig, title):
+        fig.set_layout_engine("constrained")  # long labels: the margins they need
     return save(fig, path)
+
+
+#: Height of the Figure 2 analogue (inches).
+SCATTER_HEIGHT = 3.4
+#: Its margins (inches): what constrained layout gives it with matplotlib's default
+#: style, whatever the labels (the widest y tick label is always the floor's 10^-2).
+#: Fixed, they spare a layout pass that cost 40% of the figure; the axes sit within
+#: 0.01 in (1 pixel) of where constrained layout put them on the UI-PRMD study.
+SCATTER_MARGINS = {"left": 0.664, "right": 0.042, "bottom": 0.506, "top": 0.503, "gap": 0.758}
+
+
+def _scatter_margins(fig: Figure, n_panels: int) -> None:
+    width = fig.get_figwidth()
+    m = SCATTER_MARGINS
+    panel = (width - m["left"] - m["right"] - (n_panels - 1) * m["gap"]) / n_panels
+    fig.subplots_adjust(
+        left=m["left"] / width,
+        right=1 - m["right"] / width,
+        bottom=m["bottom"] / SCATTER_HEIGHT,
+        top=1 - m["top"] / SCATTER_HEIGHT,
+        wspace=m["gap"] / panel,
+    )
+
+
+def _labels_fit(fig: Figure, suptitle) -> bool:
+    """Whether every axis label and title fits along its axes, and the figure's title
+    across the figure (else fixed margins would let them overrun their neighbours)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    for ax in fig.axes:
+        box = ax.get_window_extent(renderer)
+        if ax.xaxis.label.get_window_extent(renderer).width > box.width:
+            return False
+        if ax.yaxis.label.get_window_extent(renderer).height > box.height:
+            return False
+        if ax.title.get_window_extent(renderer).width > box.width:
+            return False
+    return suptitle.get_window_extent(renderer).width <= fig.bbox.width
 
 
 def delta_vs_parameter(
