@@ -373,17 +373,20 @@ def _read_csv_arrow(path: Path, text: Sequence[str], compression: str | None) ->
         return None
     if header is None or len(header) < 2 or len(set(header)) != len(header):
         return None
-    source = pa.input_stream(str(path), compression="gzip") if compression else str(path)
+    options = {
+        "parse_options": pacsv.ParseOptions(newlines_in_values=True, ignore_empty_lines=False),
+        "convert_options": pacsv.ConvertOptions(
+            column_types={name: pa.string() for name in header},
+            strings_can_be_null=False,
+            quoted_strings_can_be_null=False,
+        ),
+    }
     try:
-        data = pacsv.read_csv(
-            source,
-            parse_options=pacsv.ParseOptions(newlines_in_values=True, ignore_empty_lines=False),
-            convert_options=pacsv.ConvertOptions(
-                column_types={name: pa.string() for name in header},
-                strings_can_be_null=False,
-                quoted_strings_can_be_null=False,
-            ),
-        )
+        if compression:
+            with pa.input_stream(str(path), compression="gzip") as source:
+                data = pacsv.read_csv(source, **options)
+        else:
+            data = pacsv.read_csv(str(path), **options)
     except (pa.ArrowException, OSError, EOFError, ValueError):
         return None
     if data.column_names != header:
