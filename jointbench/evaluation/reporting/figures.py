@@ -13,15 +13,17 @@ No pyplot: figures never open a window and need no display.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import re
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullLocator
 
-from jointbench.evaluation.tables import Table
+from jointbench.evaluation.tables import Table, frozen_heap
 
 #: Panels of the Figure 2 analogue: (joint, component) as in the paper's Table 2.
 SCATTER_PANELS = (
@@ -41,6 +43,68 @@ DPI = 110
 def slug(text: str) -> str:
     """A file-name-safe version of a label (``pf[particles=512]`` -> ``pf-particles=512``)."""
     return re.sub(r"[^A-Za-z0-9._=-]+", "-", str(text)).strip("-") or "x"
+
+
+def save(fig: Figure, path: Path) -> Path:
+    """Write ``fig`` as PNG at :data:`DPI`, laid out once.
+
+    ``savefig`` on a figure with a layout engine first draws it without rendering, only
+    to run the engine, then draws it again to render: as costly as the rendering itself.
+    The engine is run here instead (at the dpi of the file, as ``savefig`` would) and
+    then switched off, so the one draw is the rendering one; the pixels are the same.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    engine = fig.get_layout_engine()
+    if engine is not None and fig.axes:
+        fig.set_dpi(DPI)
+        engine.execute(fig)
+        fig.set_layout_engine("none")
+    for ax in fig.axes:
+        _pin_title(ax)
+    fig.savefig(path, dpi=DPI)
+    if not gc.isenabled():  # within collected_per_figure: free this figure's cycles now
+        gc.collect(0)
+    return path
+
+
+@contextlib.contextmanager
+def collected_per_figure() -> Iterator[None]:
+    """Draw many figures with one young-generation garbage collection per figure.
+
+    A figure is thousands of objects in reference cycles. Drawn one after another with
+    the tables in memory, they set off full collections that visit every cell of the
+    tables' object columns (2-3 s over a report's 37 figures). Within, automatic
+    collection is off, the older objects are frozen (:func:`~jointbench.evaluation.
+    tables.frozen_heap`), and :func:`save` collects the young generation, which then
+    holds little more than the figure just written.
+    """
+    with frozen_heap():
+        enabled = gc.isenabled()
+        gc.disable()
+        try:
+            yield
+        finally:
+            if enabled:
+                gc.enable()
+
+
+def _pin_title(ax) -> None:
+    """Fix an axes' title where matplotlib would place it by itself, at the top (y = 1).
+
+    Before drawing a titled axes, matplotlib works out its y tick labels only to see
+    whether a y offset text (``1e3``) would collide with the title and lift it; that
+    costs as much as drawing the axis. Without an offset text the title stays at y = 1
+    (with its pad), so it is set there and the search is skipped: the same pixels.
+    Called once the layout is final (the ticks depend on the axes' size).
+    """
+    if not ax.get_title() or not ax.get_visible() or ax.child_axes:
+        return
+    axis = ax.yaxis
+    formatter = axis.get_major_formatter()
+    formatter.format_ticks(axis.get_majorticklocs())  # as drawing does: sets the offset
+    if axis.offsetText.get_visible() and formatter.get_offset():
+        return  # matplotlib may lift the title above it: left to matplotlib
+    ax.set_title(ax.get_title(), fontsize=ax.title.get_fontsize(), y=1.0)
 
 
 def _subsample(n: int) -> np.ndarray:
@@ -73,8 +137,9 @@ def error_scatter(
     panels = [p for p in SCATTER_PANELS if any((s, *p) in pairs for s in SIDE_COLOURS)]
     if not panels:
         return None
-    fig = Figure(figsize=(3.2 * len(panels), 3.4), layout="constrained")
+    fig = Figure(figsize=(3.2 * len(panels), SCATTER_HEIGHT), dpi=DPI)
     axes = fig.subplots(1, len(panels), squeeze=False)[0]
+    _scatter_margins(fig, len(panels))
     for ax, (joint, component) in zip(axes, panels, strict=True):
         top = 1.0
         for side, colour in SIDE_COLOURS.items():
@@ -99,10 +164,49 @@ def error_scatter(
         ax.set_xlabel(f"{baseline} |error| (deg)")
         ax.set_ylabel(f"{estimator} |error| (deg)")
     axes[0].legend(loc="upper left", markerscale=3, fontsize="small")
-    fig.suptitle(f"{estimator} vs {baseline}: below the diagonal, {estimator} is better")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
+    title = fig.suptitle(f"{estimator} vs {baseline}: below the diagonal, {estimator} is better")
+    if not _labels_fit(fig, title):
+        fig.set_layout_engine("constrained")  # long labels: the margins they need
+    return save(fig, path)
+
+
+#: Height of the Figure 2 analogue (inches).
+SCATTER_HEIGHT = 3.4
+#: Its margins (inches): what constrained layout gives it with matplotlib's default
+#: style, whatever the labels (the widest y tick label is always the floor's 10^-2).
+#: Fixed, they spare a layout pass that cost 40% of the figure; the axes sit within
+#: 0.01 in (1 pixel) of where constrained layout put them on the UI-PRMD study.
+SCATTER_MARGINS = {"left": 0.664, "right": 0.042, "bottom": 0.506, "top": 0.503, "gap": 0.758}
+
+
+def _scatter_margins(fig: Figure, n_panels: int) -> None:
+    width = fig.get_figwidth()
+    m = SCATTER_MARGINS
+    panel = (width - m["left"] - m["right"] - (n_panels - 1) * m["gap"]) / n_panels
+    fig.subplots_adjust(
+        left=m["left"] / width,
+        right=1 - m["right"] / width,
+        bottom=m["bottom"] / SCATTER_HEIGHT,
+        top=1 - m["top"] / SCATTER_HEIGHT,
+        wspace=m["gap"] / panel,
+    )
+
+
+def _labels_fit(fig: Figure, suptitle) -> bool:
+    """Whether every axis label and title fits along its axes, and the figure's title
+    across the figure (else fixed margins would let them overrun their neighbours)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    for ax in fig.axes:
+        box = ax.get_window_extent(renderer)
+        if ax.xaxis.label.get_window_extent(renderer).width > box.width:
+            return False
+        if ax.yaxis.label.get_window_extent(renderer).height > box.height:
+            return False
+        if ax.title.get_window_extent(renderer).width > box.width:
+            return False
+    return suptitle.get_window_extent(renderer).width <= fig.bbox.width
 
 
 def delta_vs_parameter(
@@ -169,9 +273,7 @@ def delta_vs_parameter(
     )
     ax.set_title(f"{family} against {baseline}: mean Δ, {bars}", fontsize="small")
     ax.legend(fontsize="small")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return save(fig, path)
 
 
 def _param_value(params: str, parameter: str) -> float:
@@ -248,9 +350,7 @@ def trial_timeseries(
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(8, len(labels)), fontsize="small")
     fig.suptitle(f"{trial}: estimated and gold-standard angles")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return save(fig, path)
 
 
 def ess_over_time(series: dict[str, np.ndarray], path: Path) -> Path | None:
@@ -288,9 +388,7 @@ def ess_over_time(series: dict[str, np.ndarray], path: Path) -> Path | None:
     ax.set_ylabel("mean ESS (particles)")
     ax.set_title("Effective sample size over the trial (mean over trials)")
     ax.legend(fontsize="small")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return save(fig, path)
 
 
 def bland_altman(points: Table, limits: Table, joint: str, path: Path) -> Path | None:
@@ -337,9 +435,7 @@ def bland_altman(points: Table, limits: Table, joint: str, path: Path) -> Path |
     axes[0].set_ylabel("estimate − gold ROM (deg)")
     axes[0].legend(fontsize="x-small", markerscale=2)
     fig.suptitle(f"{joint} flexion range of motion: bias and 95% limits (repeated measures)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return save(fig, path)
 
 
 def ensemble(table: Table, exercise: str, path: Path) -> Path | None:
@@ -374,9 +470,7 @@ def ensemble(table: Table, exercise: str, path: Path) -> Path | None:
                 ax.set_xlabel("% of the movement")
     axes[0][0].legend(fontsize="x-small")
     fig.suptitle(f"{exercise}: mean ± SD over repetitions")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return save(fig, path)
 
 
 def spm_statistic(stat: Table, baseline: str, estimator: str, path: Path) -> Path | None:
@@ -401,6 +495,4 @@ def spm_statistic(stat: Table, baseline: str, estimator: str, path: Path) -> Pat
         ax.set_xlabel("% of the movement")
     axes[0].set_ylabel("SPM{t}")
     fig.suptitle(f"|error| {baseline} − {estimator}: SPM paired t (positive: {estimator} better)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return save(fig, path)
