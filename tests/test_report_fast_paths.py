@@ -109,6 +109,14 @@ def test_a_malformed_line_gives_the_exact_readers_message(tmp_path):
         Table.read_csv(path)
 
 
+def test_an_integer_beyond_int64_reads_as_a_float_not_a_traceback(tmp_path):
+    path = tmp_path / "big.csv"
+    path.write_text("a,b\n1,x\n99999999999999999999999,y\n")
+    column = Table.read_csv(path)["a"]
+    assert column.dtype == float and column.tolist() == [1.0, 1e23]
+    assert tables.parse_column(["1", "99999999999999999999999"]).dtype == float
+
+
 def _nested(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unbalanced subjects × exercises × repetitions, rows shuffled."""
     g, w = [], []

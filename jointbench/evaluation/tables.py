@@ -315,7 +315,7 @@ def parse_column(values: Sequence[str]) -> np.ndarray:
     try:
         ints = [int(v) for v in values]
         return np.array(ints, dtype=np.int64)
-    except ValueError:
+    except (ValueError, OverflowError):  # beyond int64: read as floats, as numbers go
         pass
     try:
         return np.array([float(v) if v != "" else np.nan for v in values], dtype=float)
