@@ -208,3 +208,17 @@ def test_particle_count_from_the_config_when_params_do_not_name_it():
     np.testing.assert_allclose(table["particles"], [512, 256])
     np.testing.assert_allclose(table["ess_fraction"], [25.0 / 512, 25.0 / 256])
     assert np.isnan(results.ess_table(diagnostics, trials, bins=2)["particles"][0])
+
+
+def test_a_re_render_writes_the_studys_own_derived_tables(pf_study, tmp_path):
+    # The study analyses its small tables as saved (6 digits), as `jointbench report`
+    # reads them; from memory, a mean diagnostic in estimators.csv differed in its last
+    # digit between the two.
+    out, _ = pf_study
+    again = tmp_path / "again"
+    shutil.copytree(out, again)
+    pipeline.report_folder(again)
+    written = sorted(p.name for p in out.glob("*.csv"))
+    assert "estimators.csv" in written and "diagnostics.csv" in written
+    for name in written:
+        assert (again / name).read_text() == (out / name).read_text(), name

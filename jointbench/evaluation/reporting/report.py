@@ -113,11 +113,18 @@ def write_study(
         _write_mot_files(out_dir, specs)
     # Analysis and figures see the scored rows only (frames.csv keeps every estimate).
     frames = results.scored_frames(tables.frames) if len(tables.frames) else None
+    # The small tables as saved (6 significant digits), as `jointbench report DIR` reads
+    # them: the study's derived tables are then the ones a re-render writes (from memory,
+    # a mean diagnostic in estimators.csv differed in its last digit).
+    saved = {
+        name: Table.read_csv(out_dir / TABLE_FILES[name], text=analysis.TEXT_COLUMNS[name])
+        for name in ("trials", "comparisons")
+    }
     derived = analysis.analyse(
         frames,
-        tables.trials,
-        tables.comparisons,
-        tables.diagnostics,
+        saved["trials"],
+        saved["comparisons"],
+        analysis.read_diagnostics(out_dir) if tables.diagnostics is not None else None,
         *analysis.settings(config.resolved),
     )
     analysis.write_derived(out_dir, derived)
