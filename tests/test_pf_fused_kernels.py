@@ -8,7 +8,10 @@
 - ``kernels.rom.within_anatomical_joints``: the reference's per-DOF check on the judged
   joints, decision for decision;
 - ``kernels.manifold.transition_log_density`` (FFBSi's backward kernel): the numpy
-  steps bit for bit.
+  steps bit for bit;
+- ``kernels.estimate.weighted_mean_covariance`` (the filter's estimate): the numpy
+  ``rotations.weighted_mean`` / ``tangent_covariance`` to 1e-12 (rad, rad²), and the two
+  compiled kernels it replaces bit for bit.
 """
 
 from __future__ import annotations
@@ -23,9 +26,9 @@ from jointbench.estimators.pf import ffbsi
 from jointbench.estimators.pf.resampler import Resampler
 from jointbench.estimators.pf.state import Cloud, logsumexp
 from jointbench.estimators.pf.weighting import CompiledOnePass, OnePass
-from jointbench.models import limits
+from jointbench.models import limits, rotations
 from jointbench.models.fitting import geometric_pose, geometric_state
-from jointbench.models.kernels import manifold, weighing
+from jointbench.models.kernels import estimate, manifold, weighing
 from jointbench.models.kernels import rom as rom_kernels
 from jointbench.models.kinematics import forward_kinematics
 from jointbench.models.skeleton import JOINT_SLICES, N_DOF, N_POINTS, Skeleton
@@ -283,3 +286,48 @@ def test_fk_point_log_g_is_the_fk_then_the_sum_bit_for_bit(density: str) -> None
         )
         np.testing.assert_array_equal(got, want)
         assert np.isfinite(got).sum() > 150
+
+
+# --- the estimate: weighted mean and tangent covariance in one call ---------------------
+
+
+def _spread_cloud(rng: np.random.Generator, n: int, spread: float) -> np.ndarray:
+    """``n`` states around a random posture, some joints near pi (the wrap)."""
+    center = rng.normal(0.0, 0.6, N_DOF)
+    center[3:6] *= 2.9 / np.linalg.norm(center[3:6])  # r_shoulder 166 deg from null
+    return rotations.integrate(center, rng.normal(0.0, spread, (n, N_DOF)))
+
+
+@pytest.mark.parametrize("n", [1, 5, 64, 100, 512, 1500])
+def test_weighted_mean_covariance_equals_the_numpy_path(n: int) -> None:
+    rng = np.random.default_rng(160 + n)
+    thetas = _spread_cloud(rng, n, 0.3)
+    weights = rng.random(n) * 2.0  # not normalised: normalised inside, as the references
+    mean, cov = estimate.weighted_mean_covariance(thetas, weights)
+    want_mean = rotations.weighted_mean(thetas, weights)
+    want_cov = rotations.tangent_covariance(thetas, want_mean, weights)
+    np.testing.assert_allclose(mean, want_mean, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(cov, want_cov, rtol=0, atol=1e-12)
+    # the two compiled kernels it replaces, bit for bit (the estimator's arrays unchanged)
+    compiled_mean = manifold.weighted_mean(thetas, weights)
+    assert np.array_equal(mean, compiled_mean)
+    assert np.array_equal(cov, manifold.tangent_covariance(thetas, compiled_mean, weights))
+
+
+def test_weighted_mean_covariance_without_the_covariance_and_with_zero_weights() -> None:
+    rng = np.random.default_rng(7)
+    thetas = _spread_cloud(rng, 300, 0.5)
+    weights = rng.random(300)
+    weights[rng.random(300) < 0.5] = 0.0  # resampled-away particles weigh nothing
+    mean, cov = estimate.weighted_mean_covariance(thetas, weights, covariance=False)
+    assert cov is None
+    assert np.array_equal(mean, manifold.weighted_mean(thetas, weights))
+    kept = weights > 0
+    np.testing.assert_allclose(
+        mean, rotations.weighted_mean(thetas[kept], weights[kept]), rtol=0, atol=1e-12
+    )
+
+
+def test_weighted_mean_covariance_refuses_mismatched_weights() -> None:
+    with pytest.raises(ValueError, match="weights must have shape"):
+        estimate.weighted_mean_covariance(np.zeros((4, N_DOF)), np.ones(3))

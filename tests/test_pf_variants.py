@@ -353,9 +353,17 @@ def test_numba_and_numpy_backends_agree_on_every_variant(noiseless, variant) -> 
 
 def _compiled_modules():
     """Every module holding numba kernels the particle filter could call."""
-    from jointbench.models.kernels import kinematics, likelihood, manifold, matrices, pose, scalar
+    from jointbench.models.kernels import (
+        estimate,
+        kinematics,
+        likelihood,
+        manifold,
+        matrices,
+        pose,
+        scalar,
+    )
 
-    return [kinematics, likelihood, manifold, matrices, pose, scalar]
+    return [estimate, kinematics, likelihood, manifold, matrices, pose, scalar]
 
 
 @pytest.mark.parametrize("variant", ["numpy-backend", "everything", "fit-geometric", "student-t"])

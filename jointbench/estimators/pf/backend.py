@@ -38,6 +38,10 @@ class Backend:
         ``(thetas (N, 19), weights (N,)) -> (19,)``: the chordal mean on the manifold.
     tangent_covariance : callable
         ``(thetas (N, 19), mean (19,), weights (N,)) -> (19, 19)``, rad².
+    estimate : callable
+        ``(thetas (N, 19), weights (N,), covariance bool) -> (mean (19,), cov (19, 19) or
+        None)``: ``weighted_mean`` then, if asked, ``tangent_covariance`` around it (the
+        filter's per-frame output; one compiled call on the numba backend, issue 16).
     forward_kinematics : callable
         ``(skeleton, thetas (N, 19)) -> (N, 36)``, metres.
     full_gaussian : callable
@@ -54,6 +58,7 @@ class Backend:
     integrate: Callable[[np.ndarray, np.ndarray], np.ndarray]
     weighted_mean: Callable[[np.ndarray, np.ndarray], np.ndarray]
     tangent_covariance: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+    estimate: Callable[[np.ndarray, np.ndarray, bool], tuple[np.ndarray, np.ndarray | None]]
     forward_kinematics: Callable[[Skeleton, np.ndarray], np.ndarray]
     full_gaussian: Callable[[Skeleton, np.ndarray], LogLikelihood]
     attitude_box: Callable[[limits.RangeOfMotion], RangeOfMotionLike]
@@ -128,6 +133,31 @@ class StageBox:
         return self.rom.clamp(thetas, space)
 
 
+def numpy_estimate(
+    thetas: np.ndarray, weights: np.ndarray, covariance: bool
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """``rotations.weighted_mean`` and, with ``covariance``, ``rotations.tangent_covariance``.
+
+    Parameters
+    ----------
+    thetas : array, shape (N, 19)
+        Radians.
+    weights : array, shape (N,)
+        Non-negative, any positive total.
+    covariance : bool
+
+    Returns
+    -------
+    mean : array, shape (19,)
+        Radians.
+    cov : array, shape (19, 19), or None without ``covariance``
+        Rad².
+    """
+    mean = rotations.weighted_mean(thetas, weights)
+    cov = rotations.tangent_covariance(thetas, mean, weights) if covariance else None
+    return mean, cov
+
+
 def numpy_backend() -> Backend:
     """The numpy references (:mod:`jointbench.models.rotations`, ``kinematics``)."""
     return Backend(
@@ -136,6 +166,7 @@ def numpy_backend() -> Backend:
         integrate=rotations.integrate,
         weighted_mean=rotations.weighted_mean,
         tangent_covariance=rotations.tangent_covariance,
+        estimate=numpy_estimate,
         forward_kinematics=kinematics.forward_kinematics,
         full_gaussian=GaussianLikelihood,
         attitude_box=lambda rom: rom,
@@ -145,7 +176,7 @@ def numpy_backend() -> Backend:
 def numba_backend() -> Backend:
     """The compiled kernels of :mod:`jointbench.models.kernels`."""
     # late: numba compiles on first use
-    from jointbench.models.kernels import kinematics, likelihood, manifold
+    from jointbench.models.kernels import estimate, kinematics, likelihood, manifold
 
     return Backend(
         name="numba",
@@ -153,6 +184,7 @@ def numba_backend() -> Backend:
         integrate=manifold.integrate,
         weighted_mean=manifold.weighted_mean,
         tangent_covariance=manifold.tangent_covariance,
+        estimate=estimate.weighted_mean_covariance,
         forward_kinematics=kinematics.forward_kinematics,
         full_gaussian=likelihood.Likelihood,
         attitude_box=CompiledBox,

@@ -131,8 +131,7 @@ def smc_step(
     weights = cloud.weights()
     ess = effective_sample_size(weights)
     thetas = cloud.particles.thetas
-    mean = c.backend.weighted_mean(thetas, weights)
-    cov = c.backend.tangent_covariance(thetas, mean, weights) if c.covariance else None
+    mean, cov = c.backend.estimate(thetas, weights, c.covariance)
     c.smoother.revise(frame, cloud, weights)
     weighted = cloud
     if observed and c.resampler.due(weights):

@@ -6,8 +6,9 @@ kinematics of many states), :mod:`.likelihood` (the Gaussian fused with the FK),
 :mod:`.pose` (one state: FK with Jacobian, box clamp, the pose solver) and
 :mod:`.matrices` (rotation matrices to vectors), :mod:`.resampling` (systematic
 resampling indices), :mod:`.weighing` (a stage's weighing with its resampling),
-:mod:`.points` (point-wise likelihoods, with the stage's FK) and :mod:`.geometric` (the
-posture read off one frame's points). The passthrough estimator's per-frame
+:mod:`.points` (point-wise likelihoods, with the stage's FK), :mod:`.geometric` (the
+posture read off one frame's points) and :mod:`.estimate` (the PF's weighted mean and
+tangent covariance in one call). The passthrough estimator's per-frame
 kernel sits beside it (:mod:`jointbench.estimators.passthrough_kernels`).
 
 Every kernel computes the math of its numpy reference and is tested equal to it
@@ -34,6 +35,8 @@ kernel                         reference
 :func:`difference`             :func:`jointbench.models.rotations.difference` (one origin)
 :func:`weighted_mean`          :func:`jointbench.models.rotations.weighted_mean`
 :func:`tangent_covariance`     :func:`jointbench.models.rotations.tangent_covariance`
+``estimate.weighted_mean_``    the two above in one call (the PF's estimate; bit for bit
+``covariance``                 as them, 1e-12 of the numpy references)
 :func:`within_box`             ``RangeOfMotion.within(θ, "attitude")`` (``models.limits``)
 :func:`pose_jacobian`          ``kinematics.forward_kinematics`` and ``kinematics.jacobian``
                                of one state (and central differences)
