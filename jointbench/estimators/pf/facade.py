@@ -448,6 +448,8 @@ class ParticleFilter(Estimator):
             and self.trigger == "always"
             and self.anneal_layers <= 1
         )
+        # The paper's filter keeps its four diagnostics; the variants report more.
+        report_stages = self.sampling != "joint" or self.anneal_layers > 1 or self.fit_fraction > 0
         if self.anneal_layers > 1:
             weighting: OnePass | CompiledOnePass | AdaptiveAnnealing = AdaptiveAnnealing(
                 self.anneal_layers,
@@ -459,7 +461,7 @@ class ParticleFilter(Estimator):
         elif fused:
             weighting = CompiledOnePass()
         else:
-            weighting = OnePass()
+            weighting = OnePass(track_ess=report_stages)
         smoother = (
             FixedLagSmoother(self.smoothing_lag, backend.weighted_mean)
             if self.smoothing_lag > 0
@@ -477,10 +479,7 @@ class ParticleFilter(Estimator):
             backend=backend,
             covariance=self.covariance,
             fused_stages=fused,
-            # The paper's filter keeps its four diagnostics; the variants report more.
-            report_stages=(
-                self.sampling != "joint" or self.anneal_layers > 1 or self.fit_fraction > 0
-            ),
+            report_stages=report_stages,
         )
         self.rng_ = rng
         self.frame_ = 0

@@ -77,7 +77,17 @@ def tempering_increment(
 
 @dataclass(frozen=True)
 class OnePass:
-    """``log w += log g`` once, normalised (the paper's weighting)."""
+    """``log w += log g`` once, normalised (the paper's weighting).
+
+    Attributes
+    ----------
+    track_ess : bool
+        Compute each stage's ESS (``Weighed.ess_min``). Only the ``ess_min`` diagnostic
+        reads it, so the paper's filter (which does not report it) skips it: an output
+        only cost of about 10 µs a frame (issue 16); without it ``ess_min`` is ``inf``.
+    """
+
+    track_ess: bool = True
 
     def weigh(
         self,
@@ -92,7 +102,8 @@ class OnePass:
         if not np.isfinite(total):  # every particle impossible: keep the prior weights
             return Weighed(cloud, -np.inf, 1, np.inf, False)
         weighed = cloud.with_log_weights(unnormalised - total)
-        return Weighed(weighed, float(total), 1, weighed.ess(), False)
+        ess = weighed.ess() if self.track_ess else np.inf
+        return Weighed(weighed, float(total), 1, ess, False)
 
 
 @functools.cache
