@@ -11,7 +11,9 @@
   steps bit for bit;
 - ``kernels.estimate.weighted_mean_covariance`` (the filter's estimate): the numpy
   ``rotations.weighted_mean`` / ``tangent_covariance`` to 1e-12 (rad, rad²), and the two
-  compiled kernels it replaces bit for bit.
+  compiled kernels it replaces bit for bit;
+- ``kernels.resampling.without_replacement`` (the fit proposal's ``rng.choice``): its
+  numpy reference index for index, distinct indices, uniform over the particles.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from jointbench.estimators.pf.weighting import CompiledOnePass, OnePass
 from jointbench.models import limits, rotations
 from jointbench.models.fitting import geometric_pose, geometric_state
 from jointbench.models.kernels import estimate, manifold, weighing
+from jointbench.models.kernels import resampling as resampling_kernels
 from jointbench.models.kernels import rom as rom_kernels
 from jointbench.models.kinematics import forward_kinematics
 from jointbench.models.skeleton import JOINT_SLICES, N_DOF, N_POINTS, Skeleton
@@ -331,3 +334,44 @@ def test_weighted_mean_covariance_without_the_covariance_and_with_zero_weights()
 def test_weighted_mean_covariance_refuses_mismatched_weights() -> None:
     with pytest.raises(ValueError, match="weights must have shape"):
         estimate.weighted_mean_covariance(np.zeros((4, N_DOF)), np.ones(3))
+
+
+# --- the fit proposal's draw without replacement ----------------------------------------
+
+
+@pytest.mark.parametrize(("n", "k"), [(512, 102), (7, 7), (1, 1), (5, 0), (2000, 3)])
+def test_without_replacement_equals_its_numpy_reference(n: int, k: int) -> None:
+    uniforms = np.random.default_rng(n + k).random(k)
+    got = resampling_kernels.without_replacement(n, uniforms)
+    assert np.array_equal(got, resampling.without_replacement(n, uniforms))
+    assert len(np.unique(got)) == k and np.all((got >= 0) & (got < n))
+
+
+def test_without_replacement_at_the_top_of_the_unit_interval() -> None:
+    # u just below 1 with n - i a power of two: the product may round up to n - i
+    top = np.nextafter(1.0, 0.0)
+    got = resampling_kernels.without_replacement(8, np.full(8, top))
+    assert sorted(got.tolist()) == list(range(8))
+    assert np.array_equal(got, resampling.without_replacement(8, np.full(8, top)))
+
+
+def test_without_replacement_is_uniform_over_the_particles() -> None:
+    """Each of 16 particles chosen 4 times in 16 per draw of 4, over 20,000 draws: a
+    chi-square (15 DOF) far below its 0.1% point (37.7) for a uniform choice; the first
+    pick alone uniform too (the order is random, not only the set)."""
+    rng = np.random.default_rng(3)
+    n, k, draws = 16, 4, 20_000
+    counts = np.zeros(n)
+    first = np.zeros(n)
+    for _ in range(draws):
+        index = resampling_kernels.without_replacement(n, rng.random(k))
+        counts[index] += 1
+        first[index[0]] += 1
+    expected = draws * k / n
+    assert np.sum((counts - expected) ** 2 / expected) < 37.7
+    assert np.sum((first - draws / n) ** 2 / (draws / n)) < 37.7
+
+
+def test_without_replacement_refuses_more_than_the_population() -> None:
+    with pytest.raises(ValueError, match="k <= n"):
+        resampling_kernels.without_replacement(3, np.zeros(4))

@@ -360,10 +360,11 @@ def _compiled_modules():
         manifold,
         matrices,
         pose,
+        resampling,
         scalar,
     )
 
-    return [estimate, kinematics, likelihood, manifold, matrices, pose, scalar]
+    return [estimate, kinematics, likelihood, manifold, matrices, pose, resampling, scalar]
 
 
 @pytest.mark.parametrize("variant", ["numpy-backend", "everything", "fit-geometric", "student-t"])

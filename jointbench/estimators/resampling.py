@@ -100,6 +100,39 @@ def compiled_systematic(weights: np.ndarray, rng: np.random.Generator) -> np.nda
     return systematic_index(weights, rng.random())
 
 
+def without_replacement(n: int, uniforms: np.ndarray) -> np.ndarray:
+    """``len(uniforms)`` distinct indices in ``[0, n)``, uniformly at random, in random order.
+
+    The first ``k`` steps of a Fisher–Yates shuffle of ``arange(n)``: step ``i`` swaps
+    position ``i`` with ``i + floor(u_i (n - i))``. The fit proposal's draw of the
+    particles it replaces (``uniforms = rng.random(k)``), here in numpy (the numpy
+    backend's), as :func:`jointbench.models.kernels.resampling.without_replacement`
+    compiled: the same indices.
+
+    Parameters
+    ----------
+    n : int
+        Population size, >= ``len(uniforms)``.
+    uniforms : array, shape (k,)
+        In [0, 1).
+
+    Returns
+    -------
+    array of int, shape (k,)
+    """
+    u = np.asarray(uniforms, dtype=float)
+    if u.ndim != 1 or not 0 <= len(u) <= n:
+        raise ValueError(f"uniforms must have shape (k,) with k <= n = {n}, got {u.shape}")
+    k = len(u)
+    remaining = n - np.arange(k)
+    # floor(u (n - i)) in [0, n - i): the minimum guards a product rounded up to n - i
+    targets = np.arange(k) + np.minimum((u * remaining).astype(np.int64), remaining - 1)
+    pool = np.arange(n)
+    for i, j in enumerate(targets.tolist()):  # sequential swaps: each reads the last
+        pool[i], pool[j] = pool[j], pool[i]
+    return pool[:k].copy()
+
+
 def residual(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Residual resampling (Liu & Chen 1998): floor(N w) copies, the rest multinomial.
 

@@ -11,12 +11,14 @@ localisation: Lenser & Veloso 2000; Thrun et al. 2001 "Mixture-MCL"; see
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from jointbench.estimators import motion as motion_models
+from jointbench.estimators import resampling
 from jointbench.estimators.likelihoods import Partition
 from jointbench.estimators.motion import ParticleState, RangeOfMotionLike
 from jointbench.estimators.pf.state import Cloud
@@ -32,6 +34,14 @@ from jointbench.models.skeleton import N_DOF, N_POINTS, Skeleton
 if TYPE_CHECKING:
     from jointbench.estimators.noise import NoiseModel
     from jointbench.estimators.pf.backend import Backend
+
+
+@functools.cache
+def _compiled_resampling():
+    """:mod:`jointbench.models.kernels.resampling`, looked up once (numba compiles on use)."""
+    from jointbench.models.kernels import resampling as kernels
+
+    return kernels
 
 
 @dataclass(frozen=True)
@@ -234,7 +244,13 @@ class FitMixture(Bootstrap):
         n_fit = int(round(self.fraction * n))
         if n_fit == 0:
             return bootstrap
-        index = rng.choice(n, n_fit, replace=False)
+        # n_fit distinct particles: a partial Fisher-Yates shuffle on rng.random(n_fit),
+        # compiled on the numba backend (the same indices; rng.choice cost 8 µs a stage)
+        uniforms = rng.random(n_fit)
+        if self.backend.compiled:
+            index = _compiled_resampling().without_replacement(n, uniforms)
+        else:
+            index = resampling.without_replacement(n, uniforms)
         dofs = stage.partition.dofs
         normals = rng.standard_normal((n_fit, len(dofs)))
         if self.backend.compiled:  # the same numbers in one call (models.kernels.manifold)

@@ -55,3 +55,43 @@ def systematic_index(weights: np.ndarray, u: float) -> np.ndarray:
     # normalised in numpy (a pairwise sum), as the reference does before its cumsum
     _systematic_kernel(np.ascontiguousarray(w / w.sum()), float(u), out)
     return out
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _without_replacement_kernel(n, uniforms, out) -> None:
+    pool = np.arange(n)
+    for i in range(uniforms.shape[0]):
+        # floor(u (n - i)) in [0, n - i): the min guards a product rounded up to n - i
+        j = i + min(int(uniforms[i] * (n - i)), n - i - 1)
+        chosen = pool[j]
+        pool[j] = pool[i]
+        pool[i] = chosen
+        out[i] = chosen
+
+
+def without_replacement(n: int, uniforms: np.ndarray) -> np.ndarray:
+    """``len(uniforms)`` distinct indices in ``[0, n)``, uniformly at random, in random order.
+
+    The first ``k`` steps of a Fisher–Yates shuffle of ``arange(n)`` (Knuth's Algorithm
+    P), step ``i`` swapping position ``i`` with ``i + floor(u_i (n - i))``. The compiled
+    replacement of ``rng.choice(n, k, replace=False)`` in the fit proposal (issue 16:
+    8-10 µs a call, a call a stage); equal, index for index, to its numpy reference
+    :func:`jointbench.estimators.resampling.without_replacement`.
+
+    Parameters
+    ----------
+    n : int
+        Population size, >= ``len(uniforms)``.
+    uniforms : array, shape (k,)
+        In [0, 1) (``rng.random(k)``).
+
+    Returns
+    -------
+    array of int, shape (k,)
+    """
+    u = np.ascontiguousarray(uniforms, dtype=np.float64)
+    if u.ndim != 1 or not 0 <= len(u) <= n:
+        raise ValueError(f"uniforms must have shape (k,) with k <= n = {n}, got {u.shape}")
+    out = np.empty(len(u), dtype=np.int64)
+    _without_replacement_kernel(int(n), u, out)
+    return out
