@@ -375,3 +375,38 @@ def test_without_replacement_is_uniform_over_the_particles() -> None:
 def test_without_replacement_refuses_more_than_the_population() -> None:
     with pytest.raises(ValueError, match="k <= n"):
         resampling_kernels.without_replacement(3, np.zeros(4))
+
+
+# --- a partitioned stage's walk, check and redraws ---------------------------------------
+
+
+@pytest.mark.parametrize("spread", [0.05, 0.6])
+@pytest.mark.parametrize("partition", range(5))
+def test_reject_walk_is_trim_reject_bit_for_bit(partition: int, spread: float) -> None:
+    """The fused stage proposal against ``motion.trim_reject`` of the restricted walk:
+    the same particles, clamp count and generator state after (the same draws). The
+    wide spread sends many particles out: redraw rounds and the final clamp run."""
+    from types import SimpleNamespace
+
+    from jointbench.estimators import motion
+    from jointbench.estimators.pf.backend import CompiledBox
+    from jointbench.estimators.pf.proposals import RomTrimming
+
+    part = body_partitions()[partition]
+    box = CompiledBox(limits.RangeOfMotion.healthy_adult())
+    noise = SimpleNamespace(step_sd=np.full(N_DOF, spread))
+    walk = motion.restricted(motion.get_motion_model("random-walk"), part.dofs)
+    params = motion.MotionParams(compiled=True)
+    start = ParticleState(np.random.default_rng(partition).normal(0.0, 0.15, (700, N_DOF)))
+    results = []
+    for fused in (False, True):
+        trimming = RomTrimming(motion.trim_reject, box, "anatomical", 3, fused_walk=fused)
+        rng = np.random.default_rng(100 + partition)
+        trimmed = trimming.propagate(start, walk, rng, noise, params, part.dofs)
+        results.append((trimmed, rng.random()))
+    (want, want_next), (got, got_next) = results
+    assert np.array_equal(got.state.thetas, want.state.thetas)
+    assert got.clamped == want.clamped
+    assert got_next == want_next
+    if spread > 0.5:
+        assert want.clamped > 0  # the clamp path ran

@@ -122,6 +122,11 @@ class StageBox:
         self._joints = rom_kernels.joint_flags(dofs)
         self._within_joints = rom_kernels.within_anatomical_joints
 
+    @property
+    def joints(self) -> np.ndarray:
+        """The joints judged, ``rom_kernels.joint_flags(dofs)``, shape (9,) int."""
+        return self._joints
+
     def within(self, thetas: np.ndarray, space: str) -> np.ndarray:
         """Whether each state's stage joints are inside (``space`` "anatomical"), (N,) bool."""
         if space == "anatomical":
