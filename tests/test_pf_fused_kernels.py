@@ -410,3 +410,16 @@ def test_reject_walk_is_trim_reject_bit_for_bit(partition: int, spread: float) -
     assert got_next == want_next
     if spread > 0.5:
         assert want.clamped > 0  # the clamp path ran
+
+
+@pytest.mark.parametrize("space", ["anatomical", "attitude"])
+def test_clamp_of_some_joints_is_the_whole_clamp_on_them(space: str) -> None:
+    rom = limits.RangeOfMotion.healthy_adult()
+    thetas = np.random.default_rng(5).normal(0.0, 1.2, (200, N_DOF))  # most joints out
+    whole = rom.clamp(thetas, space)
+    for part in body_partitions():
+        got = rom.clamp(thetas, space, dofs=part.dofs)
+        assert np.array_equal(got[:, part.dofs], whole[:, part.dofs])
+        others = np.setdiff1d(np.arange(N_DOF), part.dofs)
+        assert np.array_equal(got[:, others], thetas[:, others])
+        assert not np.array_equal(got[:, part.dofs], thetas[:, part.dofs])  # it clamped

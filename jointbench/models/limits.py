@@ -352,7 +352,9 @@ class RangeOfMotion:
         """
         return np.all(self.inside_dof(thetas, space), axis=-1)
 
-    def clamp(self, thetas: np.ndarray, space: str = "attitude") -> np.ndarray:
+    def clamp(
+        self, thetas: np.ndarray, space: str = "attitude", dofs: np.ndarray | None = None
+    ) -> np.ndarray:
         """The nearest state inside the ranges, componentwise in ``space``.
 
         Joints already inside are returned unchanged (bit for bit). A joint outside has
@@ -365,6 +367,10 @@ class RangeOfMotion:
         ----------
         thetas : array, shape (..., 19)
         space : {"attitude", "anatomical"}
+        dofs : array of int, optional
+            Clamp only the joints with a DOF among these (a partitioned stage's), the
+            others copied as they are; their values are then the whole clamp's, bit for
+            bit (each joint is clamped on its own). Default: every joint.
 
         Returns
         -------
@@ -374,8 +380,11 @@ class RangeOfMotion:
         thetas = _check_states(thetas)
         out = thetas.copy()
         canon = canonical_attitude(thetas)
+        chosen = None if dofs is None else set(np.asarray(dofs).ravel().tolist())
         for name, n in JOINTS:
             s = JOINT_SLICES[name]
+            if chosen is not None and chosen.isdisjoint(range(s.start, s.stop)):
+                continue  # (issue 16: the scipy rebuild of unmoved joints was most of it)
             use_anatomical = space == "anatomical" and n == 3 and JOINT_KIND[name] != "shoulder"
             if not use_anatomical:
                 v = canon[..., s]

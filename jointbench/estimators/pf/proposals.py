@@ -175,8 +175,9 @@ class RomTrimming:
             rows = rows[~decided(codes, undecided, out[rows], rom, joints)]
         if len(rows) == 0:
             return motion_models.Trimmed(ParticleState(out), 0)
-        # trim_reject's clamp through the restricted motion: only the stage's DOFs change
-        clamped = box.clamp(out[rows], self.space)
+        # trim_reject's clamp through the restricted motion: only the stage's DOFs change,
+        # so only the stage's joints are clamped (each joint's clamp is its own)
+        clamped = rom.clamp(out[rows], self.space, dofs=dofs)
         out[np.ix_(rows, dofs)] = clamped[:, dofs]
         return motion_models.Trimmed(ParticleState(out), len(rows))
 
