@@ -423,3 +423,49 @@ def test_clamp_of_some_joints_is_the_whole_clamp_on_them(space: str) -> None:
         others = np.setdiff1d(np.arange(N_DOF), part.dofs)
         assert np.array_equal(got[:, others], thetas[:, others])
         assert not np.array_equal(got[:, part.dofs], thetas[:, part.dofs])  # it clamped
+
+
+def test_the_fused_stage_proposal_leaves_pf_reals_run_unchanged(monkeypatch) -> None:
+    """pf-real's settings (partitioned, anatomical rejection, a fit share) with and
+    without the fused stage proposal (``reject_walk`` and ``FitMixture._fused_fit``):
+    the same states and diagnostics bit for bit, and the fused calls did run."""
+    from jointbench.estimators.base import run
+    from jointbench.estimators.noise import NoiseModel
+    from jointbench.estimators.pf import ParticleFilter, facade, proposals
+    from jointbench.testing.recordings import noiseless_recording
+
+    obs, cal, _truth = noiseless_recording(20)
+    params = {
+        "particles": 128,
+        "resampling": "systematic",
+        "rom_space": "anatomical",
+        "likelihood": "gaussian-blockdiag",
+        "sampling": "partitioned",
+        "fit_fraction": 0.2,
+        "fit_source": "geometric",
+    }
+    calls = {"walk": 0, "fit": 0}
+    walk, fit = proposals.RomTrimming.reject_walk, proposals.FitMixture._fused_fit
+
+    def counted_walk(self, *args):
+        calls["walk"] += 1
+        return walk(self, *args)
+
+    def counted_fit(self, *args):
+        calls["fit"] += 1
+        return fit(self, *args)
+
+    monkeypatch.setattr(proposals.RomTrimming, "reject_walk", counted_walk)
+    monkeypatch.setattr(proposals.FitMixture, "_fused_fit", counted_fit)
+    fused = run(ParticleFilter(**params), obs, cal, NoiseModel.paper(), np.random.default_rng(4))
+    assert calls["walk"] == calls["fit"] == 20 * 5  # every stage of every frame
+
+    def unfused(*args, **kwargs):
+        return proposals.RomTrimming(*args, **{**kwargs, "fused_walk": False})
+
+    monkeypatch.setattr(facade, "RomTrimming", unfused)
+    plain = run(ParticleFilter(**params), obs, cal, NoiseModel.paper(), np.random.default_rng(4))
+    assert calls["walk"] == calls["fit"] == 20 * 5  # not called again
+    assert np.array_equal(fused.states, plain.states)
+    for key, values in plain.diagnostics.items():
+        assert np.array_equal(fused.diagnostics[key], values), key

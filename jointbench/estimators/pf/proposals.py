@@ -330,6 +330,9 @@ class FitMixture(Bootstrap):
         # n_fit distinct particles: a partial Fisher-Yates shuffle on rng.random(n_fit),
         # compiled on the numba backend (the same indices; rng.choice cost 8 µs a stage)
         uniforms = rng.random(n_fit)
+        box = self.trimming.for_dofs(stage.partition.dofs) if self.backend.compiled else None
+        if self.trimming.fused_walk and hasattr(box, "joints") and state.velocities is None:
+            return self._fused_fit(stage, state, rng, context, uniforms, box, bootstrap.clamped)
         if self.backend.compiled:
             index = _compiled_resampling().without_replacement(n, uniforms)
         else:
@@ -354,6 +357,31 @@ class FitMixture(Bootstrap):
             return Proposed(state.put(index, ParticleState(thetas)), bootstrap.clamped, n_fit)
         moved = stage.motion.moved_to(previous.take(index), state.take(index), thetas)
         return Proposed(state.put(index, moved), bootstrap.clamped, n_fit)
+
+    def _fused_fit(
+        self,
+        stage: Stage,
+        state: ParticleState,
+        rng: np.random.Generator,
+        centre: np.ndarray,
+        uniforms: np.ndarray,
+        box: StageBox,
+        clamped: int,
+    ) -> Proposed:
+        """:meth:`propose`'s fit draws on a partitioned stage by one compiled call
+        (``kernels.proposal.fit_draws``): the same rows, draws, check and clamp (of the
+        stage's joints, which alone the restricted motion keeps), bit for bit."""
+        dofs = stage.partition.dofs
+        normals = rng.standard_normal((len(uniforms), len(dofs)))
+        scale = self.spread * self.noise_model.step_sd
+        rom, joints = box.rom, box.joints
+        out, index, codes, undecided = _compiled_proposal().fit_draws(
+            state.thetas, uniforms, centre, normals, dofs, scale, rom, joints
+        )
+        outside = index[~_compiled_rom().decided(codes, undecided, out[index], rom, joints)]
+        if len(outside):
+            out[np.ix_(outside, dofs)] = rom.clamp(out[outside], self.trimming.space, dofs)[:, dofs]
+        return Proposed(ParticleState(out), clamped, len(uniforms))
 
 
 @dataclass(frozen=True)
