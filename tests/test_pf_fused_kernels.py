@@ -377,39 +377,7 @@ def test_without_replacement_refuses_more_than_the_population() -> None:
         resampling_kernels.without_replacement(3, np.zeros(4))
 
 
-# --- a partitioned stage's walk, check and redraws ---------------------------------------
-
-
-@pytest.mark.parametrize("spread", [0.05, 0.6])
-@pytest.mark.parametrize("partition", range(5))
-def test_reject_walk_is_trim_reject_bit_for_bit(partition: int, spread: float) -> None:
-    """The fused stage proposal against ``motion.trim_reject`` of the restricted walk:
-    the same particles, clamp count and generator state after (the same draws). The
-    wide spread sends many particles out: redraw rounds and the final clamp run."""
-    from types import SimpleNamespace
-
-    from jointbench.estimators import motion
-    from jointbench.estimators.pf.backend import CompiledBox
-    from jointbench.estimators.pf.proposals import RomTrimming
-
-    part = body_partitions()[partition]
-    box = CompiledBox(limits.RangeOfMotion.healthy_adult())
-    noise = SimpleNamespace(step_sd=np.full(N_DOF, spread))
-    walk = motion.restricted(motion.get_motion_model("random-walk"), part.dofs)
-    params = motion.MotionParams(compiled=True)
-    start = ParticleState(np.random.default_rng(partition).normal(0.0, 0.15, (700, N_DOF)))
-    results = []
-    for fused in (False, True):
-        trimming = RomTrimming(motion.trim_reject, box, "anatomical", 3, fused_walk=fused)
-        rng = np.random.default_rng(100 + partition)
-        trimmed = trimming.propagate(start, walk, rng, noise, params, part.dofs)
-        results.append((trimmed, rng.random()))
-    (want, want_next), (got, got_next) = results
-    assert np.array_equal(got.state.thetas, want.state.thetas)
-    assert got.clamped == want.clamped
-    assert got_next == want_next
-    if spread > 0.5:
-        assert want.clamped > 0  # the clamp path ran
+# --- the clamp of a stage's joints ------------------------------------------------------
 
 
 @pytest.mark.parametrize("space", ["anatomical", "attitude"])
@@ -425,47 +393,16 @@ def test_clamp_of_some_joints_is_the_whole_clamp_on_them(space: str) -> None:
         assert not np.array_equal(got[:, part.dofs], thetas[:, part.dofs])  # it clamped
 
 
-def test_the_fused_stage_proposal_leaves_pf_reals_run_unchanged(monkeypatch) -> None:
-    """pf-real's settings (partitioned, anatomical rejection, a fit share) with and
-    without the fused stage proposal (``reject_walk`` and ``FitMixture._fused_fit``):
-    the same states and diagnostics bit for bit, and the fused calls did run."""
-    from jointbench.estimators.base import run
-    from jointbench.estimators.noise import NoiseModel
-    from jointbench.estimators.pf import ParticleFilter, facade, proposals
-    from jointbench.testing.recordings import noiseless_recording
+def test_a_stage_box_clamps_its_joints_as_the_whole_clamp() -> None:
+    """``StageBox.clamp``: the whole clamp's values on the stage's DOFs (all that the
+    restricted motion keeps), the other DOFs as given."""
+    from jointbench.estimators.pf.backend import CompiledBox
 
-    obs, cal, _truth = noiseless_recording(20)
-    params = {
-        "particles": 128,
-        "resampling": "systematic",
-        "rom_space": "anatomical",
-        "likelihood": "gaussian-blockdiag",
-        "sampling": "partitioned",
-        "fit_fraction": 0.2,
-        "fit_source": "geometric",
-    }
-    calls = {"walk": 0, "fit": 0}
-    walk, fit = proposals.RomTrimming.reject_walk, proposals.FitMixture._fused_fit
-
-    def counted_walk(self, *args):
-        calls["walk"] += 1
-        return walk(self, *args)
-
-    def counted_fit(self, *args):
-        calls["fit"] += 1
-        return fit(self, *args)
-
-    monkeypatch.setattr(proposals.RomTrimming, "reject_walk", counted_walk)
-    monkeypatch.setattr(proposals.FitMixture, "_fused_fit", counted_fit)
-    fused = run(ParticleFilter(**params), obs, cal, NoiseModel.paper(), np.random.default_rng(4))
-    assert calls["walk"] == calls["fit"] == 20 * 5  # every stage of every frame
-
-    def unfused(*args, **kwargs):
-        return proposals.RomTrimming(*args, **{**kwargs, "fused_walk": False})
-
-    monkeypatch.setattr(facade, "RomTrimming", unfused)
-    plain = run(ParticleFilter(**params), obs, cal, NoiseModel.paper(), np.random.default_rng(4))
-    assert calls["walk"] == calls["fit"] == 20 * 5  # not called again
-    assert np.array_equal(fused.states, plain.states)
-    for key, values in plain.diagnostics.items():
-        assert np.array_equal(fused.diagnostics[key], values), key
+    box = CompiledBox(limits.RangeOfMotion.healthy_adult())
+    thetas = np.random.default_rng(8).normal(0.0, 1.2, (50, N_DOF))
+    whole = box.rom.clamp(thetas, "anatomical")
+    for part in body_partitions():
+        got = box.restricted(part.dofs).clamp(thetas, "anatomical")
+        assert np.array_equal(got[:, part.dofs], whole[:, part.dofs])
+        others = np.setdiff1d(np.arange(N_DOF), part.dofs)
+        assert np.array_equal(got[:, others], thetas[:, others])

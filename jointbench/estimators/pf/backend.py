@@ -109,9 +109,12 @@ class StageBox:
     whose unmoved joint is outside (only possible if a clamp left it a rounding outside
     its bound; none in 2.3 million stage proposals of pf-real and pf-partitioned on the
     benchmark recording) is judged on the stage's joints, where the whole-state check
-    would have redrawn the stage's joints for nothing and clamped again. ``clamp`` clamps the whole
-    state, which leaves joints inside unchanged bit for bit. The attitude space (a cheap
-    box) is checked whole.
+    would have redrawn the stage's joints for nothing and clamped again. ``clamp`` clamps
+    the stage's joints only (``limits.RangeOfMotion.clamp(..., dofs=...)``), the others
+    copied: the stage's motion keeps only its own DOFs of a clamped state (the restricted
+    ``moved_to``), and each joint's clamp is its own, so the particles are those of the
+    whole-state clamp bit for bit, without rebuilding the other joints (issue 16: most of
+    the anatomical clamp's 0.3-0.5 ms). The attitude space (a cheap box) is checked whole.
     """
 
     def __init__(self, box: CompiledBox, dofs: np.ndarray) -> None:
@@ -119,13 +122,9 @@ class StageBox:
 
         self.box = box
         self.rom = box.rom
+        self.dofs = np.asarray(dofs, dtype=np.int64)
         self._joints = rom_kernels.joint_flags(dofs)
         self._within_joints = rom_kernels.within_anatomical_joints
-
-    @property
-    def joints(self) -> np.ndarray:
-        """The joints judged, ``rom_kernels.joint_flags(dofs)``, shape (9,) int."""
-        return self._joints
 
     def within(self, thetas: np.ndarray, space: str) -> np.ndarray:
         """Whether each state's stage joints are inside (``space`` "anatomical"), (N,) bool."""
@@ -134,8 +133,8 @@ class StageBox:
         return self.box.within(thetas, space)
 
     def clamp(self, thetas: np.ndarray, space: str) -> np.ndarray:
-        """``rom.clamp(thetas, space)``, shape (N, 19)."""
-        return self.rom.clamp(thetas, space)
+        """``rom.clamp(thetas, space)`` on the stage's joints, the others as given, (N, 19)."""
+        return self.rom.clamp(thetas, space, dofs=self.dofs)
 
 
 def numpy_estimate(

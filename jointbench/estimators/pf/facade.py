@@ -406,17 +406,7 @@ class ParticleFilter(Estimator):
         if rom is not None:  # the compiled backend checks either space compiled
             rom = backend.attitude_box(rom)
         trimming = RomTrimming(
-            motion_models.get_trimming(self.rom_trimming),
-            rom,
-            self.rom_space,
-            self.rom_redraws,
-            # a partitioned stage's walk, check and redraws by one compiled call a round
-            fused_walk=(
-                self.compiled
-                and self.motion == "random-walk"
-                and self.rom_trimming == "reject"
-                and self.rom_space == "anatomical"
-            ),
+            motion_models.get_trimming(self.rom_trimming), rom, self.rom_space, self.rom_redraws
         )
         if self.sampling == "joint":
             everything = Partition("body", np.arange(N_DOF), np.arange(N_POINTS))

@@ -33,23 +33,7 @@ from jointbench.models.skeleton import N_DOF, N_POINTS, Skeleton
 
 if TYPE_CHECKING:
     from jointbench.estimators.noise import NoiseModel
-    from jointbench.estimators.pf.backend import Backend, StageBox
-
-
-@functools.cache
-def _compiled_proposal():
-    """:mod:`jointbench.models.kernels.proposal`, looked up once (numba compiles on use)."""
-    from jointbench.models.kernels import proposal
-
-    return proposal
-
-
-@functools.cache
-def _compiled_rom():
-    """:mod:`jointbench.models.kernels.rom`, looked up once."""
-    from jointbench.models.kernels import rom
-
-    return rom
+    from jointbench.estimators.pf.backend import Backend
 
 
 @functools.cache
@@ -81,19 +65,12 @@ class RomTrimming:
     space : {"attitude", "anatomical"}
     redraws : int
         Redraws of an out-of-range particle before it is clamped (``"reject"``).
-    fused_walk : bool
-        The motion is the random walk, compiled, ``"reject"`` trimming in anatomical
-        angles: a partitioned stage (ranges judging its joints, the backend's
-        ``StageBox``) then walks and checks each round in one compiled call
-        (:meth:`reject_walk`; the same numbers and random stream as
-        ``motion.trim_reject``, issue 16).
     """
 
     trimming: motion_models.Trimming
     rom: RangeOfMotionLike | None
     space: str
     redraws: int
-    fused_walk: bool = False
 
     def propagate(
         self,
@@ -109,10 +86,6 @@ class RomTrimming:
         ``dofs``: the DOFs ``motion`` moves (a partitioned stage's), judged alone where
         the ranges allow it (:meth:`for_dofs`); None: the whole state.
         """
-        if self.fused_walk and dofs is not None and previous.velocities is None:
-            box = self.for_dofs(dofs)
-            if hasattr(box, "joints"):  # judged on the stage's joints only
-                return self.reject_walk(previous, rng, noise_model, dofs, box)
         return motion_models.propagate_trimmed(
             previous,
             motion,
@@ -124,62 +97,6 @@ class RomTrimming:
             self.space,
             self.redraws,
         )
-
-    def reject_walk(
-        self,
-        previous: ParticleState,
-        rng: np.random.Generator,
-        noise_model: NoiseModel,
-        dofs: np.ndarray,
-        box: StageBox,
-    ) -> motion_models.Trimmed:
-        """A stage's restricted random walk trimmed by rejection, a compiled call a round.
-
-        ``motion.trim_reject`` of ``motion.random_walk_some`` judged by ``box`` (the
-        stage's joints, anatomical angles): the same normals drawn in the same order
-        (``(N, len(dofs))``, then ``(rows, len(dofs))`` per round of redraws), the same
-        walk and check kernels, the clamp of what is left on the stage's DOFs, so the
-        same particles bit for bit, without the ParticleState copies and calls between.
-
-        Parameters
-        ----------
-        previous : ParticleState
-            N particles before the stage (no velocities).
-        rng : numpy.random.Generator
-        noise_model : NoiseModel
-            Its ``step_sd`` (19,), radians per frame.
-        dofs : array of int
-            The stage's DOFs (whole joints).
-        box : StageBox
-            The ranges judging the stage's joints.
-
-        Returns
-        -------
-        Trimmed
-        """
-        walk_codes = _compiled_proposal().walk_codes
-        decided = _compiled_rom().decided
-        rom, joints, step_sd = box.rom, box.joints, noise_model.step_sd
-        start = previous.thetas
-        n, k = start.shape[0], len(dofs)
-        out = np.empty(start.shape)
-        codes, undecided = walk_codes(
-            start, rng.standard_normal((n, k)), None, dofs, step_sd, rom, joints, out
-        )
-        rows = np.flatnonzero(~decided(codes, undecided, out, rom, joints))
-        for _ in range(self.redraws):
-            if len(rows) == 0:
-                return motion_models.Trimmed(ParticleState(out), 0)
-            normals = rng.standard_normal((len(rows), k))
-            codes, undecided = walk_codes(start, normals, rows, dofs, step_sd, rom, joints, out)
-            rows = rows[~decided(codes, undecided, out[rows], rom, joints)]
-        if len(rows) == 0:
-            return motion_models.Trimmed(ParticleState(out), 0)
-        # trim_reject's clamp through the restricted motion: only the stage's DOFs change,
-        # so only the stage's joints are clamped (each joint's clamp is its own)
-        clamped = rom.clamp(out[rows], self.space, dofs=dofs)
-        out[np.ix_(rows, dofs)] = clamped[:, dofs]
-        return motion_models.Trimmed(ParticleState(out), len(rows))
 
     def for_dofs(self, dofs: np.ndarray | None) -> RangeOfMotionLike | None:
         """The ranges judging the joints of ``dofs`` only, if they can (the compiled
@@ -330,9 +247,6 @@ class FitMixture(Bootstrap):
         # n_fit distinct particles: a partial Fisher-Yates shuffle on rng.random(n_fit),
         # compiled on the numba backend (the same indices; rng.choice cost 8 µs a stage)
         uniforms = rng.random(n_fit)
-        box = self.trimming.for_dofs(stage.partition.dofs) if self.backend.compiled else None
-        if self.trimming.fused_walk and hasattr(box, "joints") and state.velocities is None:
-            return self._fused_fit(stage, state, rng, context, uniforms, box, bootstrap.clamped)
         if self.backend.compiled:
             index = _compiled_resampling().without_replacement(n, uniforms)
         else:
@@ -357,31 +271,6 @@ class FitMixture(Bootstrap):
             return Proposed(state.put(index, ParticleState(thetas)), bootstrap.clamped, n_fit)
         moved = stage.motion.moved_to(previous.take(index), state.take(index), thetas)
         return Proposed(state.put(index, moved), bootstrap.clamped, n_fit)
-
-    def _fused_fit(
-        self,
-        stage: Stage,
-        state: ParticleState,
-        rng: np.random.Generator,
-        centre: np.ndarray,
-        uniforms: np.ndarray,
-        box: StageBox,
-        clamped: int,
-    ) -> Proposed:
-        """:meth:`propose`'s fit draws on a partitioned stage by one compiled call
-        (``kernels.proposal.fit_draws``): the same rows, draws, check and clamp (of the
-        stage's joints, which alone the restricted motion keeps), bit for bit."""
-        dofs = stage.partition.dofs
-        normals = rng.standard_normal((len(uniforms), len(dofs)))
-        scale = self.spread * self.noise_model.step_sd
-        rom, joints = box.rom, box.joints
-        out, index, codes, undecided = _compiled_proposal().fit_draws(
-            state.thetas, uniforms, centre, normals, dofs, scale, rom, joints
-        )
-        outside = index[~_compiled_rom().decided(codes, undecided, out[index], rom, joints)]
-        if len(outside):
-            out[np.ix_(outside, dofs)] = rom.clamp(out[outside], self.trimming.space, dofs)[:, dofs]
-        return Proposed(ParticleState(out), clamped, len(uniforms))
 
 
 @dataclass(frozen=True)

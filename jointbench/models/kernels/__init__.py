@@ -5,8 +5,8 @@ kinematics of many states), :mod:`.likelihood` (the Gaussian fused with the FK),
 :mod:`.manifold` (integrate, random walk, mean, difference, covariance, range check),
 :mod:`.pose` (one state: FK with Jacobian, box clamp, the pose solver) and
 :mod:`.matrices` (rotation matrices to vectors), :mod:`.resampling` (systematic
-resampling indices, draws without replacement), :mod:`.proposal` (a partitioned stage's
-walk with its range check), :mod:`.weighing` (a stage's weighing with its resampling),
+resampling indices, draws without replacement), :mod:`.weighing` (a stage's weighing
+with its resampling),
 :mod:`.points` (point-wise likelihoods, with the stage's FK), :mod:`.geometric` (the
 posture read off one frame's points) and :mod:`.estimate` (the PF's weighted mean and
 tangent covariance in one call). The passthrough estimator's per-frame
@@ -38,8 +38,6 @@ kernel                         reference
 :func:`tangent_covariance`     :func:`jointbench.models.rotations.tangent_covariance`
 ``estimate.weighted_mean_``    the two above in one call (the PF's estimate; bit for bit
 ``covariance``                 as them, 1e-12 of the numpy references)
-``proposal.walk_codes``        a partitioned stage's restricted walk and its anatomical
-                               check (``motion.trim_reject``'s round), bit for bit
 ``without_replacement``        its numpy reference (a partial Fisher–Yates shuffle),
                                index for index
 :func:`within_box`             ``RangeOfMotion.within(θ, "attitude")`` (``models.limits``)

@@ -302,35 +302,10 @@ def within_anatomical_joints(
     count = _anatomical_codes_some_kernel(
         thetas, rom.anatomical_lower, rom.anatomical_upper, joints, codes
     )
-    return decided(codes, count, thetas, rom, joints)
-
-
-def decided(
-    codes: np.ndarray, undecided: int, thetas: np.ndarray, rom: RangeOfMotion, joints: np.ndarray
-) -> np.ndarray:
-    """The inside flags of coded states, the undecided ones decided by the reference.
-
-    Parameters
-    ----------
-    codes : array of int8, shape (M,)
-        ``INSIDE``, ``OUTSIDE`` or ``UNDECIDED`` per state (the compiled check's).
-    undecided : int
-        How many are ``UNDECIDED`` (0 skips the search).
-    thetas : array, shape (M, 19)
-        The coded states, radians (only the undecided rows are read).
-    rom : RangeOfMotion
-    joints : array of int, shape (9,)
-        The joints judged (:func:`joint_flags`).
-
-    Returns
-    -------
-    array of bool, shape (M,)
-        ``rom.inside_dof(θ, "anatomical")`` on the judged joints' DOFs, all of them.
-    """
     out = codes == INSIDE
-    if undecided:
-        rows = np.flatnonzero(codes == UNDECIDED)
+    if count:
+        undecided = np.flatnonzero(codes == UNDECIDED)
         judged = np.repeat(np.asarray(joints) != 0, _JOINT_SIZES)
-        inside = rom.inside_dof(thetas[rows], "anatomical")[:, judged]
-        out[rows] = np.all(inside, axis=1)
+        inside = rom.inside_dof(thetas[undecided], "anatomical")[:, judged]
+        out[undecided] = np.all(inside, axis=1)
     return out
