@@ -8,7 +8,12 @@
 - ``kernels.rom.within_anatomical_joints``: the reference's per-DOF check on the judged
   joints, decision for decision;
 - ``kernels.manifold.transition_log_density`` (FFBSi's backward kernel): the numpy
-  steps bit for bit.
+  steps bit for bit;
+- ``kernels.estimate.weighted_mean_covariance`` (the filter's estimate): the numpy
+  ``rotations.weighted_mean`` / ``tangent_covariance`` to 1e-12 (rad, rad²), and the two
+  compiled kernels it replaces bit for bit;
+- ``kernels.resampling.without_replacement`` (the fit proposal's ``rng.choice``): its
+  numpy reference index for index, distinct indices, uniform over the particles.
 """
 
 from __future__ import annotations
@@ -23,9 +28,10 @@ from jointbench.estimators.pf import ffbsi
 from jointbench.estimators.pf.resampler import Resampler
 from jointbench.estimators.pf.state import Cloud, logsumexp
 from jointbench.estimators.pf.weighting import CompiledOnePass, OnePass
-from jointbench.models import limits
+from jointbench.models import limits, rotations
 from jointbench.models.fitting import geometric_pose, geometric_state
-from jointbench.models.kernels import manifold, weighing
+from jointbench.models.kernels import estimate, manifold, weighing
+from jointbench.models.kernels import resampling as resampling_kernels
 from jointbench.models.kernels import rom as rom_kernels
 from jointbench.models.kinematics import forward_kinematics
 from jointbench.models.skeleton import JOINT_SLICES, N_DOF, N_POINTS, Skeleton
@@ -283,3 +289,120 @@ def test_fk_point_log_g_is_the_fk_then_the_sum_bit_for_bit(density: str) -> None
         )
         np.testing.assert_array_equal(got, want)
         assert np.isfinite(got).sum() > 150
+
+
+# --- the estimate: weighted mean and tangent covariance in one call ---------------------
+
+
+def _spread_cloud(rng: np.random.Generator, n: int, spread: float) -> np.ndarray:
+    """``n`` states around a random posture, some joints near pi (the wrap)."""
+    center = rng.normal(0.0, 0.6, N_DOF)
+    center[3:6] *= 2.9 / np.linalg.norm(center[3:6])  # r_shoulder 166 deg from null
+    return rotations.integrate(center, rng.normal(0.0, spread, (n, N_DOF)))
+
+
+@pytest.mark.parametrize("n", [1, 5, 64, 100, 512, 1500])
+def test_weighted_mean_covariance_equals_the_numpy_path(n: int) -> None:
+    rng = np.random.default_rng(160 + n)
+    thetas = _spread_cloud(rng, n, 0.3)
+    weights = rng.random(n) * 2.0  # not normalised: normalised inside, as the references
+    mean, cov = estimate.weighted_mean_covariance(thetas, weights)
+    want_mean = rotations.weighted_mean(thetas, weights)
+    want_cov = rotations.tangent_covariance(thetas, want_mean, weights)
+    np.testing.assert_allclose(mean, want_mean, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(cov, want_cov, rtol=0, atol=1e-12)
+    # the two compiled kernels it replaces, bit for bit (the estimator's arrays unchanged)
+    compiled_mean = manifold.weighted_mean(thetas, weights)
+    assert np.array_equal(mean, compiled_mean)
+    assert np.array_equal(cov, manifold.tangent_covariance(thetas, compiled_mean, weights))
+
+
+def test_weighted_mean_covariance_without_the_covariance_and_with_zero_weights() -> None:
+    rng = np.random.default_rng(7)
+    thetas = _spread_cloud(rng, 300, 0.5)
+    weights = rng.random(300)
+    weights[rng.random(300) < 0.5] = 0.0  # resampled-away particles weigh nothing
+    mean, cov = estimate.weighted_mean_covariance(thetas, weights, covariance=False)
+    assert cov is None
+    assert np.array_equal(mean, manifold.weighted_mean(thetas, weights))
+    kept = weights > 0
+    np.testing.assert_allclose(
+        mean, rotations.weighted_mean(thetas[kept], weights[kept]), rtol=0, atol=1e-12
+    )
+
+
+def test_weighted_mean_covariance_refuses_mismatched_weights() -> None:
+    with pytest.raises(ValueError, match="weights must have shape"):
+        estimate.weighted_mean_covariance(np.zeros((4, N_DOF)), np.ones(3))
+
+
+# --- the fit proposal's draw without replacement ----------------------------------------
+
+
+@pytest.mark.parametrize(("n", "k"), [(512, 102), (7, 7), (1, 1), (5, 0), (2000, 3)])
+def test_without_replacement_equals_its_numpy_reference(n: int, k: int) -> None:
+    uniforms = np.random.default_rng(n + k).random(k)
+    got = resampling_kernels.without_replacement(n, uniforms)
+    assert np.array_equal(got, resampling.without_replacement(n, uniforms))
+    assert len(np.unique(got)) == k and np.all((got >= 0) & (got < n))
+
+
+def test_without_replacement_at_the_top_of_the_unit_interval() -> None:
+    # u just below 1 with n - i a power of two: the product may round up to n - i
+    top = np.nextafter(1.0, 0.0)
+    got = resampling_kernels.without_replacement(8, np.full(8, top))
+    assert sorted(got.tolist()) == list(range(8))
+    assert np.array_equal(got, resampling.without_replacement(8, np.full(8, top)))
+
+
+def test_without_replacement_is_uniform_over_the_particles() -> None:
+    """Each of 16 particles chosen 4 times in 16 per draw of 4, over 20,000 draws: a
+    chi-square (15 DOF) far below its 0.1% point (37.7) for a uniform choice; the first
+    pick alone uniform too (the order is random, not only the set)."""
+    rng = np.random.default_rng(3)
+    n, k, draws = 16, 4, 20_000
+    counts = np.zeros(n)
+    first = np.zeros(n)
+    for _ in range(draws):
+        index = resampling_kernels.without_replacement(n, rng.random(k))
+        counts[index] += 1
+        first[index[0]] += 1
+    expected = draws * k / n
+    assert np.sum((counts - expected) ** 2 / expected) < 37.7
+    assert np.sum((first - draws / n) ** 2 / (draws / n)) < 37.7
+
+
+def test_without_replacement_refuses_more_than_the_population() -> None:
+    with pytest.raises(ValueError, match="k <= n"):
+        resampling_kernels.without_replacement(3, np.zeros(4))
+
+
+# --- the clamp of a stage's joints ------------------------------------------------------
+
+
+@pytest.mark.parametrize("space", ["anatomical", "attitude"])
+def test_clamp_of_some_joints_is_the_whole_clamp_on_them(space: str) -> None:
+    rom = limits.RangeOfMotion.healthy_adult()
+    thetas = np.random.default_rng(5).normal(0.0, 1.2, (200, N_DOF))  # most joints out
+    whole = rom.clamp(thetas, space)
+    for part in body_partitions():
+        got = rom.clamp(thetas, space, dofs=part.dofs)
+        assert np.array_equal(got[:, part.dofs], whole[:, part.dofs])
+        others = np.setdiff1d(np.arange(N_DOF), part.dofs)
+        assert np.array_equal(got[:, others], thetas[:, others])
+        assert not np.array_equal(got[:, part.dofs], thetas[:, part.dofs])  # it clamped
+
+
+def test_a_stage_box_clamps_its_joints_as_the_whole_clamp() -> None:
+    """``StageBox.clamp``: the whole clamp's values on the stage's DOFs (all that the
+    restricted motion keeps), the other DOFs as given."""
+    from jointbench.estimators.pf.backend import CompiledBox
+
+    box = CompiledBox(limits.RangeOfMotion.healthy_adult())
+    thetas = np.random.default_rng(8).normal(0.0, 1.2, (50, N_DOF))
+    whole = box.rom.clamp(thetas, "anatomical")
+    for part in body_partitions():
+        got = box.restricted(part.dofs).clamp(thetas, "anatomical")
+        assert np.array_equal(got[:, part.dofs], whole[:, part.dofs])
+        others = np.setdiff1d(np.arange(N_DOF), part.dofs)
+        assert np.array_equal(got[:, others], thetas[:, others])

@@ -38,6 +38,10 @@ class Backend:
         ``(thetas (N, 19), weights (N,)) -> (19,)``: the chordal mean on the manifold.
     tangent_covariance : callable
         ``(thetas (N, 19), mean (19,), weights (N,)) -> (19, 19)``, rad².
+    estimate : callable
+        ``(thetas (N, 19), weights (N,), covariance bool) -> (mean (19,), cov (19, 19) or
+        None)``: ``weighted_mean`` then, if asked, ``tangent_covariance`` around it (the
+        filter's per-frame output; one compiled call on the numba backend, issue 16).
     forward_kinematics : callable
         ``(skeleton, thetas (N, 19)) -> (N, 36)``, metres.
     full_gaussian : callable
@@ -54,6 +58,7 @@ class Backend:
     integrate: Callable[[np.ndarray, np.ndarray], np.ndarray]
     weighted_mean: Callable[[np.ndarray, np.ndarray], np.ndarray]
     tangent_covariance: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+    estimate: Callable[[np.ndarray, np.ndarray, bool], tuple[np.ndarray, np.ndarray | None]]
     forward_kinematics: Callable[[Skeleton, np.ndarray], np.ndarray]
     full_gaussian: Callable[[Skeleton, np.ndarray], LogLikelihood]
     attitude_box: Callable[[limits.RangeOfMotion], RangeOfMotionLike]
@@ -104,9 +109,12 @@ class StageBox:
     whose unmoved joint is outside (only possible if a clamp left it a rounding outside
     its bound; none in 2.3 million stage proposals of pf-real and pf-partitioned on the
     benchmark recording) is judged on the stage's joints, where the whole-state check
-    would have redrawn the stage's joints for nothing and clamped again. ``clamp`` clamps the whole
-    state, which leaves joints inside unchanged bit for bit. The attitude space (a cheap
-    box) is checked whole.
+    would have redrawn the stage's joints for nothing and clamped again. ``clamp`` clamps
+    the stage's joints only (``limits.RangeOfMotion.clamp(..., dofs=...)``), the others
+    copied: the stage's motion keeps only its own DOFs of a clamped state (the restricted
+    ``moved_to``), and each joint's clamp is its own, so the particles are those of the
+    whole-state clamp bit for bit, without rebuilding the other joints (issue 16: most of
+    the anatomical clamp's 0.3-0.5 ms). The attitude space (a cheap box) is checked whole.
     """
 
     def __init__(self, box: CompiledBox, dofs: np.ndarray) -> None:
@@ -114,6 +122,7 @@ class StageBox:
 
         self.box = box
         self.rom = box.rom
+        self.dofs = np.asarray(dofs, dtype=np.int64)
         self._joints = rom_kernels.joint_flags(dofs)
         self._within_joints = rom_kernels.within_anatomical_joints
 
@@ -124,8 +133,33 @@ class StageBox:
         return self.box.within(thetas, space)
 
     def clamp(self, thetas: np.ndarray, space: str) -> np.ndarray:
-        """``rom.clamp(thetas, space)``, shape (N, 19)."""
-        return self.rom.clamp(thetas, space)
+        """``rom.clamp(thetas, space)`` on the stage's joints, the others as given, (N, 19)."""
+        return self.rom.clamp(thetas, space, dofs=self.dofs)
+
+
+def numpy_estimate(
+    thetas: np.ndarray, weights: np.ndarray, covariance: bool
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """``rotations.weighted_mean`` and, with ``covariance``, ``rotations.tangent_covariance``.
+
+    Parameters
+    ----------
+    thetas : array, shape (N, 19)
+        Radians.
+    weights : array, shape (N,)
+        Non-negative, any positive total.
+    covariance : bool
+
+    Returns
+    -------
+    mean : array, shape (19,)
+        Radians.
+    cov : array, shape (19, 19), or None without ``covariance``
+        Rad².
+    """
+    mean = rotations.weighted_mean(thetas, weights)
+    cov = rotations.tangent_covariance(thetas, mean, weights) if covariance else None
+    return mean, cov
 
 
 def numpy_backend() -> Backend:
@@ -136,6 +170,7 @@ def numpy_backend() -> Backend:
         integrate=rotations.integrate,
         weighted_mean=rotations.weighted_mean,
         tangent_covariance=rotations.tangent_covariance,
+        estimate=numpy_estimate,
         forward_kinematics=kinematics.forward_kinematics,
         full_gaussian=GaussianLikelihood,
         attitude_box=lambda rom: rom,
@@ -145,7 +180,7 @@ def numpy_backend() -> Backend:
 def numba_backend() -> Backend:
     """The compiled kernels of :mod:`jointbench.models.kernels`."""
     # late: numba compiles on first use
-    from jointbench.models.kernels import kinematics, likelihood, manifold
+    from jointbench.models.kernels import estimate, kinematics, likelihood, manifold
 
     return Backend(
         name="numba",
@@ -153,6 +188,7 @@ def numba_backend() -> Backend:
         integrate=manifold.integrate,
         weighted_mean=manifold.weighted_mean,
         tangent_covariance=manifold.tangent_covariance,
+        estimate=estimate.weighted_mean_covariance,
         forward_kinematics=kinematics.forward_kinematics,
         full_gaussian=likelihood.Likelihood,
         attitude_box=CompiledBox,
