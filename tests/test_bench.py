@@ -30,9 +30,10 @@ def test_config_and_reference_cases(one_core, capsys) -> None:
     argv = ["--estimator", "pf", "--particles", "16", "--frames", "20", "--warmup", "2",
             "--repeat", "3", "--reference",
             "--config", str(CONFIGS / "estimators" / "pf-real.toml"),
+            str(CONFIGS / "estimators" / "pf-partitioned.toml"),
             "--noise-model", str(CONFIGS / "noise" / "uiprmd-s01.toml")]  # fmt: skip
     assert benchmark.main(argv) == 0
-    ref, pf, real = _lines(capsys.readouterr().out)
+    ref, pf, real, partitioned = _lines(capsys.readouterr().out)
     assert (ref["estimator"], ref["params"]) == ("reference", {"particles": 16})
     assert 0 < ref["frames"] <= 20 and ref["frames_per_s"] > 0
     assert (pf["estimator"], pf["params"]) == ("pf", {"particles": 16})
@@ -48,6 +49,8 @@ def test_config_and_reference_cases(one_core, capsys) -> None:
     assert real["estimator"] == "pf-real" and real["params"]["particles"] == 512
     assert real["params"]["sampling"] == "partitioned"
     assert not any(key.startswith("vs_reference") for key in real)
+    # A file with no label of its own is named by the file, not as the registry's "pf".
+    assert partitioned["estimator"] == "pf-partitioned"
 
 
 def test_a_bad_config_path_is_one_clean_error(one_core, capsys) -> None:

@@ -59,6 +59,7 @@ import tempfile
 import time
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 from typing import Any
 
 from jointbench.types.errors import BenchmarkError
@@ -431,7 +432,9 @@ def _config_cases(paths: Sequence[str]) -> list[tuple[str, str, dict[str, Any]]]
     out = []
     for path in paths:
         name, label, params = registry.load_config(path)
-        out.append((label, name, params))
+        # A file without a label of its own would print as its registry name ("pf" for
+        # pf-partitioned.toml): name it by its file instead.
+        out.append((label if label != name else Path(path).stem, name, params))
     return out
 
 
