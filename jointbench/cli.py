@@ -372,7 +372,9 @@ def _study(args: argparse.Namespace) -> int:
             },
         )
     started = time.monotonic()
-    bar = None if args.quiet else ProgressBar(label=f"{config.name} ")
+    # each worker compiles an estimator's kernels in its first unit of it
+    warmup = getattr(executor, "workers", 1) or 1
+    bar = None if args.quiet else ProgressBar(label=f"{config.name} ", warmup=warmup)
     resume_hint = _resume_hint(args, config)
     try:
         outcome = run_study(
