@@ -200,11 +200,14 @@ def test_a_study_pointed_at_another_copy_trains_on_that_copy(tmp_path: Path) -> 
     (elsewhere / "Segmented Movements").symlink_to(SAMPLE / "Segmented Movements", True)
     doc = _doc(elsewhere)
     doc["training"]["config"] = str(training)
+    # (resolved: the sample may be reached through a symbolic link)
     tcfg = parse_study(doc, "lso.toml").training.config
-    assert tcfg.static.root == tcfg.cyclic.root == elsewhere
+    roots = {Path(tcfg.static.root).resolve(), Path(tcfg.cyclic.root).resolve()}
+    assert roots == {elsewhere.resolve()}
     doc["training"]["data_root"] = "file"  # the roots the file gives, on purpose
     tcfg = parse_study(doc, "lso.toml").training.config
-    assert Path(tcfg.static.root) == Path(tcfg.cyclic.root) == SAMPLE
+    roots = {Path(tcfg.static.root).resolve(), Path(tcfg.cyclic.root).resolve()}
+    assert roots == {SAMPLE.resolve()}
     doc["training"]["data_root"] = "mine"
     with pytest.raises(ConfigError, match="training.data_root"):
         parse_study(doc, "lso.toml")
