@@ -23,6 +23,7 @@ import math
 import numpy as np
 from numba import njit
 
+from jointbench.models.kernels.resampling import _systematic_kernel
 from jointbench.models.kernels.scalar import CACHE
 
 
@@ -58,20 +59,12 @@ def _weigh_kernel(log_weights, log_g, u, resample, out_log_weights, index):
         s2 += w * w
     ess = s1 * s1 / s2
     if resample:
-        # the systematic positions over the cumulative normalised weights (the
-        # reference: exp(log w - logsumexp), divided by its sum, cumsum pinned to 1)
-        cumulative = np.empty(n)
-        running = 0.0
+        # the systematic positions over the normalised weights (the reference:
+        # exp(log w - logsumexp), divided by its sum), by resampling's own search
+        normalised = np.empty(n)
         for i in range(n):
-            running += math.exp(out_log_weights[i]) / s1
-            cumulative[i] = running
-        cumulative[n - 1] = 1.0  # round-off must not leave a position past the end
-        j = 0
-        for i in range(n):
-            position = (u + i) / n
-            while j < n and cumulative[j] <= position:
-                j += 1
-            index[i] = min(j, n - 1)
+            normalised[i] = math.exp(out_log_weights[i]) / s1
+        _systematic_kernel(normalised, u, index)
     return total, ess
 
 
