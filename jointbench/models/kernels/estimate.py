@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from jointbench.models.kernels.manifold import add_outer_moments
 from jointbench.models.kernels.scalar import (
     BLOCK,
     CACHE,
@@ -45,7 +46,7 @@ _ROWS = 94
 @njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
 def _quat_moments(work, i: int, w_i: float, j: int, s: int) -> None:
     """Joint j's (state rows s..s+2) quaternion of lane i into its rows and its
-    ``w q q^T`` into the sums: ``manifold._accumulate_moments``'s arithmetic, term for term.
+    ``w q q^T`` into the sums (``manifold.add_outer_moments``, as the mean kernel adds it).
     """
     b = BLOCK
     o = s * b + i
@@ -55,17 +56,7 @@ def _quat_moments(work, i: int, w_i: float, j: int, s: int) -> None:
     work[g + b] = q1
     work[g + 2 * b] = q2
     work[g + 3 * b] = q3
-    e = _P * b + 10 * j * b + i
-    work[e] += w_i * q0 * q0
-    work[e + b] += w_i * q0 * q1
-    work[e + 2 * b] += w_i * q0 * q2
-    work[e + 3 * b] += w_i * q0 * q3
-    work[e + 4 * b] += w_i * q1 * q1
-    work[e + 5 * b] += w_i * q1 * q2
-    work[e + 6 * b] += w_i * q1 * q3
-    work[e + 7 * b] += w_i * q2 * q2
-    work[e + 8 * b] += w_i * q2 * q3
-    work[e + 9 * b] += w_i * q3 * q3
+    add_outer_moments(work, _P * b + 10 * j * b + i, w_i, q0, q1, q2, q3)
 
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy")

@@ -173,8 +173,14 @@ def _accumulate_moments(work, i: int, w_i: float, j: int, s: int, p: int) -> Non
     """Add ``w q q^T`` of joint j (state rows s..s+2) to its partial sums at row ``p``."""
     o = s * BLOCK + i
     q0, q1, q2, q3 = quat_from_rotvec(work[o], work[o + BLOCK], work[o + 2 * BLOCK])
+    add_outer_moments(work, p + 10 * j * BLOCK + i, w_i, q0, q1, q2, q3)
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def add_outer_moments(work, e: int, w_i: float, q0: float, q1: float, q2: float, q3: float):
+    """Add ``w q q^T``'s 10 upper-triangle entries to the lane's sums at rows ``e``,
+    ``e + BLOCK``, ... (the layout of :func:`_moments_block`)."""
     b = BLOCK
-    e = p + 10 * j * b + i
     work[e] += w_i * q0 * q0
     work[e + b] += w_i * q0 * q1
     work[e + 2 * b] += w_i * q0 * q2
