@@ -154,6 +154,20 @@ def _fast_block(states, count: int, lower, upper, inside, sure) -> None:
         sure[i] = select_float(ok_t & ok_rs & ok_ls & ok_rh & ok_lh, 1.0, 0.0)
 
 
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def _store_codes(inside, sure, start: int, count: int, out) -> int:
+    """A block's codes into ``out[start:start + count]``; returns how many are undecided."""
+    undecided = 0
+    for i in range(count):
+        code = INSIDE if inside[i] != 0.0 else OUTSIDE
+        if sure[i] != 0.0:
+            out[start + i] = code
+        else:
+            out[start + i] = UNDECIDED
+            undecided += 1
+    return undecided
+
+
 @njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
 def _anatomical_codes_kernel(thetas, lower, upper, out) -> int:
     """``out[i]``: the code of state i; returns how many are ``UNDECIDED``."""
@@ -166,13 +180,7 @@ def _anatomical_codes_kernel(thetas, lower, upper, out) -> int:
         count = min(BLOCK, n - start)
         load_block(thetas, start, count, states)
         _fast_block(states, count, lower, upper, inside, sure)
-        for i in range(count):
-            code = INSIDE if inside[i] != 0.0 else OUTSIDE
-            if sure[i] != 0.0:
-                out[start + i] = code
-            else:
-                out[start + i] = UNDECIDED
-                undecided += 1
+        undecided += _store_codes(inside, sure, start, count, out)
     return undecided
 
 
@@ -251,13 +259,7 @@ def _anatomical_codes_some_kernel(thetas, lower, upper, joints, out) -> int:
         count = min(BLOCK, n - start)
         load_block(thetas, start, count, states)
         _fast_block_some(states, count, lower, upper, joints, inside, sure)
-        for i in range(count):
-            code = INSIDE if inside[i] != 0.0 else OUTSIDE
-            if sure[i] != 0.0:
-                out[start + i] = code
-            else:
-                out[start + i] = UNDECIDED
-                undecided += 1
+        undecided += _store_codes(inside, sure, start, count, out)
     return undecided
 
 
