@@ -154,41 +154,48 @@ def _fk_some_kernel(thetas, chain, limbs, out):
     for start in range(0, n, b):
         count = min(b, n - start)
         load_block(thetas, start, count, states)
-        for i in range(count):
-            rt = rotmat(states[i], states[b + i], states[2 * b + i])
-            for j in range(9):
-                rts[j * b + i] = rt[j]
-        for k in range(4):
-            level = limbs[k]
-            if level == SKIP:
-                continue
-            c = limb_constants(chain, k)
-            s = 3 + 4 * k  # the limb's 3-DOF joint; its 1-DOF joint follows (_LAYOUT)
-            o = 9 * k
-            if level == ATTACHMENT:
-                for i in range(count):
-                    q0, q1, q2 = mv(_rt_tuple(rts, i), c[0], c[1], c[2])
-                    pts[o * b + i] = q0
-                    pts[(o + 1) * b + i] = q1
-                    pts[(o + 2) * b + i] = q2
-            else:
-                for i in range(count):
-                    p = limb_points(
-                        _rt_tuple(rts, i),
-                        c,
-                        states[s * b + i],
-                        states[(s + 1) * b + i],
-                        states[(s + 2) * b + i],
-                        states[(s + 3) * b + i],
-                    )
-                    _store9(pts, o, i, p)
+        block_points_some(states, count, chain, limbs, rts, pts)
         store_block(pts, start, count, out)
 
 
-#: Public names of the block helpers the fused FK + likelihood kernel shares
-#: (:mod:`jointbench.models.kernels.points`).
-rt_tuple = _rt_tuple
-store9 = _store9
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def block_points_some(states, count: int, chain, limbs, rts, pts) -> None:
+    """A loaded block's points of the limbs ``limbs`` asks for, into ``pts`` (row
+    ``3k + c``: coordinate c of point k); the other rows are left as they are.
+
+    The trunk's rotation once per particle (kept in ``rts``, 9 rows), then limb by limb.
+    Shared by :func:`_fk_some_kernel` and the fused FK + likelihood kernel
+    (:mod:`jointbench.models.kernels.points`).
+    """
+    b = BLOCK
+    for i in range(count):
+        rt = rotmat(states[i], states[b + i], states[2 * b + i])
+        for j in range(9):
+            rts[j * b + i] = rt[j]
+    for k in range(4):
+        level = limbs[k]
+        if level == SKIP:
+            continue
+        c = limb_constants(chain, k)
+        s = 3 + 4 * k  # the limb's 3-DOF joint; its 1-DOF joint follows (_LAYOUT)
+        o = 9 * k
+        if level == ATTACHMENT:
+            for i in range(count):
+                q0, q1, q2 = mv(_rt_tuple(rts, i), c[0], c[1], c[2])
+                pts[o * b + i] = q0
+                pts[(o + 1) * b + i] = q1
+                pts[(o + 2) * b + i] = q2
+        else:
+            for i in range(count):
+                p = limb_points(
+                    _rt_tuple(rts, i),
+                    c,
+                    states[s * b + i],
+                    states[(s + 1) * b + i],
+                    states[(s + 2) * b + i],
+                    states[(s + 3) * b + i],
+                )
+                _store9(pts, o, i, p)
 
 
 def limb_levels(points: np.ndarray) -> np.ndarray:

@@ -23,15 +23,8 @@ import math
 import numpy as np
 from numba import njit
 
-from jointbench.models.kernels.kinematics import (
-    ATTACHMENT,
-    SKIP,
-    limb_constants,
-    limb_points,
-    rt_tuple,
-    store9,
-)
-from jointbench.models.kernels.scalar import BLOCK, CACHE, as_states, load_block, mv, rotmat
+from jointbench.models.kernels.kinematics import block_points_some
+from jointbench.models.kernels.scalar import BLOCK, CACHE, as_states, load_block
 from jointbench.models.skeleton import N_OBS, N_POINTS
 
 #: ``density`` codes of :func:`point_log_g`.
@@ -116,7 +109,7 @@ def point_log_g(
 def _fk_log_g_kernel(thetas, chain, limbs, y, points, whitening, log_norm, density, nu, out):
     """``_point_log_g_kernel`` of ``kinematics._fk_some_kernel``'s points, per block.
 
-    The FK is ``_fk_some_kernel``'s, operation for operation (its points stay in the
+    The FK is ``_fk_some_kernel``'s (the same ``block_points_some``; its points stay in the
     block's structure of arrays, row ``3k + c`` the coordinate c of point k, instead of
     going through an (N, 36) array), and the sum ``_point_log_g_kernel``'s: the result
     is theirs bit for bit.
@@ -130,34 +123,7 @@ def _fk_log_g_kernel(thetas, chain, limbs, y, points, whitening, log_norm, densi
     for start in range(0, n, b):
         count = min(b, n - start)
         load_block(thetas, start, count, states)
-        for i in range(count):
-            rt = rotmat(states[i], states[b + i], states[2 * b + i])
-            for j in range(9):
-                rts[j * b + i] = rt[j]
-        for k in range(4):
-            level = limbs[k]
-            if level == SKIP:
-                continue
-            c = limb_constants(chain, k)
-            s = 3 + 4 * k
-            o = 9 * k
-            if level == ATTACHMENT:
-                for i in range(count):
-                    q0, q1, q2 = mv(rt_tuple(rts, i), c[0], c[1], c[2])
-                    pts[o * b + i] = q0
-                    pts[(o + 1) * b + i] = q1
-                    pts[(o + 2) * b + i] = q2
-            else:
-                for i in range(count):
-                    p = limb_points(
-                        rt_tuple(rts, i),
-                        c,
-                        states[s * b + i],
-                        states[(s + 1) * b + i],
-                        states[(s + 2) * b + i],
-                        states[(s + 3) * b + i],
-                    )
-                    store9(pts, o, i, p)
+        block_points_some(states, count, chain, limbs, rts, pts)
         for i in range(count):
             total = 0.0
             for m in range(points.shape[0]):
