@@ -125,6 +125,17 @@ class StageBox:
         self.dofs = np.asarray(dofs, dtype=np.int64)
         self._joints = rom_kernels.joint_flags(dofs)
         self._within_joints = rom_kernels.within_anatomical_joints
+        self._decide_joints = rom_kernels.decide_joints
+
+    @property
+    def joints(self) -> np.ndarray:
+        """The joints judged, ``rom_kernels.joint_flags(dofs)``, shape (9,) int."""
+        return self._joints
+
+    def decide(self, thetas: np.ndarray) -> np.ndarray:
+        """The numpy reference's anatomical decision on the stage's joints, (M,) bool
+        (for the states the compiled check leaves undecided)."""
+        return self._decide_joints(thetas, self.rom, self._joints)
 
     def within(self, thetas: np.ndarray, space: str) -> np.ndarray:
         """Whether each state's stage joints are inside (``space`` "anatomical"), (N,) bool."""

@@ -406,7 +406,14 @@ class ParticleFilter(Estimator):
         if rom is not None:  # the compiled backend checks either space compiled
             rom = backend.attitude_box(rom)
         trimming = RomTrimming(
-            motion_models.get_trimming(self.rom_trimming), rom, self.rom_space, self.rom_redraws
+            motion_models.get_trimming(self.rom_trimming),
+            rom,
+            self.rom_space,
+            self.rom_redraws,
+            # a stage's walk, check and redraws in one compiled call, drawing inside
+            fused_walk=(
+                self.compiled and self.motion == "random-walk" and self.rom_trimming == "reject"
+            ),
         )
         if self.sampling == "joint":
             everything = Partition("body", np.arange(N_DOF), np.arange(N_POINTS))

@@ -33,7 +33,15 @@ from jointbench.models.skeleton import N_DOF, N_POINTS, Skeleton
 
 if TYPE_CHECKING:
     from jointbench.estimators.noise import NoiseModel
-    from jointbench.estimators.pf.backend import Backend
+    from jointbench.estimators.pf.backend import Backend, StageBox
+
+
+@functools.cache
+def _compiled_proposal():
+    """:mod:`jointbench.models.kernels.proposal`, looked up once (numba compiles on use)."""
+    from jointbench.models.kernels import proposal
+
+    return proposal
 
 
 @functools.cache
@@ -65,12 +73,18 @@ class RomTrimming:
     space : {"attitude", "anatomical"}
     redraws : int
         Redraws of an out-of-range particle before it is clamped (``"reject"``).
+    fused_walk : bool
+        The motion is the compiled random walk and the trimming ``"reject"`` on the
+        compiled backend's ranges: a stage's walk, check and redraws then run in one
+        compiled call drawing from ``rng`` inside (:meth:`fused_reject`; the same
+        particles and random stream as ``motion.trim_reject``, issue 16).
     """
 
     trimming: motion_models.Trimming
     rom: RangeOfMotionLike | None
     space: str
     redraws: int
+    fused_walk: bool = False
 
     def propagate(
         self,
@@ -86,6 +100,10 @@ class RomTrimming:
         ``dofs``: the DOFs ``motion`` moves (a partitioned stage's), judged alone where
         the ranges allow it (:meth:`for_dofs`); None: the whole state.
         """
+        if self.fused_walk and previous.velocities is None:
+            fused = self.fused_reject(previous, rng, noise_model, dofs)
+            if fused is not None:
+                return fused
         return motion_models.propagate_trimmed(
             previous,
             motion,
@@ -97,6 +115,47 @@ class RomTrimming:
             self.space,
             self.redraws,
         )
+
+    def fused_reject(
+        self,
+        previous: ParticleState,
+        rng: np.random.Generator,
+        noise_model: NoiseModel,
+        dofs: np.ndarray | None,
+    ) -> motion_models.Trimmed | None:
+        """``trim_reject`` of the compiled random walk in one compiled call, if it has one.
+
+        The whole state checked in the attitude box (the paper's ``pf``:
+        ``kernels.proposal.walk_reject_box``) or a partitioned stage's joints in
+        anatomical angles (``kernels.proposal.stage_walk_reject``); the rows still
+        outside after the redraws are clamped here, as ``trim_reject`` clamps them. The
+        same particles, clamp count and generator state as ``propagate_trimmed``, bit
+        for bit. None when neither applies (the caller takes the general path).
+        """
+        from jointbench.estimators.pf.backend import CompiledBox, StageBox
+
+        rom = self.for_dofs(dofs)
+        step_sd = noise_model.step_sd
+        whole = dofs is None or len(dofs) == N_DOF
+        if whole and self.space == "attitude" and isinstance(rom, CompiledBox):
+            thetas, outside = _compiled_proposal().walk_reject_box(
+                previous.thetas, step_sd, rom.rom.lower, rom.rom.upper, self.redraws, rng
+            )
+            if len(outside):
+                thetas[outside] = rom.clamp(thetas[outside], self.space)
+            return motion_models.Trimmed(ParticleState(thetas), len(outside))
+        if not whole and self.space == "anatomical" and isinstance(rom, StageBox):
+            r = rom.rom
+            thetas, outside = _compiled_proposal().stage_walk_reject(
+                previous.thetas, dofs, step_sd, r.anatomical_lower, r.anatomical_upper,
+                rom.joints, self.redraws, rng, rom.decide,
+            )  # fmt: skip
+            if len(outside):
+                # the restricted motion keeps only the stage's DOFs of a clamped state
+                clamped = rom.clamp(thetas[outside], self.space)
+                thetas[np.ix_(outside, dofs)] = clamped[:, dofs]
+            return motion_models.Trimmed(ParticleState(thetas), len(outside))
+        return None
 
     def for_dofs(self, dofs: np.ndarray | None) -> RangeOfMotionLike | None:
         """The ranges judging the joints of ``dofs`` only, if they can (the compiled
@@ -244,6 +303,11 @@ class FitMixture(Bootstrap):
         n_fit = int(round(self.fraction * n))
         if n_fit == 0:
             return bootstrap
+        dofs = stage.partition.dofs
+        if self.trimming.fused_walk and state.velocities is None:
+            box = self.trimming.for_dofs(dofs)
+            if self.trimming.space == "anatomical" and hasattr(box, "decide"):
+                return self._fused_fit(stage, state, rng, context, n_fit, box, bootstrap.clamped)
         # n_fit distinct particles: a partial Fisher-Yates shuffle on rng.random(n_fit),
         # compiled on the numba backend (the same indices; rng.choice cost 8 µs a stage)
         uniforms = rng.random(n_fit)
@@ -251,7 +315,6 @@ class FitMixture(Bootstrap):
             index = _compiled_resampling().without_replacement(n, uniforms)
         else:
             index = resampling.without_replacement(n, uniforms)
-        dofs = stage.partition.dofs
         normals = rng.standard_normal((n_fit, len(dofs)))
         if self.backend.compiled:  # the same numbers in one call (models.kernels.manifold)
             scale = self.spread * self.noise_model.step_sd
@@ -271,6 +334,30 @@ class FitMixture(Bootstrap):
             return Proposed(state.put(index, ParticleState(thetas)), bootstrap.clamped, n_fit)
         moved = stage.motion.moved_to(previous.take(index), state.take(index), thetas)
         return Proposed(state.put(index, moved), bootstrap.clamped, n_fit)
+
+    def _fused_fit(
+        self,
+        stage: Stage,
+        state: ParticleState,
+        rng: np.random.Generator,
+        centre: np.ndarray,
+        n_fit: int,
+        box: StageBox,
+        clamped: int,
+    ) -> Proposed:
+        """:meth:`propose`'s fit draws on a partitioned stage by one compiled call
+        (``kernels.proposal.fit_draws``, drawing from ``rng`` inside): the same rows,
+        draws, check and clamp (of the stage's joints, which alone the restricted motion
+        keeps), bit for bit."""
+        dofs = stage.partition.dofs
+        rom = box.rom
+        out, _index, outside = _compiled_proposal().fit_draws(
+            state.thetas, n_fit, centre, dofs, self.spread * self.noise_model.step_sd,
+            rom.anatomical_lower, rom.anatomical_upper, box.joints, rng, box.decide,
+        )  # fmt: skip
+        if len(outside):
+            out[np.ix_(outside, dofs)] = box.clamp(out[outside], self.trimming.space)[:, dofs]
+        return Proposed(ParticleState(out), clamped, n_fit)
 
 
 @dataclass(frozen=True)

@@ -307,7 +307,25 @@ def within_anatomical_joints(
     out = codes == INSIDE
     if count:
         undecided = np.flatnonzero(codes == UNDECIDED)
-        judged = np.repeat(np.asarray(joints) != 0, _JOINT_SIZES)
-        inside = rom.inside_dof(thetas[undecided], "anatomical")[:, judged]
-        out[undecided] = np.all(inside, axis=1)
+        out[undecided] = decide_joints(thetas[undecided], rom, joints)
     return out
+
+
+def decide_joints(thetas: np.ndarray, rom: RangeOfMotion, joints: np.ndarray) -> np.ndarray:
+    """The numpy reference's decision on some joints: what the polynomials leave undecided.
+
+    Parameters
+    ----------
+    thetas : array, shape (M, 19)
+        States, radians.
+    rom : RangeOfMotion
+    joints : array of int, shape (9,)
+        :func:`joint_flags` of the DOFs to judge.
+
+    Returns
+    -------
+    array of bool, shape (M,)
+        ``rom.inside_dof(θ, "anatomical")`` on every DOF of the flagged joints.
+    """
+    judged = np.repeat(np.asarray(joints) != 0, _JOINT_SIZES)
+    return np.all(rom.inside_dof(thetas, "anatomical")[:, judged], axis=1)
