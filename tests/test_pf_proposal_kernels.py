@@ -26,14 +26,16 @@ from jointbench.estimators.motion import ParticleState
 from jointbench.estimators.pf.backend import CompiledBox
 from jointbench.estimators.pf.proposals import RomTrimming
 from jointbench.models import limits
-from jointbench.models.kernels import manifold, proposal
+from jointbench.models.kernels import draws, manifold, proposal
 from jointbench.models.kernels import resampling as resampling_kernels
 from jointbench.models.skeleton import N_DOF
 
 
 @njit(cache=True)
-def _draw_c_order(rng, n_uniform, normals):
-    """``rng.random(n_uniform)`` then ``rng.standard_normal(normals.shape)``, in-kernel."""
+def _draw_c_order(h, n_uniform, normals):
+    """``rng.random(n_uniform)`` then ``rng.standard_normal(normals.shape)``, in-kernel,
+    from the Generator rebuilt from its handle (as the proposal kernels draw)."""
+    rng = draws.generator(h)
     uniforms = np.empty(n_uniform)
     for i in range(n_uniform):
         uniforms[i] = rng.random()
@@ -53,7 +55,7 @@ def _draw_f_order(rng, normals):
 def test_in_kernel_draws_are_numpys_in_c_order(shape: tuple[int, int]) -> None:
     kernel_rng, numpy_rng = np.random.default_rng(21), np.random.default_rng(21)
     normals = np.empty(shape)
-    uniforms = _draw_c_order(kernel_rng, 103, normals)
+    uniforms = _draw_c_order(draws.handle(kernel_rng), 103, normals)
     assert np.array_equal(uniforms, numpy_rng.random(103))
     assert np.array_equal(normals, numpy_rng.standard_normal(shape))
     # the generator is left where numpy leaves it: the next draws agree too
@@ -64,6 +66,25 @@ def test_in_kernel_draws_are_numpys_in_c_order(shape: tuple[int, int]) -> None:
         wrong = np.empty(shape)
         _draw_f_order(np.random.default_rng(21), wrong)
         assert not np.array_equal(wrong, np.random.default_rng(21).standard_normal(shape))
+
+
+@njit(cache=True)
+def _generator_normals(rng, out):
+    proposal._fill_normals(rng, out)
+
+
+def test_the_handle_draws_as_the_generator_passed_itself() -> None:
+    """The Generator passed to numba as it is (numba's own unboxing) and rebuilt from its
+    handle draw the same numbers; the handle is cached for the same Generator only."""
+    a, b = np.empty((9, 5)), np.empty((9, 5))
+    _generator_normals(np.random.default_rng(4), a)
+    _draw_c_order(draws.handle(np.random.default_rng(4)), 0, b)
+    assert np.array_equal(a, b)
+    rng = np.random.default_rng(1)
+    assert draws.handle(rng) is draws.handle(rng)
+    other = np.random.default_rng(1)
+    assert draws.handle(other) is not draws.handle(rng)
+    assert draws.supported()
 
 
 def _trimmed_both_ways(space, dofs, walk, start, spread, redraws=3):

@@ -47,6 +47,15 @@ from jointbench.estimators.pf.weighting import AdaptiveAnnealing, CompiledOnePas
 from jointbench.models.fitting import NumpyKinematics, Whitener
 from jointbench.models.skeleton import N_DOF, N_OBS, N_POINTS, Skeleton
 
+
+def _in_kernel_draws() -> bool:
+    """Whether the compiled kernels can draw from a Generator inside
+    (:func:`jointbench.models.kernels.draws.supported`, checked once)."""
+    from jointbench.models.kernels import draws  # late: numba compiles on first use
+
+    return draws.supported()
+
+
 if TYPE_CHECKING:
     from jointbench.estimators.noise import NoiseModel
     from jointbench.models.calibration import Calibration
@@ -412,7 +421,10 @@ class ParticleFilter(Estimator):
             self.rom_redraws,
             # a stage's walk, check and redraws in one compiled call, drawing inside
             fused_walk=(
-                self.compiled and self.motion == "random-walk" and self.rom_trimming == "reject"
+                self.compiled
+                and self.motion == "random-walk"
+                and self.rom_trimming == "reject"
+                and _in_kernel_draws()
             ),
         )
         if self.sampling == "joint":

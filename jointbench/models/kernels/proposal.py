@@ -5,9 +5,10 @@ generator with numpy's own algorithms: ``rng.standard_normal()`` and ``rng.rando
 called element by element, in C order, give the values ``rng.standard_normal(shape)`` and
 ``rng.random(n)`` give in numpy, and leave the generator in the same state (checked
 against numpy in ``tests/test_pf_proposal_kernels.py``). A normal drawn in a kernel costs
-about 4 ns against numpy's 11 ns, but passing the Generator into a compiled call costs
-about 8-11 µs (numba's typeof and the unboxing of the bit generator), so each function
-here is one call for a whole step (issue 16):
+about 4 ns against numpy's 11 ns. Passing the Generator into a compiled call costs 8-13 µs (numba's
+typeof and the unboxing of its bit generator), so the kernels take its
+:func:`jointbench.models.kernels.draws.handle` (0.3 µs) and rebuild the Generator inside,
+and each function here is one call for a whole step (issue 16):
 
 :func:`walk_reject_box`
     The paper's proposal (``pf``): the random walk of every particle, the attitude box
@@ -37,6 +38,7 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit
 
+from jointbench.models.kernels.draws import generator, handle
 from jointbench.models.kernels.manifold import (
     _draws_around_kernel,
     _integrate_kernel,
@@ -76,10 +78,11 @@ def _gather(source, rows, m, out) -> None:
 
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
-def _walk_reject_box_kernel(previous, step_sd, lower, upper, attempts, rng, out, rows) -> int:
+def _walk_reject_box_kernel(previous, step_sd, lower, upper, attempts, h, out, rows) -> int:
     """``trim_reject`` of the compiled random walk checked in the attitude box; returns
     how many rows are still outside after ``attempts`` redraws (their indices in
-    ``rows[:m]``, ascending)."""
+    ``rows[:m]``, ascending). ``h``: the Generator's ``draws.handle``."""
+    rng = generator(h)
     n = previous.shape[0]
     normals = np.empty((n, 19))
     _fill_normals(rng, normals)
@@ -160,7 +163,9 @@ def walk_reject_box(
         raise ValueError(f"step_sd, lower and upper must have shape ({N_DOF},)")
     out = np.empty(previous.shape)
     rows = np.empty(previous.shape[0], dtype=np.int64)
-    m = _walk_reject_box_kernel(previous, step_sd, lower, upper, int(attempts), rng, out, rows)
+    m = _walk_reject_box_kernel(
+        previous, step_sd, lower, upper, int(attempts), handle(rng), out, rows
+    )
     return out, rows[:m]
 
 
@@ -169,7 +174,7 @@ def walk_reject_box(
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
 def _stage_rounds_kernel(
-    previous, dofs, step_sd, moved, lower, upper, joints, first, rounds, rng, out, rows, m, codes
+    previous, dofs, step_sd, moved, lower, upper, joints, first, rounds, h, out, rows, m, codes
 ):
     """Walk and check rounds of a stage until none is left, every row is inside, or a
     round leaves a state undecided.
@@ -179,6 +184,7 @@ def _stage_rounds_kernel(
     still outside are ``rows[:m]``; otherwise ``rows[:m]`` are the last round's rows and
     ``codes[:m]`` their codes, for the caller to decide and compact.
     """
+    rng = generator(h)
     n = previous.shape[0]
     k = dofs.shape[0]
     if first:
@@ -274,13 +280,14 @@ def stage_walk_reject(
         raise ValueError(f"step_sd must have shape ({N_DOF},), got {step_sd.shape}")
     n = previous.shape[0]
     moved = _moved_flags(dofs)
+    h = handle(rng)
     out = np.empty(previous.shape)
     rows = np.empty(n, dtype=np.int64)
     codes = np.empty(n, dtype=np.int8)
     m, rounds, first = n, int(redraws) + 1, True
     while True:
         m, rounds, undecided = _stage_rounds_kernel(
-            previous, dofs, step_sd, moved, lower, upper, joints, first, rounds, rng, out, rows,
+            previous, dofs, step_sd, moved, lower, upper, joints, first, rounds, h, out, rows,
             m, codes,
         )  # fmt: skip
         first = False
@@ -303,11 +310,12 @@ def stage_walk_reject(
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
 def _fit_draws_kernel(
-    thetas, centre, dofs, scale, moved, lower, upper, joints, rng, out, index, codes
+    thetas, centre, dofs, scale, moved, lower, upper, joints, h, out, index, codes
 ) -> int:
     """``out = thetas`` with rows ``index`` (drawn without replacement from
     ``rng.random(M)``) redrawn around ``centre`` on ``dofs`` (``rng.standard_normal((M,
     len(dofs)))``), and those rows' codes; returns how many are undecided."""
+    rng = generator(h)
     n = thetas.shape[0]
     m = index.shape[0]
     uniforms = np.empty(m)
@@ -393,7 +401,7 @@ def fit_draws(
         lower,
         upper,
         joints,
-        rng,
+        handle(rng),
         out,
         index,
         codes,
