@@ -28,6 +28,7 @@ from jointbench.estimators.pf.proposals import RomTrimming
 from jointbench.models import limits
 from jointbench.models.kernels import draws, manifold, proposal
 from jointbench.models.kernels import resampling as resampling_kernels
+from jointbench.models.kernels import stage as stage_kernels
 from jointbench.models.skeleton import N_DOF
 
 
@@ -242,12 +243,19 @@ def test_a_run_is_the_same_with_and_without_the_fused_proposal(params, monkeypat
             return originals[_name](*args)
 
         monkeypatch.setattr(proposal, name, counted)
+    fused_stage = stage_kernels.stage_step
+
+    def counted_stage(*args):
+        calls.append("stage_step")
+        return fused_stage(*args)
+
+    monkeypatch.setattr(stage_kernels, "stage_step", counted_stage)
     noise = NoiseModel.paper()
     fused = run(ParticleFilter(**params), obs, cal, noise, np.random.default_rng(4))
     stages = 1 if "sampling" not in params else 5
     assert len(calls) >= 20 * stages
-    if "fit_fraction" in params:
-        assert calls.count("fit_draws") >= 19 * stages  # every observed frame's stages
+    if "sampling" in params:  # every observed frame's stages in one call each
+        assert calls.count("stage_step") >= 19 * stages
     n_calls = len(calls)
 
     def unfused(*args, **kwargs):

@@ -31,7 +31,8 @@ from jointbench.estimators.params import (
     documented,
 )
 from jointbench.estimators.pf.backend import numba_backend, numpy_backend
-from jointbench.estimators.pf.likelihood import build_likelihood
+from jointbench.estimators.pf.fused_stage import FusedStage
+from jointbench.estimators.pf.likelihood import Pointwise, build_likelihood
 from jointbench.estimators.pf.proposals import (
     Bootstrap,
     Diffusion,
@@ -486,18 +487,27 @@ class ParticleFilter(Estimator):
             if self.smoothing_lag > 0
             else NoSmoothing()
         )
+        likelihood = build_likelihood(
+            self.resolved_likelihood(), model, noise_model, backend, self.dof
+        )
+        # Each partitioned stage in one compiled call (issue 16; the same numbers): the
+        # compiled walk and its rejection in anatomical angles, the point-wise likelihood
+        # and the compiled weighing with systematic resampling after every stage.
+        fused_stage = None
+        if fused and trimming.fused_walk and self.rom_space == "anatomical":
+            if isinstance(likelihood, Pointwise):
+                fused_stage = FusedStage(proposal, likelihood)
         self.components_ = Components(
             stages=stages,
             proposal=proposal,
-            likelihood=build_likelihood(
-                self.resolved_likelihood(), model, noise_model, backend, self.dof
-            ),
+            likelihood=likelihood,
             weighting=weighting,
             resampler=resampler,
             smoother=smoother,
             backend=backend,
             covariance=self.covariance,
             fused_stages=fused,
+            fused_stage=fused_stage,
             report_stages=report_stages,
         )
         self.rng_ = rng

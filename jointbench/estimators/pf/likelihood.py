@@ -23,7 +23,7 @@ not poison the whole cloud).
 from __future__ import annotations
 
 import functools
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import numpy as np
 
@@ -88,6 +88,21 @@ def _compiled_kernels():
     return kinematics, points
 
 
+class FusedTerms(NamedTuple):
+    """A stage's point-wise likelihood as ``points.fk_point_log_g`` takes it (after
+    ``thetas``, ``y``): the chains, the FK levels, the summed points (tracked, in the
+    reference's order), the 3x3 whitening (12, 3, 3) 1/m and log-normalisers (12,), the
+    density code and the Student t degrees of freedom."""
+
+    chain: np.ndarray
+    levels: np.ndarray
+    summed: np.ndarray
+    whitening: np.ndarray
+    log_norm: np.ndarray
+    density: int
+    nu: float
+
+
 class Pointwise:
     """``"gaussian-blockdiag"`` or ``"student-t"``: a sum of per-point terms.
 
@@ -120,8 +135,33 @@ class Pointwise:
         terms = self.point_likelihood.point_terms(thetas, y, mask)
         return _no_nan(terms[:, partition.points].sum(axis=1))
 
-    def _compiled_log_g(self, partition, whole_body, thetas, y, mask) -> np.ndarray:
-        kinematics, points = _compiled_kernels()  # only the numba backend gets here
+    def fused_terms(
+        self, partition: Partition, whole_body: bool, mask: np.ndarray
+    ) -> FusedTerms | None:
+        """The arguments of ``points.fk_point_log_g`` for this stage and mask (the FK
+        fused with the sum), or None when the FK is not the compiled one."""
+        if not self.compiled:
+            return None
+        kinematics, points = _compiled_kernels()
+        pl = self.point_likelihood
+        if pl.forward_kinematics is not kinematics.forward_kinematics:
+            return None
+        summed, levels = self._summed_points(partition, whole_body, mask)
+        if self._chain is None:
+            self._chain = kinematics.chain_constants(pl.skeleton)
+        density = points.GAUSSIAN if pl.density == "gaussian" else points.STUDENT_T
+        return FusedTerms(
+            np.ascontiguousarray(self._chain, dtype=np.float64),
+            np.ascontiguousarray(levels, dtype=np.int64),
+            summed,
+            np.ascontiguousarray(pl.whitening, dtype=np.float64),
+            np.ascontiguousarray(pl.log_norm, dtype=np.float64),
+            int(density),
+            float(pl.dof),
+        )
+
+    def _summed_points(self, partition, whole_body, mask) -> tuple[np.ndarray, np.ndarray]:
+        kinematics, _points = _compiled_kernels()
         key = ("" if whole_body else partition.name, mask.tobytes())
         hit = self._summed.get(key)
         if hit is None:  # a recording has a few tracking patterns: cache them
@@ -131,7 +171,11 @@ class Pointwise:
             hit = (summed, kinematics.limb_levels(summed))
             if len(self._summed) < 256:  # bounded: memory stays flat on long recordings
                 self._summed[key] = hit
-        summed, levels = hit
+        return hit
+
+    def _compiled_log_g(self, partition, whole_body, thetas, y, mask) -> np.ndarray:
+        kinematics, points = _compiled_kernels()  # only the numba backend gets here
+        summed, levels = self._summed_points(partition, whole_body, mask)
         pl = self.point_likelihood
         density = points.GAUSSIAN if pl.density == "gaussian" else points.STUDENT_T
         if pl.forward_kinematics is kinematics.forward_kinematics:

@@ -29,6 +29,7 @@ from typing import NamedTuple
 import numpy as np
 
 from jointbench.estimators.pf.backend import Backend
+from jointbench.estimators.pf.fused_stage import FusedStage
 from jointbench.estimators.pf.likelihood import StageLikelihood
 from jointbench.estimators.pf.proposals import Bootstrap, Stage
 from jointbench.estimators.pf.resampler import Resampler
@@ -67,6 +68,10 @@ class Components:
     #: (``CompiledOnePass.weigh_resample``; the facade sets it for a compiled
     #: ``weighting`` with systematic resampling at every stage).
     fused_stages: bool = False
+    #: Each observed partitioned stage's proposal, weighing and resampling in one
+    #: compiled call (the same numbers; set with ``fused_stages`` when the proposal's
+    #: walk is compiled and the likelihood point-wise: ``pf.fused_stage``).
+    fused_stage: FusedStage | None = None
 
 
 def smc_step(
@@ -109,6 +114,18 @@ def smc_step(
     increment, clamped, layers, injected = 0.0, 0, 0, 0
     ess_min, resampled = np.inf, False
     for k, stage in enumerate(c.stages):
+        last = k == len(c.stages) - 1
+        if c.fused_stage is not None and observed:
+            done = c.fused_stage.step(stage, cloud, rng, context, y, mask, not last)
+            if done is not None:  # the weighing and (before the last) resampling in it
+                cloud = done.cloud
+                clamped += done.clamped
+                injected += done.injected
+                increment += done.weighed.increment
+                layers += done.weighed.layers
+                ess_min = min(ess_min, done.weighed.ess_min)
+                resampled |= not last
+                continue
         proposed = c.proposal.propose(stage, cloud.particles, rng, context)
         cloud = cloud.with_particles(proposed.particles)
         clamped += proposed.clamped

@@ -86,11 +86,16 @@ class Cloud:
         """Effective sample size of the weights, in [1, N]."""
         return log_weights_ess(self.log_weights)
 
-    def resampled(self, index: np.ndarray) -> Cloud:
-        """The particles (and their ancestries) at ``index``, with equal weights."""
+    def resampled(self, index: np.ndarray, taken: ParticleState | None = None) -> Cloud:
+        """The particles (and their ancestries) at ``index``, with equal weights.
+
+        ``taken``: ``self.particles.take(index)`` when the caller has it already (a
+        compiled stage gathers the rows in its call).
+        """
         n = len(self)
         ancestry = tuple(past[index] for past in self.ancestry)
-        return Cloud(self.particles.take(index), np.full(n, -np.log(n)), ancestry)
+        particles = self.particles.take(index) if taken is None else taken
+        return Cloud(particles, np.full(n, -np.log(n)), ancestry)
 
     def remembering(self, lag: int) -> Cloud:
         """This frame's postures appended to the ancestry, at most ``lag`` frames kept."""

@@ -1,0 +1,285 @@
+"""A whole partitioned stage of the particle filter in one compiled call (issue 16).
+
+One stage of partitioned sampling (``pf-real``, ``pf-partitioned``) was a dozen Python
+calls around five kernels: the restricted walk with its anatomical check and redraws,
+the fit proposal's draws and their check, the stage's FK with its point likelihood, the
+weighing and the systematic resampling. :func:`stage_step` runs them all in one call,
+drawing from the Generator inside (:mod:`jointbench.models.kernels.draws`), in the order
+the unfused path draws: the walk's normals and each round of redraws, the fit's
+``rng.random(M)`` and normals, then the resampling's one ``rng.random()``.
+
+Every number comes from the kernel of the step it replaces, on the same arrays:
+``proposal._stage_rounds_kernel`` and ``_fit_draws_kernel``,
+``points._fk_log_g_kernel``, ``weighing._weigh_kernel``; so the particles, log-weights,
+ancestors and the generator's state are those of the unfused path bit for bit.
+
+Two things need numpy and leave the compiled call: a state the polynomial check leaves
+undecided (the reference decides it) and a clamp of the states still outside (numpy's
+``RangeOfMotion.clamp``). The kernel then returns at that point of the stage, the
+wrapper does it, and a new call goes on from there; with neither (almost every stage)
+the stage is one call.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from jointbench.models.kernels.draws import generator, handle
+from jointbench.models.kernels.manifold import _moved_flags
+from jointbench.models.kernels.points import _fk_log_g_kernel
+from jointbench.models.kernels.proposal import (
+    Decide,
+    _fit_draws_kernel,
+    _stage_rounds_kernel,
+)
+from jointbench.models.kernels.rom import INSIDE, UNDECIDED
+from jointbench.models.kernels.scalar import CACHE, as_states
+from jointbench.models.kernels.weighing import _weigh_kernel
+
+#: The kernel's return: the stage is done, or it stopped for numpy after the walk or the fit.
+DONE, AFTER_WALK, AFTER_FIT = 0, 1, 2
+
+#: ``clamp(thetas (M, 19)) -> (M, 19)``: the stage's clamp onto the ranges (its DOFs read).
+Clamp = Callable[[np.ndarray], np.ndarray]
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _stage_kernel(
+    phase, previous, log_weights, dofs, step_sd, moved, lower, upper, joints, redraws,
+    centre, fit_scale, chain, limbs, y, points, whitening, log_norm, density, nu, resample, h,
+    walked, rows, codes, fitted, fit_index, fit_codes, log_g, out_log_weights, index, taken,
+    counts, values,
+):  # fmt: skip
+    """The stage from ``phase`` on (0: the walk, 1: the fit draws, 2: the weighing).
+
+    Returns :data:`DONE`, or :data:`AFTER_WALK` with ``counts = (m, rounds_left,
+    undecided)`` of the walk's rounds (``stage_rounds_kernel``'s), or :data:`AFTER_FIT`
+    with ``counts[3]`` the fit rows' undecided codes and ``counts[4]`` the rows outside.
+    Done: ``values = (total, ess, u)``, ``log_g``, ``out_log_weights``, ``index`` and
+    ``taken`` (the particles at ``index``) written.
+    """
+    n = previous.shape[0]
+    m_fit = fit_index.shape[0]
+    if phase == 0:
+        m, rounds, undecided = _stage_rounds_kernel(
+            previous, dofs, step_sd, moved, lower, upper, joints, True, redraws + 1, h,
+            walked, rows, n, codes,
+        )  # fmt: skip
+        if undecided or m:
+            counts[0], counts[1], counts[2] = m, rounds, undecided
+            return AFTER_WALK
+    if phase <= 1 and m_fit > 0:
+        undecided = _fit_draws_kernel(
+            walked, centre, dofs, fit_scale, moved, lower, upper, joints, h, fitted, fit_index,
+            fit_codes,
+        )  # fmt: skip
+        outside = 0
+        for i in range(m_fit):
+            if fit_codes[i] != INSIDE:
+                outside += 1
+        if outside:
+            counts[3], counts[4] = undecided, outside
+            return AFTER_FIT
+    proposed = fitted if m_fit > 0 else walked
+    _fk_log_g_kernel(proposed, chain, limbs, y, points, whitening, log_norm, density, nu, log_g)
+    u = 0.0
+    if resample:
+        rng = generator(h)
+        u = rng.random()
+    total, ess = _weigh_kernel(log_weights, log_g, u, resample, out_log_weights, index)
+    values[0], values[1], values[2] = total, ess, u
+    if resample and np.isfinite(total):
+        for i in range(n):
+            src = index[i]
+            for j in range(19):
+                taken[i, j] = proposed[src, j]
+    return DONE
+
+
+class StageResult(NamedTuple):
+    """One fused stage: the proposal, its weighing and (optionally) its resampling.
+
+    Attributes
+    ----------
+    proposed : array, shape (N, 19)
+        The stage's proposal (walk, redraws, clamps, fit draws), radians.
+    clamped : int
+        Walked particles clamped after the redraws (``trim_reject``'s count).
+    log_g : array, shape (N,)
+        The stage's log-likelihood per particle (``-inf`` for NaN).
+    total : float
+        ``logsumexp(log_weights + log_g)``; not finite when every particle is impossible
+        (then ``log_weights``, ``ess``, ``index`` and ``resampled`` are not set).
+    log_weights : array, shape (N,)
+        Normalised.
+    ess : float
+    u : float
+        The systematic offset drawn (0.0 without resampling).
+    index : array of int, shape (N,), or None
+        Ancestors (None without resampling).
+    resampled : array, shape (N, 19), or None
+        ``proposed[index]``.
+    """
+
+    proposed: np.ndarray
+    clamped: int
+    log_g: np.ndarray
+    total: float
+    log_weights: np.ndarray
+    ess: float
+    u: float
+    index: np.ndarray | None
+    resampled: np.ndarray | None
+
+
+def stage_step(
+    previous: np.ndarray,
+    log_weights: np.ndarray,
+    dofs: np.ndarray,
+    step_sd: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    joints: np.ndarray,
+    redraws: int,
+    n_fit: int,
+    centre: np.ndarray,
+    fit_scale: np.ndarray,
+    terms: tuple,
+    y: np.ndarray,
+    resample: bool,
+    rng: np.random.Generator,
+    decide: Decide,
+    clamp: Clamp,
+) -> StageResult:
+    """A partitioned stage's proposal, weighing and resampling, in one compiled call.
+
+    The unfused path's steps, in its order, with its kernels: the restricted random walk
+    trimmed by rejection on the stage's joints (``proposal.stage_walk_reject``, then the
+    clamp of what is left), ``n_fit`` rows redrawn around ``centre``
+    (``proposal.fit_draws``, then their clamp), the stage's FK with its point
+    likelihood (``points.fk_point_log_g``), the weighing and, with ``resample``, the
+    systematic resampling from one ``rng.random()`` (``weighing.weigh``).
+
+    Parameters
+    ----------
+    previous : array, shape (N, 19)
+        The particles before the stage, radians.
+    log_weights : array, shape (N,)
+        Their normalised log-weights.
+    dofs : array of int
+        The stage's DOFs, whole joints.
+    step_sd : array, shape (19,)
+        The walk's SD, radians per frame.
+    lower, upper : array, shape (19,)
+        ``RangeOfMotion.anatomical_lower`` / ``anatomical_upper``, radians.
+    joints : array of int, shape (9,)
+        ``rom.joint_flags(dofs)``.
+    redraws : int
+        Rounds of redraws, >= 0.
+    n_fit : int
+        Rows redrawn around the fit, in [0, N] (0: no fit proposal).
+    centre : array, shape (19,)
+        The fitted posture, radians (read only with ``n_fit``).
+    fit_scale : array, shape (19,)
+        SD of the fit draws per DOF, radians.
+    terms : tuple
+        ``(chain, levels, summed, whitening, log_norm, density, nu)``, the arguments of
+        ``points.fk_point_log_g`` after ``thetas`` and ``y`` (``pf.likelihood.FusedTerms``).
+    y : array, shape (36,)
+        The observation, metres.
+    resample : bool
+    rng : numpy.random.Generator
+    decide : callable
+        ``(thetas (M, 19)) -> (M,) bool`` for states the compiled check leaves undecided.
+    clamp : callable
+        ``(thetas (M, 19)) -> (M, 19)``: the stage's clamp (only its DOFs are kept).
+
+    Returns
+    -------
+    StageResult
+    """
+    previous = as_states(previous, "previous")
+    n = previous.shape[0]
+    dofs = np.asarray(dofs, dtype=np.int64)
+    if not 0 <= n_fit <= n:
+        raise ValueError(f"n_fit must be in [0, {n}], got {n_fit}")
+    chain, limbs, points, whitening, log_norm, density, nu = terms
+    moved = _moved_flags(dofs)
+    h = handle(rng)
+    walked = np.empty((n, 19))
+    rows = np.empty(n, dtype=np.int64)
+    codes = np.empty(n, dtype=np.int8)
+    fitted = np.empty((n, 19)) if n_fit else walked
+    fit_index = np.empty(int(n_fit), dtype=np.int64)
+    fit_codes = np.empty(int(n_fit), dtype=np.int8)
+    log_g = np.empty(n)
+    out_log_weights = np.empty(n)
+    index = np.empty(n, dtype=np.int64)
+    taken = np.empty((n, 19)) if resample else walked
+    counts = np.zeros(5, dtype=np.int64)
+    values = np.zeros(3)
+    log_weights = np.ascontiguousarray(log_weights, dtype=np.float64)
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    redraws = int(redraws)
+
+    def call(phase: int) -> int:
+        return _stage_kernel(
+            phase, previous, log_weights, dofs, step_sd, moved, lower, upper, joints, redraws,
+            centre, fit_scale, chain, limbs, y, points, whitening, log_norm, density, nu,
+            resample, h, walked, rows, codes, fitted, fit_index, fit_codes, log_g,
+            out_log_weights, index, taken, counts, values,
+        )  # fmt: skip
+
+    clamped = 0
+    status = call(0)
+    if status == AFTER_WALK:
+        m, rounds, undecided = (int(c) for c in counts[:3])
+        while True:  # proposal.stage_walk_reject's loop, from where the kernel stopped
+            if undecided:
+                round_rows = rows[:m]
+                inside = codes[:m] == INSIDE
+                unsure = np.flatnonzero(codes[:m] == UNDECIDED)
+                inside[unsure] = decide(walked[round_rows[unsure]])
+                left = round_rows[~inside]
+                m = len(left)
+                rows[:m] = left
+            if rounds == 0 or m == 0:
+                break
+            m, rounds, undecided = _stage_rounds_kernel(
+                previous, dofs, step_sd, moved, lower, upper, joints, False, rounds, h, walked,
+                rows, m, codes,
+            )  # fmt: skip
+            if not undecided:
+                break
+        if m:
+            outside = rows[:m].copy()
+            walked[np.ix_(outside, dofs)] = clamp(walked[outside])[:, dofs]
+            clamped = m
+        status = call(1)
+    if status == AFTER_FIT:
+        inside = fit_codes == INSIDE
+        if counts[3]:
+            unsure = np.flatnonzero(fit_codes == UNDECIDED)
+            inside[unsure] = decide(fitted[fit_index[unsure]])
+        outside = fit_index[~inside]
+        if len(outside):
+            fitted[np.ix_(outside, dofs)] = clamp(fitted[outside])[:, dofs]
+        status = call(2)
+    proposed = fitted if n_fit else walked
+    total, ess, u = (float(v) for v in values)
+    done = np.isfinite(total)
+    return StageResult(
+        proposed,
+        clamped,
+        log_g,
+        total,
+        out_log_weights if done else log_weights,
+        ess if done else 1.0,
+        u,
+        index if resample and done else None,
+        taken if resample and done else None,
+    )
