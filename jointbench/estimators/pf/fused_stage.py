@@ -14,7 +14,7 @@ order, so the same particles, weights, ancestors and random stream bit for bit a
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -66,6 +66,42 @@ class FusedStage:
 
     proposal: Bootstrap
     likelihood: Pointwise
+    #: Per (stage, tracking pattern): what a stage's call takes that does not change from
+    #: frame to frame (a run has five stages and a few patterns; bounded below).
+    _fixed: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def _stage_arguments(self, stage: Stage, mask: np.ndarray) -> tuple | None:
+        key = (stage.partition.name, mask.tobytes())
+        hit = self._fixed.get(key)
+        if hit is not None:
+            return hit
+        trimming = self.proposal.trimming
+        box = trimming.for_dofs(stage.partition.dofs)
+        if not isinstance(box, StageBox):
+            return None
+        terms = self.likelihood.fused_terms(stage.partition, False, mask)
+        if terms is None:
+            return None
+        rom = box.rom
+        step_sd = np.ascontiguousarray(self.proposal.noise_model.step_sd, dtype=np.float64)
+        fit_scale = step_sd
+        if isinstance(self.proposal, FitMixture):
+            fit_scale = np.ascontiguousarray(self.proposal.spread * step_sd)
+        hit = (
+            box.dofs,
+            step_sd,
+            np.ascontiguousarray(rom.anatomical_lower, dtype=np.float64),
+            np.ascontiguousarray(rom.anatomical_upper, dtype=np.float64),
+            box.joints,
+            trimming.redraws,
+            fit_scale,
+            terms,
+            box.decide,
+            functools.partial(box.clamp, space=trimming.space),
+        )
+        if len(self._fixed) < 256:  # memory stays flat on long recordings
+            self._fixed[key] = hit
+        return hit
 
     def step(
         self,
@@ -84,28 +120,21 @@ class FusedStage:
         non-compiled FK); the caller then takes the general path, which gives the same
         numbers.
         """
-        trimming = self.proposal.trimming
-        dofs = stage.partition.dofs
-        box = trimming.for_dofs(dofs)
         particles = cloud.particles
-        if not isinstance(box, StageBox) or particles.velocities is not None:
+        if particles.velocities is not None:
             return None
-        terms = self.likelihood.fused_terms(stage.partition, False, mask)
-        if terms is None:
+        fixed = self._stage_arguments(stage, mask)
+        if fixed is None:
             return None
+        dofs, step_sd, lower, upper, joints, redraws, fit_scale, terms, decide, clamp = fixed
         n = len(particles)
-        step_sd = self.proposal.noise_model.step_sd
-        n_fit, centre, fit_scale = 0, step_sd, step_sd
+        n_fit, centre = 0, step_sd
         if isinstance(self.proposal, FitMixture) and context is not None:
             n_fit = int(round(self.proposal.fraction * n))
             centre = np.ascontiguousarray(context, dtype=np.float64)
-            fit_scale = self.proposal.spread * step_sd
-        rom = box.rom
         result = _stage_kernels().stage_step(
-            particles.thetas, cloud.log_weights, dofs, step_sd, rom.anatomical_lower,
-            rom.anatomical_upper, box.joints, trimming.redraws, n_fit, centre, fit_scale,
-            terms, y, resample, rng, box.decide,
-            functools.partial(box.clamp, space=trimming.space),
+            particles.thetas, cloud.log_weights, dofs, step_sd, lower, upper, joints, redraws,
+            n_fit, centre, fit_scale, terms, y, resample, rng, decide, clamp,
         )  # fmt: skip
         proposed = cloud.with_particles(ParticleState(result.proposed))
         if not np.isfinite(result.total):  # every particle impossible: the prior weights

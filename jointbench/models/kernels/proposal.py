@@ -312,9 +312,11 @@ def stage_walk_reject(
 def _fit_draws_kernel(
     thetas, centre, dofs, scale, moved, lower, upper, joints, h, out, index, codes
 ) -> int:
-    """``out = thetas`` with rows ``index`` (drawn without replacement from
-    ``rng.random(M)``) redrawn around ``centre`` on ``dofs`` (``rng.standard_normal((M,
-    len(dofs)))``), and those rows' codes; returns how many are undecided."""
+    """``out``'s rows ``index`` (drawn without replacement from ``rng.random(M)``) set to
+    ``thetas``' redrawn around ``centre`` on ``dofs`` (``rng.standard_normal((M,
+    len(dofs)))``), and those rows' codes; returns how many are undecided. The other
+    rows of ``out`` are not written (``out`` may be ``thetas``: the drawn rows are
+    computed before any is written)."""
     rng = generator(h)
     n = thetas.shape[0]
     m = index.shape[0]
@@ -324,9 +326,6 @@ def _fit_draws_kernel(
     _without_replacement_kernel(n, uniforms, index)
     normals = np.empty((m, dofs.shape[0]))
     _fill_normals(rng, normals)
-    for i in range(n):
-        for j in range(19):
-            out[i, j] = thetas[i, j]
     drawn = np.empty((m, 19))
     _draws_around_kernel(thetas, index, centre, normals, dofs, scale, moved, drawn)
     undecided = _anatomical_codes_some_kernel(drawn, lower, upper, joints, codes)
@@ -389,7 +388,7 @@ def fit_draws(
     if not 0 <= n_fit <= n:
         raise ValueError(f"n_fit must be in [0, {n}], got {n_fit}")
     dofs = np.asarray(dofs, dtype=np.int64)
-    out = np.empty((n, 19))
+    out = thetas.copy()
     index = np.empty(int(n_fit), dtype=np.int64)
     codes = np.empty(int(n_fit), dtype=np.int8)
     undecided = _fit_draws_kernel(

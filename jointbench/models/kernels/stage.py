@@ -22,6 +22,7 @@ the stage is one call.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -51,8 +52,8 @@ Clamp = Callable[[np.ndarray], np.ndarray]
 def _stage_kernel(
     phase, previous, log_weights, dofs, step_sd, moved, lower, upper, joints, redraws,
     centre, fit_scale, chain, limbs, y, points, whitening, log_norm, density, nu, resample, h,
-    walked, rows, codes, fitted, fit_index, fit_codes, log_g, out_log_weights, index, taken,
-    counts, values,
+    walked, rows, codes, fit_index, fit_codes, log_g, out_log_weights, index, taken, counts,
+    values,
 ):  # fmt: skip
     """The stage from ``phase`` on (0: the walk, 1: the fit draws, 2: the weighing).
 
@@ -73,8 +74,10 @@ def _stage_kernel(
             counts[0], counts[1], counts[2] = m, rounds, undecided
             return AFTER_WALK
     if phase <= 1 and m_fit > 0:
+        # in place: the drawn rows are computed before any is written, and the other
+        # rows stay, so ``walked`` ends as the copy the unfused path makes would
         undecided = _fit_draws_kernel(
-            walked, centre, dofs, fit_scale, moved, lower, upper, joints, h, fitted, fit_index,
+            walked, centre, dofs, fit_scale, moved, lower, upper, joints, h, walked, fit_index,
             fit_codes,
         )  # fmt: skip
         outside = 0
@@ -84,7 +87,7 @@ def _stage_kernel(
         if outside:
             counts[3], counts[4] = undecided, outside
             return AFTER_FIT
-    proposed = fitted if m_fit > 0 else walked
+    proposed = walked
     _fk_log_g_kernel(proposed, chain, limbs, y, points, whitening, log_norm, density, nu, log_g)
     u = 0.0
     if resample:
@@ -213,7 +216,6 @@ def stage_step(
     walked = np.empty((n, 19))
     rows = np.empty(n, dtype=np.int64)
     codes = np.empty(n, dtype=np.int8)
-    fitted = np.empty((n, 19)) if n_fit else walked
     fit_index = np.empty(int(n_fit), dtype=np.int64)
     fit_codes = np.empty(int(n_fit), dtype=np.int8)
     log_g = np.empty(n)
@@ -230,14 +232,14 @@ def stage_step(
         return _stage_kernel(
             phase, previous, log_weights, dofs, step_sd, moved, lower, upper, joints, redraws,
             centre, fit_scale, chain, limbs, y, points, whitening, log_norm, density, nu,
-            resample, h, walked, rows, codes, fitted, fit_index, fit_codes, log_g,
-            out_log_weights, index, taken, counts, values,
+            resample, h, walked, rows, codes, fit_index, fit_codes, log_g, out_log_weights,
+            index, taken, counts, values,
         )  # fmt: skip
 
     clamped = 0
     status = call(0)
     if status == AFTER_WALK:
-        m, rounds, undecided = (int(c) for c in counts[:3])
+        m, rounds, undecided = counts[:3].tolist()
         while True:  # proposal.stage_walk_reject's loop, from where the kernel stopped
             if undecided:
                 round_rows = rows[:m]
@@ -264,14 +266,14 @@ def stage_step(
         inside = fit_codes == INSIDE
         if counts[3]:
             unsure = np.flatnonzero(fit_codes == UNDECIDED)
-            inside[unsure] = decide(fitted[fit_index[unsure]])
+            inside[unsure] = decide(walked[fit_index[unsure]])
         outside = fit_index[~inside]
         if len(outside):
-            fitted[np.ix_(outside, dofs)] = clamp(fitted[outside])[:, dofs]
+            walked[np.ix_(outside, dofs)] = clamp(walked[outside])[:, dofs]
         status = call(2)
-    proposed = fitted if n_fit else walked
-    total, ess, u = (float(v) for v in values)
-    done = np.isfinite(total)
+    proposed = walked
+    total, ess, u = values.tolist()
+    done = math.isfinite(total)
     return StageResult(
         proposed,
         clamped,

@@ -51,20 +51,23 @@ def _weigh_kernel(log_weights, log_g, u, resample, out_log_weights, index):
     total = top + math.log(s)
     # The normalised weights: exp(log w - total) = exp(a - top) / s; the ESS of any
     # scaling of them is the same, so it is taken on exp(a - top).
+    # The weights are kept for the resampling below: the same exp of the same value
+    # (a third exp per particle was about a fifth of the kernel, issue 16).
+    weights = np.empty(n)
     s1, s2 = 0.0, 0.0
     for i in range(n):
         out_log_weights[i] -= total
         w = math.exp(out_log_weights[i])
+        weights[i] = w
         s1 += w
         s2 += w * w
     ess = s1 * s1 / s2
     if resample:
         # the systematic positions over the normalised weights (the reference:
         # exp(log w - logsumexp), divided by its sum), by resampling's own search
-        normalised = np.empty(n)
         for i in range(n):
-            normalised[i] = math.exp(out_log_weights[i]) / s1
-        _systematic_kernel(normalised, u, index)
+            weights[i] = weights[i] / s1
+        _systematic_kernel(weights, u, index)
     return total, ess
 
 
