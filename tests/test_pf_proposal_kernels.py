@@ -267,3 +267,97 @@ def test_a_run_is_the_same_with_and_without_the_fused_proposal(params, monkeypat
     assert np.array_equal(fused.states, plain.states)
     for key, values in plain.diagnostics.items():
         assert np.array_equal(fused.diagnostics[key], values), key
+
+
+# --- a whole partitioned stage in one call -----------------------------------------------
+
+
+def _stage_components(fit: bool, step_scale: float):
+    """A reset pf-real-like filter's components (partitioned, anatomical, fused stages)."""
+    from jointbench.estimators.noise import NoiseModel
+    from jointbench.estimators.pf import ParticleFilter
+    from jointbench.testing.recordings import noiseless_recording
+
+    obs, cal, _truth = noiseless_recording(3)
+    params = {
+        "particles": 300,
+        "resampling": "systematic",
+        "rom_space": "anatomical",
+        "likelihood": "gaussian-blockdiag",
+        "sampling": "partitioned",
+        "step_scale": step_scale,
+    }
+    if fit:
+        params.update(fit_fraction=0.3, fit_source="geometric", fit_spread=3.0)
+    pf = ParticleFilter(**params)
+    pf.reset(cal.skeleton, cal, NoiseModel.paper(), np.random.default_rng(0))
+    return pf.components_, obs, cal
+
+
+@pytest.mark.parametrize("impossible", [False, True])
+@pytest.mark.parametrize("resample", [True, False])
+@pytest.mark.parametrize("start", ["null", "spread"])
+@pytest.mark.parametrize("fit", [True, False])
+def test_a_fused_stage_is_the_unfused_stage_bit_for_bit(
+    fit: bool, start: str, resample: bool, impossible: bool, monkeypatch
+) -> None:
+    """``FusedStage.step`` against ``propose`` then ``CompiledOnePass.weigh_resample`` (or
+    ``weigh``) on every partition: the same particles, log-weights, increment, ESS,
+    clamp count and generator state. The null start leaves the polynomial check
+    undecided and the wide steps clamp (the kernel's stops after the walk and after the
+    fit run); an observation 1e200 m away makes every particle impossible."""
+    from jointbench.estimators.pf.state import Cloud
+
+    statuses = []
+    kernel = stage_kernels._stage_kernel
+
+    def recorded(*args):
+        statuses.append(kernel(*args))
+        return statuses[-1]
+
+    monkeypatch.setattr(stage_kernels, "_stage_kernel", recorded)
+    # null: the null posture and steps too small to leave the check's undecided zone
+    c, obs, cal = _stage_components(fit, 1e-7 if start == "null" else 6.0)
+    assert c.fused_stage is not None
+    y = obs.points[1].reshape(-1) * (1e200 if impossible else 1.0)
+    mask = np.ones(36, dtype=bool)
+    thetas = np.zeros((300, N_DOF))
+    if start == "spread":
+        thetas = cal.theta0 + np.random.default_rng(2).normal(0.0, 0.4, thetas.shape)
+    context = cal.theta0 + 0.05 if fit else None
+    log_w = np.random.default_rng(3).normal(0.0, 1.0, 300)
+    log_w -= np.log(np.exp(log_w).sum())
+    cloud = Cloud(ParticleState(thetas), log_w)
+    for stage in c.stages:
+        fused_rng, plain_rng = np.random.default_rng(40), np.random.default_rng(40)
+        got = c.fused_stage.step(stage, cloud, fused_rng, context, y, mask, resample)
+        assert got is not None
+        proposed = c.proposal.propose(stage, cloud.particles, plain_rng, context)
+        moved = cloud.with_particles(proposed.particles)
+
+        def log_g(st, x, _stage=stage):
+            return c.likelihood.stage_log_g(_stage.partition, False, x, y, mask)
+
+        if resample:
+            weighed, after = c.weighting.weigh_resample(stage, moved, log_g, plain_rng)
+        else:
+            weighed = c.weighting.weigh(stage, moved, log_g, plain_rng)
+            after = weighed.cloud
+        assert np.array_equal(got.weighed.cloud.particles.thetas, weighed.cloud.particles.thetas)
+        assert np.array_equal(got.weighed.cloud.log_weights, weighed.cloud.log_weights)
+        assert got.weighed.increment == weighed.increment
+        assert got.weighed.ess_min == weighed.ess_min
+        assert np.array_equal(got.cloud.particles.thetas, after.particles.thetas)
+        assert np.array_equal(got.cloud.log_weights, after.log_weights)
+        assert got.clamped == proposed.clamped
+        assert got.injected == proposed.injected
+        assert fused_rng.random() == plain_rng.random()
+        cloud = after if resample else cloud
+    if impossible:
+        assert got.weighed.increment == -np.inf
+    if start == "null":
+        assert stage_kernels.AFTER_WALK in statuses  # undecided states left the call
+    else:
+        assert stage_kernels.AFTER_WALK in statuses  # clamps after the redraws
+        if fit:
+            assert stage_kernels.AFTER_FIT in statuses
