@@ -8,8 +8,11 @@ kinematics of many states), :mod:`.likelihood` (the Gaussian fused with the FK),
 resampling indices, draws without replacement), :mod:`.weighing` (a stage's weighing
 with its resampling),
 :mod:`.points` (point-wise likelihoods, with the stage's FK), :mod:`.geometric` (the
-posture read off one frame's points) and :mod:`.estimate` (the PF's weighted mean and
-tangent covariance in one call). The passthrough estimator's per-frame
+posture read off one frame's points), :mod:`.estimate` (the PF's weighted mean and
+tangent covariance in one call), :mod:`.draws` (a Generator handed to kernels that draw
+inside), :mod:`.proposal` (the PF's proposal: walk, range check, redraws, fit draws, one
+call each) and :mod:`.stage` (a whole partitioned stage in one call). The passthrough
+estimator's per-frame
 kernel sits beside it (:mod:`jointbench.estimators.passthrough_kernels`).
 
 Every kernel computes the math of its numpy reference and is tested equal to it
@@ -40,6 +43,14 @@ kernel                         reference
 ``covariance``                 as them, 1e-12 of the numpy references)
 ``without_replacement``        its numpy reference (a partial Fisher–Yates shuffle),
                                index for index
+``draws.generator``            the Generator's own draws: numpy's values and state after
+``proposal.walk_reject_box``   ``motion.trim_reject`` of the compiled walk in the attitude
+                               box, numpy-drawn, bit for bit (the clamp left to numpy)
+``proposal.stage_walk_``       the same for a partitioned stage's restricted walk judged
+``reject``                     on its joints in anatomical angles, bit for bit
+``proposal.fit_draws``         ``FitMixture.propose``'s rows, draws and check, bit for bit
+``stage.stage_step``           a partitioned stage's proposal, ``fk_point_log_g`` and
+                               ``weighing.weigh``, the unfused steps bit for bit
 :func:`within_box`             ``RangeOfMotion.within(θ, "attitude")`` (``models.limits``)
 :func:`pose_jacobian`          ``kinematics.forward_kinematics`` and ``kinematics.jacobian``
                                of one state (and central differences)

@@ -78,7 +78,9 @@ def generator(typingctx, handle):
     return sig, codegen
 
 
-_LAST: list = [None, None]  # [Generator, its handle]: one entry
+#: (Generator, its handle): one entry, replaced whole (one assignment, so a thread never
+#: sees one Generator's handle paired with another's).
+_LAST: tuple = (None, None)
 
 
 def handle(rng: np.random.Generator) -> np.ndarray:
@@ -87,8 +89,10 @@ def handle(rng: np.random.Generator) -> np.ndarray:
     Cached for the last Generator seen (a run passes the same one every frame); that
     Generator is kept alive with it, so the addresses stay valid.
     """
-    if _LAST[0] is rng:
-        return _LAST[1]
+    global _LAST
+    last = _LAST
+    if last[0] is rng:
+        return last[1]
     c = rng.bit_generator.ctypes
 
     def address(function) -> int:
@@ -103,7 +107,7 @@ def handle(rng: np.random.Generator) -> np.ndarray:
         c.bit_generator.value,
     )
     out = np.array(values, dtype=np.uint64)
-    _LAST[0], _LAST[1] = rng, out
+    _LAST = (rng, out)
     return out
 
 
@@ -129,4 +133,10 @@ def supported() -> bool:
     except Exception:  # any failure to build or run it: the numpy-drawn path
         return False
     finally:
-        _LAST[0] = _LAST[1] = None
+        _forget()
+
+
+def _forget() -> None:
+    """Drop the cached handle (and the reference keeping its Generator alive)."""
+    global _LAST
+    _LAST = (None, None)
