@@ -21,6 +21,7 @@ from jointbench.estimators import motion as motion_models
 from jointbench.estimators import resampling
 from jointbench.estimators.likelihoods import Partition
 from jointbench.estimators.motion import ParticleState, RangeOfMotionLike
+from jointbench.estimators.pf.backend import CompiledBox, StageBox
 from jointbench.estimators.pf.state import Cloud
 from jointbench.models.fitting import (
     NumpyKinematics,
@@ -33,7 +34,7 @@ from jointbench.models.skeleton import N_DOF, N_POINTS, Skeleton
 
 if TYPE_CHECKING:
     from jointbench.estimators.noise import NoiseModel
-    from jointbench.estimators.pf.backend import Backend, StageBox
+    from jointbench.estimators.pf.backend import Backend
 
 
 @functools.cache
@@ -132,8 +133,6 @@ class RomTrimming:
         same particles, clamp count and generator state as ``propagate_trimmed``, bit
         for bit. None when neither applies (the caller takes the general path).
         """
-        from jointbench.estimators.pf.backend import CompiledBox, StageBox
-
         rom = self.for_dofs(dofs)
         step_sd = noise_model.step_sd
         whole = dofs is None or len(dofs) == N_DOF
