@@ -221,8 +221,17 @@ def test_fit_draws_refuses_more_rows_than_particles() -> None:
             "fit_fraction": 0.2,
             "fit_source": "geometric",
         },
+        {  # the same with multinomial resampling: no fused stage, the fused proposal
+            "particles": 96,
+            "resampling": "multinomial",
+            "rom_space": "anatomical",
+            "likelihood": "gaussian-blockdiag",
+            "sampling": "partitioned",
+            "fit_fraction": 0.2,
+            "fit_source": "geometric",
+        },
     ],
-    ids=["pf", "pf-real"],
+    ids=["pf", "pf-real", "partitioned-fit-multinomial"],
 )
 def test_a_run_is_the_same_with_and_without_the_fused_proposal(params, monkeypatch) -> None:
     """Whole runs with and without the fused calls: the same states and diagnostics bit
@@ -254,8 +263,11 @@ def test_a_run_is_the_same_with_and_without_the_fused_proposal(params, monkeypat
     fused = run(ParticleFilter(**params), obs, cal, noise, np.random.default_rng(4))
     stages = 1 if "sampling" not in params else 5
     assert len(calls) >= 20 * stages
-    if "sampling" in params:  # every observed frame's stages in one call each
+    if params.get("resampling") == "systematic":  # every observed frame's stages, one call each
         assert calls.count("stage_step") >= 19 * stages
+    elif "sampling" in params:  # no fused stage: the walk and the fit draws fused
+        assert calls.count("stage_walk_reject") == 20 * stages
+        assert calls.count("fit_draws") >= 19 * stages
     n_calls = len(calls)
 
     def unfused(*args, **kwargs):
