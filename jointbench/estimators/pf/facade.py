@@ -31,7 +31,8 @@ from jointbench.estimators.params import (
     documented,
 )
 from jointbench.estimators.pf.backend import numba_backend, numpy_backend
-from jointbench.estimators.pf.likelihood import build_likelihood
+from jointbench.estimators.pf.fused_stage import FusedStage
+from jointbench.estimators.pf.likelihood import Pointwise, build_likelihood
 from jointbench.estimators.pf.proposals import (
     Bootstrap,
     Diffusion,
@@ -46,6 +47,15 @@ from jointbench.estimators.pf.state import Cloud
 from jointbench.estimators.pf.weighting import AdaptiveAnnealing, CompiledOnePass, OnePass
 from jointbench.models.fitting import NumpyKinematics, Whitener
 from jointbench.models.skeleton import N_DOF, N_OBS, N_POINTS, Skeleton
+
+
+def _in_kernel_draws() -> bool:
+    """Whether the compiled kernels can draw from a Generator inside
+    (:func:`jointbench.models.kernels.draws.supported`, checked once)."""
+    from jointbench.models.kernels import draws  # late: numba compiles on first use
+
+    return draws.supported()
+
 
 if TYPE_CHECKING:
     from jointbench.estimators.noise import NoiseModel
@@ -406,7 +416,17 @@ class ParticleFilter(Estimator):
         if rom is not None:  # the compiled backend checks either space compiled
             rom = backend.attitude_box(rom)
         trimming = RomTrimming(
-            motion_models.get_trimming(self.rom_trimming), rom, self.rom_space, self.rom_redraws
+            motion_models.get_trimming(self.rom_trimming),
+            rom,
+            self.rom_space,
+            self.rom_redraws,
+            # a stage's walk, check and redraws in one compiled call, drawing inside
+            fused_walk=(
+                self.compiled
+                and self.motion == "random-walk"
+                and self.rom_trimming == "reject"
+                and _in_kernel_draws()
+            ),
         )
         if self.sampling == "joint":
             everything = Partition("body", np.arange(N_DOF), np.arange(N_POINTS))
@@ -467,18 +487,27 @@ class ParticleFilter(Estimator):
             if self.smoothing_lag > 0
             else NoSmoothing()
         )
+        likelihood = build_likelihood(
+            self.resolved_likelihood(), model, noise_model, backend, self.dof
+        )
+        # Each partitioned stage in one compiled call (issue 16; the same numbers): the
+        # compiled walk and its rejection in anatomical angles, the point-wise likelihood
+        # and the compiled weighing with systematic resampling after every stage.
+        fused_stage = None
+        if fused and trimming.fused_walk and self.rom_space == "anatomical":
+            if isinstance(likelihood, Pointwise):
+                fused_stage = FusedStage(proposal, likelihood)
         self.components_ = Components(
             stages=stages,
             proposal=proposal,
-            likelihood=build_likelihood(
-                self.resolved_likelihood(), model, noise_model, backend, self.dof
-            ),
+            likelihood=likelihood,
             weighting=weighting,
             resampler=resampler,
             smoother=smoother,
             backend=backend,
             covariance=self.covariance,
             fused_stages=fused,
+            fused_stage=fused_stage,
             report_stages=report_stages,
         )
         self.rng_ = rng
