@@ -88,6 +88,21 @@ def test_the_handle_draws_as_the_generator_passed_itself() -> None:
     assert draws.supported()
 
 
+def test_an_unknown_generator_layout_is_refused():
+    """The intrinsic refuses to build a Generator whose structs it would not fill whole."""
+    from numba.core import types
+    from numba.core.registry import cpu_target
+
+    models = cpu_target.target_context.data_model_manager
+    draws.supported()  # numba registers the Generator's data models on first use
+    bits = models[types.NumPyRandomBitGeneratorType("b")]._fields
+    rng = models[types.NumPyRandomGeneratorType("g")]._fields
+    assert draws.layout_is_known(bits, rng)
+    assert not draws.layout_is_known((*bits, "new_member"), rng)
+    assert not draws.layout_is_known(bits, (*rng, "new_member"))
+    assert not draws.layout_is_known(tuple(b for b in bits if b != "state"), rng)
+
+
 def _trimmed_both_ways(space, dofs, walk, start, spread, redraws=3):
     box = CompiledBox(limits.RangeOfMotion.healthy_adult())
     noise = SimpleNamespace(step_sd=np.full(N_DOF, spread))

@@ -39,6 +39,8 @@ from jointbench.models.kernels.scalar import CACHE
 
 _BIT_GENERATOR = types.NumPyRandomBitGeneratorType("bit_generator")
 _GENERATOR = types.NumPyRandomGeneratorType("rng")
+#: The numba Generator struct's members (numba's NumPyRandomGeneratorTypeModel).
+_GENERATOR_MEMBERS = {"bit_generator", "meminfo", "parent"}
 #: The handle's fields, in order (numba's NumPyRngBitGeneratorModel members).
 _FIELDS = (
     "state_address",
@@ -48,6 +50,12 @@ _FIELDS = (
     "fnptr_next_double",
     "bit_generator",
 )
+
+
+def layout_is_known(bit_members: tuple[str, ...], rng_members: tuple[str, ...]) -> bool:
+    """Whether numba's bit-generator and Generator structs have exactly the members
+    :func:`generator` fills (their names as numba's data models list them)."""
+    return set(bit_members) == {"parent", *_FIELDS} and set(rng_members) == _GENERATOR_MEMBERS
 
 
 @intrinsic
@@ -62,6 +70,15 @@ def generator(typingctx, handle):
     sig = _GENERATOR(handle)
 
     def codegen(context, builder, signature, args):
+        # Every member filled, or no kernel: a numba whose structs gained or renamed a
+        # member fails to compile here (supported() then says False) instead of running
+        # with a member left unset.
+        bit_members = context.data_model_manager[_BIT_GENERATOR]._fields
+        rng_members = context.data_model_manager[signature.return_type]._fields
+        if not layout_is_known(bit_members, rng_members):
+            raise TypeError(
+                f"numba's Generator layout is not the one known here: {bit_members}, {rng_members}"
+            )
         array = context.make_array(signature.args[0])(context, builder, args[0])
         bits = cgutils.create_struct_proxy(_BIT_GENERATOR)(context, builder)
         bits.parent = cgutils.get_null_value(bits.parent.type)
