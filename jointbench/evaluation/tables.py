@@ -381,22 +381,43 @@ def _read_csv_arrow(path: Path, text: Sequence[str], compression: str | None) ->
             quoted_strings_can_be_null=False,
         ),
     }
+    with _system_allocator(pa):
+        try:
+            if compression:
+                with pa.input_stream(str(path), compression="gzip") as source:
+                    data = pacsv.read_csv(source, **options)
+            else:
+                data = pacsv.read_csv(str(path), **options)
+        except (pa.ArrowException, OSError, EOFError, ValueError):
+            return None
+        if data.column_names != header:
+            return None
+        return Table(
+            {
+                name: _text_from_arrow(column)
+                if name in text
+                else _typed_from_arrow(pa, pc, column)
+                for name, column in zip(header, data.columns, strict=True)
+            }
+        )
+
+
+@contextlib.contextmanager
+def _system_allocator(pa: ModuleType) -> Iterator[None]:
+    """Within, pyarrow allocates with the C library's allocator, then its default again.
+
+    With pyarrow's default (mimalloc), a process's first large read spent more CPU in the
+    allocator than in parsing: frames.csv (88 MB) took 3.9-4.4 s to read and type,
+    1.7-2.4 s with the system allocator. A buffer that outlives the switch (a numpy
+    array may view one) is freed by the pool that allocated it, as pyarrow's buffers
+    remember theirs.
+    """
+    previous = pa.default_memory_pool()
+    pa.set_memory_pool(pa.system_memory_pool())
     try:
-        if compression:
-            with pa.input_stream(str(path), compression="gzip") as source:
-                data = pacsv.read_csv(source, **options)
-        else:
-            data = pacsv.read_csv(str(path), **options)
-    except (pa.ArrowException, OSError, EOFError, ValueError):
-        return None
-    if data.column_names != header:
-        return None
-    return Table(
-        {
-            name: _text_from_arrow(column) if name in text else _typed_from_arrow(pa, pc, column)
-            for name, column in zip(header, data.columns, strict=True)
-        }
-    )
+        yield
+    finally:
+        pa.set_memory_pool(previous)
 
 
 def _text_from_arrow(column) -> np.ndarray:

@@ -40,7 +40,8 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -50,7 +51,7 @@ from jointbench.evaluation.reporting import coverage_md, provenance, verdict_md
 from jointbench.evaluation.reporting import figures as plots
 from jointbench.evaluation.reporting.verdict_md import num, pval
 from jointbench.evaluation.scoring import metrics
-from jointbench.evaluation.studies import analysis, frames_io, results
+from jointbench.evaluation.studies import analysis, forkjoin, frames_io, results
 from jointbench.evaluation.studies.analysis import (
     DIAGNOSTICS_FILE,
     DIAGNOSTICS_TEXT,
@@ -207,7 +208,7 @@ def read_provenance(out_dir: Path) -> dict[str, Any]:
 # --- rendering ----------------------------------------------------------------------
 
 
-def render(out_dir: Path, frames: Table | None = None) -> Path:
+def render(out_dir: Path, frames: Table | None = None, workers: int | None = None) -> Path:
     """Draw the figures and write ``report.md`` from the saved tables of ``out_dir``.
 
     Reads tables and draws, nothing else: every number shown is in a table of the
@@ -220,6 +221,11 @@ def render(out_dir: Path, frames: Table | None = None) -> Path:
     frames : Table, optional
         The per-frame table if already in memory (else read from the folder's per-frame
         file, whichever its format); only the time-series figures use it.
+    workers : int, optional
+        Processes drawing the figures, this one included (default
+        :func:`~jointbench.evaluation.studies.forkjoin.default_workers`: the usable
+        cores, at most 2); 1 draws them one after another here. The files are the same
+        either way.
     """
     out_dir = Path(out_dir)
     saved = read_tables(out_dir, with_frames=frames is None)
@@ -231,12 +237,25 @@ def render(out_dir: Path, frames: Table | None = None) -> Path:
     output = prov.get("resolved_config", {}).get("output", {})
     draw = output.get("figures", True)
     ess = derived.get("ess")
+    jobs = _figure_jobs(out_dir, frames, derived, comparisons, output) if draw else []
+    if ess is not None and len(ess) and draw:
+        jobs.append(
+            (
+                "Effective sample size over time",
+                partial(
+                    plots.ess_over_time, _ess_series(ess), out_dir / "figures" / "ess_over_time.png"
+                ),
+            )
+        )
     with plots.collected_per_figure():
-        figures = _figures(out_dir, frames, derived, comparisons, output) if draw else []
-        if ess is not None and len(ess) and draw:
-            path = plots.ess_over_time(_ess_series(ess), out_dir / "figures" / "ess_over_time.png")
-            if path:
-                figures.append(("Effective sample size over time", str(path.relative_to(out_dir))))
+        # Each figure is drawn from tables alone into its own file: independent jobs,
+        # spread over the cores by forked processes (the tables stay in memory).
+        paths = forkjoin.run_jobs([job for _title, job in jobs], workers)
+    figures = [
+        (title, str(Path(path).relative_to(out_dir)))
+        for (title, _job), path in zip(jobs, paths, strict=True)
+        if path
+    ]
     extra = _repetitions_md(derived, bool(_pairs(comparisons)))
     extra += _diagnostics_md(ess)
     text = _markdown(prov, frames, summary, comparisons, trials, figures, out_dir, extra, derived)
@@ -260,96 +279,145 @@ def _pairs(comparisons: Table) -> list[tuple[str, str]]:
     return analysis.comparison_pairs(comparisons)
 
 
-def _figures(
+#: A figure to draw: its title in report.md, and the call that draws it (returns its
+#: path, or None when there is nothing to draw).
+FigureJob = tuple[str, Callable[[], "Path | None"]]
+
+
+def _figure_jobs(
     out_dir: Path,
     frames: Table | None,
-    derived: dict[str, Table],
+    derived: Mapping[str, Table],
     comparisons: Table,
     output: dict,
-) -> list[tuple[str, str]]:
-    """Draw every figure; returns (title, relative path) pairs."""
+) -> list[FigureJob]:
+    """Every figure of the report, in report order, as jobs not yet run.
+
+    What a figure needs beyond the small tables (its rows of a large table, the large
+    derived tables themselves) is selected or read within its job, so that it runs on
+    whichever core draws the figure.
+    """
     fig_dir = out_dir / "figures"
-    made: list[tuple[str, str]] = []
-    points = derived.get("figure2_points")
-    if frames is not None and len(frames) and points is not None:
+    jobs: list[FigureJob] = []
+    if frames is not None and len(frames) and "figure2_points" in derived:
         for baseline, estimator in _pairs(comparisons):
-            rows = points.take(
-                (points["baseline"] == baseline) & (points["estimator"] == estimator)
-            )
-            pairs = {
-                key: (
-                    rows["baseline_error"][idx].astype(float),
-                    rows["estimator_error"][idx].astype(float),
+            jobs.append(
+                (
+                    f"Figure 2 analogue: {estimator} against {baseline}",
+                    partial(
+                        _error_scatter,
+                        derived,
+                        baseline,
+                        estimator,
+                        fig_dir / f"figure2_{plots.slug(estimator)}_vs_{plots.slug(baseline)}.png",
+                    ),
                 )
-                for key, idx in rows.groups(["side", "joint", "component"])
-            }
-            path = plots.error_scatter(
-                pairs,
-                baseline,
-                estimator,
-                fig_dir / f"figure2_{plots.slug(estimator)}_vs_{plots.slug(baseline)}.png",
             )
-            if path:
-                made.append((f"Figure 2 analogue: {estimator} against {baseline}", path))
     verdict = derived.get("verdict")
     sweeps = plots.numeric_sweeps(comparisons) if verdict is not None else []
     for baseline, family, parameter in sweeps:
-        path = plots.delta_vs_parameter(
-            comparisons,
-            verdict,
-            baseline,
-            family,
-            parameter,
-            fig_dir
-            / f"figure3_{plots.slug(family)}_{plots.slug(parameter)}_vs_{plots.slug(baseline)}.png",
-        )
-        if path:
-            made.append(
-                (f"Figure 3 analogue: Δε of {family} against {baseline} by {parameter}", path)
+        name = f"figure3_{plots.slug(family)}_{plots.slug(parameter)}_vs_{plots.slug(baseline)}"
+        jobs.append(
+            (
+                f"Figure 3 analogue: Δε of {family} against {baseline} by {parameter}",
+                partial(
+                    plots.delta_vs_parameter,
+                    comparisons,
+                    verdict,
+                    baseline,
+                    family,
+                    parameter,
+                    fig_dir / f"{name}.png",
+                ),
             )
+        )
     points, limits = derived.get("clinical_points"), derived.get("clinical")
     if points is not None and limits is not None and len(points):
         for joint in points.unique("joint"):
-            path = plots.bland_altman(
-                points, limits, joint, fig_dir / f"bland_altman_{plots.slug(joint)}.png"
+            jobs.append(
+                (
+                    f"Bland–Altman: {joint} flexion range of motion",
+                    partial(
+                        plots.bland_altman,
+                        points,
+                        limits,
+                        joint,
+                        fig_dir / f"bland_altman_{plots.slug(joint)}.png",
+                    ),
+                )
             )
-            if path:
-                made.append((f"Bland–Altman: {joint} flexion range of motion", path))
     ens = derived.get("ensemble")
     for exercise in ens.unique("exercise") if ens is not None and len(ens) else []:
-        path = plots.ensemble(ens, exercise, fig_dir / f"ensemble_{plots.slug(exercise)}.png")
-        if path:
-            made.append((f"Ensemble curves: {exercise}", path))
+        jobs.append(
+            (
+                f"Ensemble curves: {exercise}",
+                partial(
+                    plots.ensemble, ens, exercise, fig_dir / f"ensemble_{plots.slug(exercise)}.png"
+                ),
+            )
+        )
     spm = derived.get("spm_statistic")
     if spm is not None and len(spm):
         pairs = list(
             dict.fromkeys(zip(spm["baseline"].tolist(), spm["estimator"].tolist(), strict=True))
         )
         for baseline, estimator in pairs:
-            path = plots.spm_statistic(
-                spm,
-                baseline,
-                estimator,
-                fig_dir / f"spm_{plots.slug(estimator)}_vs_{plots.slug(baseline)}.png",
+            jobs.append(
+                (
+                    f"SPM: {estimator} against {baseline}",
+                    partial(
+                        plots.spm_statistic,
+                        spm,
+                        baseline,
+                        estimator,
+                        fig_dir / f"spm_{plots.slug(estimator)}_vs_{plots.slug(baseline)}.png",
+                    ),
+                )
             )
-            if path:
-                made.append((f"SPM: {estimator} against {baseline}", path))
     n_series = int(output.get("timeseries", 12))
     if frames is not None and len(frames) and n_series > 0:
         estimators = frames.unique("estimator")
         by_trial = _trial_rows(frames)
         for trial in _spread_trials(frames, by_trial)[:n_series]:
-            # Each figure gets its trial's rows only: selecting from the whole per-frame
-            # table (millions of rows) once per figure cost more than drawing it.
-            path = plots.trial_timeseries(
-                frames.take(by_trial[trial]),
-                trial,
-                estimators,
-                fig_dir / "timeseries" / f"{plots.slug(trial)}.png",
+            jobs.append(
+                (
+                    f"Time series: {trial}",
+                    partial(
+                        _trial_timeseries,
+                        frames,
+                        by_trial[trial],
+                        trial,
+                        estimators,
+                        fig_dir / "timeseries" / f"{plots.slug(trial)}.png",
+                    ),
+                )
             )
-            if path:
-                made.append((f"Time series: {trial}", path))
-    return [(title, str(Path(p).relative_to(out_dir))) for title, p in made]
+    return jobs
+
+
+def _error_scatter(
+    derived: Mapping[str, Table], baseline: str, estimator: str, path: Path
+) -> Path | None:
+    """The Figure 2 analogue of one pair, from ``figure2_points.csv`` (read on first use)."""
+    points = derived["figure2_points"]
+    rows = points.take((points["baseline"] == baseline) & (points["estimator"] == estimator))
+    pairs = {
+        key: (
+            rows["baseline_error"][idx].astype(float),
+            rows["estimator_error"][idx].astype(float),
+        )
+        for key, idx in rows.groups(["side", "joint", "component"])
+    }
+    return plots.error_scatter(pairs, baseline, estimator, path)
+
+
+def _trial_timeseries(
+    frames: Table, rows: np.ndarray, trial: str, estimators: Sequence[str], path: Path
+) -> Path | None:
+    """One trial's time-series figure from its rows of the per-frame table."""
+    # Each figure gets its trial's rows only: selecting from the whole per-frame table
+    # (millions of rows) once per figure cost more than drawing it.
+    return plots.trial_timeseries(frames.take(rows), trial, estimators, path)
 
 
 def _trial_rows(frames: Table) -> dict[str, np.ndarray]:

@@ -118,6 +118,7 @@ REQUIRED_COLUMNS: dict[str, tuple[str, ...]] = {
     DIAGNOSTICS_FILE: ("estimator", "key", "value"),
 }
 STUDY_TABLE_FILES = tuple(REQUIRED_COLUMNS)
+_FRAMES_FILE_NAMES = frozenset(frames_io.FRAMES_FILES.values())
 
 
 def read_tables(out_dir: Path, with_frames: bool = True) -> dict[str, Table | None]:
@@ -138,7 +139,15 @@ def read_tables(out_dir: Path, with_frames: bool = True) -> dict[str, Table | No
     out_dir = Path(out_dir)
     if not out_dir.is_dir():
         raise StudyFolderError(f"{out_dir}: no such folder")
-    outdir.check_tables(out_dir, REQUIRED_COLUMNS)
+    # Without the per-frame table, its file is not checked either: the caller that has
+    # it in memory checked it when it read it (reading 88 MB to count its lines again
+    # cost 0.4 s a call).
+    required = (
+        REQUIRED_COLUMNS
+        if with_frames
+        else {k: v for k, v in REQUIRED_COLUMNS.items() if k not in _FRAMES_FILE_NAMES}
+    )
+    outdir.check_tables(out_dir, required)
     found: dict[str, Table | None] = {}
     frames_path = None
     for name, file in TABLE_FILES.items():
@@ -296,6 +305,9 @@ class SavedDerived(Mapping[str, Table]):
             except ValueError as e:
                 raise StudyFolderError(str(e)) from None
         return self._read[name]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._names  # without reading the file (Mapping's would)
 
     def __iter__(self) -> Iterator[str]:
         return iter(self._names)
