@@ -325,9 +325,7 @@ def trial_timeseries(
     ]
     if not sides or not panels:
         return None
-    fig = Figure(figsize=(3.1 * len(panels), 2.3 * len(sides) + 0.9))
-    axes = fig.subplots(len(sides), len(panels), squeeze=False, sharex=True)
-    fig.subplots_adjust(left=0.06, right=0.99, top=0.86, bottom=0.2, wspace=0.3, hspace=0.35)
+    fig, axes = _timeseries_grid(len(sides), len(panels))
     colours = {e: f"C{i % 10}" for i, e in enumerate(estimators)}
     for r, side in enumerate(sides):
         for c, (joint, comp) in enumerate(panels):
@@ -350,7 +348,63 @@ def trial_timeseries(
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(8, len(labels)), fontsize="small")
     fig.suptitle(f"{trial}: estimated and gold-standard angles")
-    return save(fig, path)
+    save(fig, path)
+    _keep_for_reuse(("timeseries", len(sides), len(panels)), fig, axes)
+    return path
+
+
+#: Within :func:`reusing_figures`: grid key -> a drawn figure and its axes, to draw the
+#: next figure of that grid on.
+_REUSABLE: dict[tuple, tuple[Figure, np.ndarray]] | None = None
+
+
+@contextlib.contextmanager
+def reusing_figures() -> Iterator[None]:
+    """Within, a time-series figure is drawn on the axes of the last one of its grid.
+
+    Making a figure's axes (their axis, ticks and labels: thousands of objects) cost a
+    third of drawing a time-series figure. Within, the previous figure of the same grid
+    is cleared of its lines, legend and titles instead, and drawn again: the same
+    pixels as a new figure (tested). Outside (the default), every figure is new.
+    """
+    global _REUSABLE
+    previous, _REUSABLE = _REUSABLE, {}
+    try:
+        yield
+    finally:
+        _REUSABLE = previous
+
+
+def _timeseries_grid(n_rows: int, n_cols: int) -> tuple[Figure, np.ndarray]:
+    """The time-series figure's grid: new, or the last one of that grid cleared."""
+    kept = _REUSABLE.pop(("timeseries", n_rows, n_cols), None) if _REUSABLE is not None else None
+    if kept is not None:
+        fig, axes = kept
+        for legend in list(fig.legends):
+            legend.remove()
+        for ax in axes.flat:
+            for line in list(ax.lines):
+                line.remove()
+            ax.relim()  # no data left: the next lines set the limits, as on a new axes
+            ax.set_visible(True)
+            ax.set_title("")
+            ax.set_xlabel("")
+        return fig, axes
+    fig = Figure(figsize=(3.1 * n_cols, 2.3 * n_rows + 0.9))
+    axes = fig.subplots(n_rows, n_cols, squeeze=False, sharex=True)
+    fig.subplots_adjust(left=0.06, right=0.99, top=0.86, bottom=0.2, wspace=0.3, hspace=0.35)
+    return fig, axes
+
+
+def _keep_for_reuse(key: tuple, fig: Figure, axes: np.ndarray) -> None:
+    """Keep a drawn figure for the next of its grid, if within :func:`reusing_figures`
+    and if its titles were pinned (:func:`_pin_title`): a title matplotlib placed itself
+    (above an offset text) would keep that placement on the next figure."""
+    if _REUSABLE is None:
+        return
+    offsets = [ax.yaxis.get_major_formatter().get_offset() for ax in axes.flat if ax.get_visible()]
+    if not any(offsets):
+        _REUSABLE[key] = (fig, axes)
 
 
 def ess_over_time(series: dict[str, np.ndarray], path: Path) -> Path | None:

@@ -247,7 +247,7 @@ def render(out_dir: Path, frames: Table | None = None, workers: int | None = Non
                 ),
             )
         )
-    with plots.collected_per_figure():
+    with plots.collected_per_figure(), plots.reusing_figures():
         # Each figure is drawn from tables alone into its own file: independent jobs,
         # spread over the cores by forked processes (the tables stay in memory).
         paths = forkjoin.run_jobs([job for _title, job in jobs], workers)

@@ -32,8 +32,10 @@ across the study's comparisons within each method (``statsmodels.stats.multitest
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
+from typing import TypeVar
 
 import numpy as np
 import scipy.stats
@@ -47,6 +49,7 @@ MIN_SUBJECTS = 5
 N_BOOTSTRAP = 2000
 CORRECTIONS = ("holm", "fdr_bh")
 ALPHA = 0.05
+T = TypeVar("T")
 #: Methods, in row order. The headline is ``mixedlm`` (subject level, or repetition level
 #: below :data:`MIN_SUBJECTS` subjects).
 METHODS = ("subject bootstrap", "paired t", "wilcoxon", "mixedlm")
@@ -453,12 +456,48 @@ def _nested_design(g: np.ndarray, w: np.ndarray):
     return VCSpec(["w"], [colnames], [mats])
 
 
+def mixed_model_inputs(
+    d: np.ndarray, subjects: Sequence, exercises: Sequence
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
+    """The arguments of each :func:`mixed_model` fit :func:`compare` makes, in its order.
+
+    Subject level (exercise nested within subject) and, with fewer than
+    :data:`MIN_SUBJECTS` subjects, repetition level (subject × exercise clusters). The
+    fits depend on nothing else (no random draw), so a caller may run them anywhere,
+    at once, and hand them to :func:`compare` as ``fits``.
+
+    Returns
+    -------
+    list of (d, groups, within)
+        ``d`` shape (n,) finite only; ``groups``, ``within`` shape (n,) text (``within``
+        None for the repetition-level fit).
+    """
+    d, s, x = _finite(d, subjects, exercises)
+    inputs: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]] = [(d, s, x)]
+    if len(dict.fromkeys(s.tolist())) < MIN_SUBJECTS:
+        clusters = np.array([f"{a}|{b}" for a, b in zip(s, x, strict=True)], dtype=object)
+        inputs.append((d, clusters, None))
+    return inputs
+
+
+def _finite(
+    d: np.ndarray, subjects: Sequence, exercises: Sequence
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The finite differences with their subjects and exercises (as text)."""
+    d = np.asarray(d, float)
+    s = np.asarray([str(x) for x in subjects], dtype=object)
+    x = np.asarray([str(v) for v in exercises], dtype=object)
+    ok = np.isfinite(d)
+    return d[ok], s[ok], x[ok]
+
+
 def compare(
     d: np.ndarray,
     subjects: Sequence,
     exercises: Sequence,
     rng: np.random.Generator,
     n_boot: int = N_BOOTSTRAP,
+    fits: Sequence[MixedFit] | None = None,
 ) -> list[Result]:
     """Every test of one comparison from its per-repetition differences.
 
@@ -470,12 +509,15 @@ def compare(
         Each repetition's subject and exercise.
     rng : numpy.random.Generator
         For the subject bootstrap.
+    n_boot : int
+        Bootstrap resamples.
+    fits : sequence of MixedFit, optional
+        The mixed models of :func:`mixed_model_inputs` (same ``d``, ``subjects``,
+        ``exercises``), fitted already; else they are fitted here.
     """
-    d = np.asarray(d, float)
-    s = np.asarray([str(x) for x in subjects], dtype=object)
-    x = np.asarray([str(v) for v in exercises], dtype=object)
-    ok = np.isfinite(d)
-    d, s, x = d[ok], s[ok], x[ok]
+    if fits is None:
+        fits = [mixed_model(*args) for args in mixed_model_inputs(d, subjects, exercises)]
+    d, s, x = _finite(d, subjects, exercises)
     n = len(d)
     order = list(dict.fromkeys(s.tolist()))
     k = len(order)
@@ -487,7 +529,7 @@ def compare(
     low, high = subject_bootstrap(per_subject, rng, n_boot)
     t, p_t, t_low, t_high = paired_t(per_subject)
     w, p_w = signed_rank(per_subject)
-    mm = mixed_model(d, s, x)
+    mm = fits[0]
     crit = scipy.stats.t.ppf(0.975, mm.df) if np.isfinite(mm.df) else nan
     out = [
         Result(
@@ -517,10 +559,9 @@ def compare(
         ),
     ]
     if not enough:
-        clusters = np.array([f"{a}|{b}" for a, b in zip(s, x, strict=True)], dtype=object)
-        mm = mixed_model(d, clusters)
+        mm = fits[1]
         crit = scipy.stats.t.ppf(0.975, mm.df) if np.isfinite(mm.df) else nan
-        n_clusters = len(set(clusters.tolist()))
+        n_clusters = len({f"{a}|{b}" for a, b in zip(s, x, strict=True)})
         t, p_t, t_low, t_high = paired_t(d)
         w, p_w = signed_rank(d)
         out += [
@@ -626,11 +667,16 @@ def comparison_differences(
     return d, subjects, exercises
 
 
+def _run_serially(jobs: Sequence[Callable[[], T]]) -> list[T]:
+    return [job() for job in jobs]
+
+
 def verdict_tables(
     repetitions: Table,
     pairs: Sequence[tuple[str, str]],
     correction: str = "holm",
     seed: int = 0,
+    run: Callable[[Sequence[Callable[[], MixedFit]]], list[MixedFit]] = _run_serially,
 ) -> tuple[Table, Table]:
     """``verdict.csv`` and the effect sizes of every comparison of a study.
 
@@ -643,6 +689,12 @@ def verdict_tables(
     correction : {"holm", "fdr_bh"}
     seed : int
         Of the subject bootstrap's generator.
+    run : callable, optional
+        Runs the study's mixed-model fits (a list of argument-free jobs) and returns
+        their results in order: most of this function's time. Default: one after
+        another, here; a caller may spread them over processes
+        (:func:`jointbench.evaluation.studies.forkjoin.run_jobs`). The fits draw nothing
+        at random, so the tables are the same either way.
 
     Returns
     -------
@@ -664,6 +716,7 @@ def verdict_tables(
     eff: dict[str, list] = {k: [] for k in eff_names}
     joints = repetitions.unique("joint") if len(repetitions) else []
     components = repetitions.unique("component") if len(repetitions) else []
+    tested = []
     for baseline, estimator in one_direction(pairs):
         for joint in joints:
             for component in components:
@@ -676,45 +729,52 @@ def verdict_tables(
                     or _both_zero(repetitions, baseline, estimator, joint, component)
                 ):
                     continue
-                results = compare(d, subjects, exercises, rng)
-                for r in results:
-                    row = {
-                        "baseline": baseline,
-                        "estimator": estimator,
-                        "joint": joint,
-                        "component": component,
-                        "mean_delta": r.mean_delta,
-                        "ci_low": r.ci_low,
-                        "ci_high": r.ci_high,
-                        "statistic": r.statistic,
-                        "p": r.p,
-                        "p_adjusted": np.nan,
-                        "unit": r.unit,
-                        "n_subjects": r.n_subjects,
-                        "n_repetitions": r.n_repetitions,
-                        "method": r.method,
-                    }
-                    for k, v in row.items():
-                        cols[k].append(v)
-                order = list(dict.fromkeys(subjects.tolist()))
-                per_subject = np.array([np.nanmean(d[subjects == s]) for s in order])
-                boot = results[0]
-                for k, v in {
-                    "baseline": baseline,
-                    "estimator": estimator,
-                    "joint": joint,
-                    "component": component,
-                    "mean_delta": boot.mean_delta,
-                    "ci_low": boot.ci_low,
-                    "ci_high": boot.ci_high,
-                    "cohen_dz": cohen_dz(per_subject),
-                    "rank_biserial": rank_biserial(per_subject),
-                    "cohen_dz_repetitions": cohen_dz(d),
-                    "rank_biserial_repetitions": rank_biserial(d),
-                    "n_subjects": boot.n_subjects,
-                    "n_repetitions": boot.n_repetitions,
-                }.items():
-                    eff[k].append(v)
+                tested.append((baseline, estimator, joint, component, d, subjects, exercises))
+    # Every comparison's mixed models first, all at once (they are independent); then
+    # the rest of each comparison in order, as the subject bootstrap draws in sequence.
+    inputs = [mixed_model_inputs(*t[4:]) for t in tested]
+    flat = run([partial(mixed_model, *args) for per in inputs for args in per])
+    starts = np.cumsum([0] + [len(per) for per in inputs])
+    for m, (baseline, estimator, joint, component, d, subjects, exercises) in enumerate(tested):
+        results = compare(d, subjects, exercises, rng, fits=flat[starts[m] : starts[m + 1]])
+        for r in results:
+            row = {
+                "baseline": baseline,
+                "estimator": estimator,
+                "joint": joint,
+                "component": component,
+                "mean_delta": r.mean_delta,
+                "ci_low": r.ci_low,
+                "ci_high": r.ci_high,
+                "statistic": r.statistic,
+                "p": r.p,
+                "p_adjusted": np.nan,
+                "unit": r.unit,
+                "n_subjects": r.n_subjects,
+                "n_repetitions": r.n_repetitions,
+                "method": r.method,
+            }
+            for k, v in row.items():
+                cols[k].append(v)
+        order = list(dict.fromkeys(subjects.tolist()))
+        per_subject = np.array([np.nanmean(d[subjects == s]) for s in order])
+        boot = results[0]
+        for k, v in {
+            "baseline": baseline,
+            "estimator": estimator,
+            "joint": joint,
+            "component": component,
+            "mean_delta": boot.mean_delta,
+            "ci_low": boot.ci_low,
+            "ci_high": boot.ci_high,
+            "cohen_dz": cohen_dz(per_subject),
+            "rank_biserial": rank_biserial(per_subject),
+            "cohen_dz_repetitions": cohen_dz(d),
+            "rank_biserial_repetitions": rank_biserial(d),
+            "n_subjects": boot.n_subjects,
+            "n_repetitions": boot.n_repetitions,
+        }.items():
+            eff[k].append(v)
     text = ("baseline", "estimator", "joint", "component", "unit", "method")
     ints = ("n_subjects", "n_repetitions")
     verdict = _typed(cols, text=text, ints=ints)

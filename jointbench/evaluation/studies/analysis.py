@@ -39,10 +39,11 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterator, Mapping
+from functools import partial
 from pathlib import Path
 
 from jointbench.evaluation.scoring import clinical, coverage, curves, stats, verdict
-from jointbench.evaluation.studies import frames_io, outdir, results
+from jointbench.evaluation.studies import forkjoin, frames_io, outdir, results
 from jointbench.evaluation.studies.outdir import DERIVED_FILES
 from jointbench.evaluation.tables import Table, frozen_heap
 from jointbench.types.errors import ReportError
@@ -191,6 +192,7 @@ def analyse(
     correction: str = "holm",
     seed: int = 0,
     particles: dict[str, float] | None = None,
+    workers: int | None = None,
 ) -> dict[str, Table]:
     """The derived tables of a study (see the module doc); absent inputs give no table.
 
@@ -210,9 +212,16 @@ def analyse(
     particles : dict, optional
         Estimator label -> particle count from its config, for labels whose ``params``
         text (overrides and sweeps only) does not name it.
+    workers : int, optional
+        Processes computing the tables, this one included (default
+        :func:`.forkjoin.default_workers`); 1 computes them one after another here.
+        The tables are the same either way: the steps run in parallel draw nothing at
+        random, or draw from generators of their own.
     """
     with frozen_heap():  # the per-frame table's cells are not revisited by each collection
-        return _analyse(frames, trials, comparisons, diagnostics, correction, seed, particles)
+        return _analyse(
+            frames, trials, comparisons, diagnostics, correction, seed, particles, workers
+        )
 
 
 def _analyse(
@@ -223,6 +232,7 @@ def _analyse(
     correction: str,
     seed: int,
     particles: dict[str, float] | None,
+    workers: int | None,
 ) -> dict[str, Table]:
     pairs = comparison_pairs(comparisons)
     if frames is not None:
@@ -232,44 +242,129 @@ def _analyse(
         "design": results.design_table(trials),
     }
     if frames is not None:
-        repetitions = results.repetitions_table(frames)
-        out["repetitions"] = repetitions
-        out["repetition_means"] = stats.repetition_flexion_means(repetitions)
-        out["repetition_tests"] = stats.repetition_tests(repetitions, pairs)
-        out["figure2_points"] = stats.paired_points(frames, pairs)
-        per_seed = verdict.repetition_metrics(frames)
-        out["repetition_metrics"] = per_seed
-        values = verdict.repetition_values(per_seed)
-        out["clinical_points"] = clinical.clinical_points(values)
-        out["clinical"] = clinical.clinical_table(out["clinical_points"], seed)
-        pooled_sides = verdict.side_pooled(values)
-        out["subjects"] = verdict.subjects_table(pooled_sides)
-        out["agreement"] = verdict.pooled_table(out["subjects"])
-        out["verdict"], out["effects"] = verdict.verdict_tables(
-            pooled_sides, pairs, correction, seed
-        )
-        out["curves"] = curves.curves_table(frames)
-        out["ensemble"] = curves.ensemble_table(out["curves"])
-        out["spm"], out["spm_statistic"] = curves.spm_tables(
-            out["curves"], verdict.one_direction(pairs)
-        )
-        cover = coverage.coverage_from_frames(frames)
-        if len(cover):  # no filter in the study: no coverage table
-            out["coverage"] = cover
+        out.update(_frame_tables(frames, pairs, correction, seed, workers))
     if diagnostics is not None:
         out["ess"] = results.ess_table(diagnostics, trials, particles=particles)
     return out
 
 
-def write_derived(out_dir: Path, tables: dict[str, Table]) -> None:
-    """Save derived tables; a table not given has its stale file removed."""
+def _frame_tables(
+    frames: Table, pairs: list[tuple[str, str]], correction: str, seed: int, workers: int | None
+) -> dict[str, Table]:
+    """The tables derived from the per-frame table, in two rounds of independent steps.
+
+    First the steps that read the per-frame table (each a few tenths of a second to two
+    seconds), then the statistics on their results: the verdict's mixed-model fits
+    (most of the time) with the clinical table's bootstrap and ICCs beside them.
+    """
+    first = forkjoin.run_jobs(
+        [
+            partial(_repetition_chain, frames),
+            partial(_curve_tables, frames, pairs),
+            partial(_repetition_tables, frames, pairs),
+            partial(stats.paired_points, frames, pairs),
+            partial(coverage.coverage_from_frames, frames),
+        ],
+        workers,
+    )
+    (per_seed, points, pooled_sides), curve_tables, repetition_tables, figure2, cover = first
+    out: dict[str, Table] = dict(repetition_tables)
+    out["figure2_points"] = figure2
+    out["repetition_metrics"] = per_seed
+    out["clinical_points"] = points
+    # The verdict's fits and the clinical table are independent: one round for both,
+    # the clinical table first (its job is the longest).
+    clinical_table: list[Table] = []
+
+    def run_fits(fits):
+        done = forkjoin.run_jobs([partial(clinical.clinical_table, points, seed), *fits], workers)
+        clinical_table.append(done[0])
+        return done[1:]
+
+    _import_fitting()
+    out["subjects"] = verdict.subjects_table(pooled_sides)
+    out["agreement"] = verdict.pooled_table(out["subjects"])
+    out["verdict"], out["effects"] = verdict.verdict_tables(
+        pooled_sides, pairs, correction, seed, run=run_fits
+    )
+    out["clinical"] = clinical_table[0]
+    out.update(curve_tables)
+    if len(cover):  # no filter in the study: no coverage table
+        out["coverage"] = cover
+    return {name: out[name] for name in _FRAME_TABLE_ORDER if name in out}
+
+
+#: The order of :func:`_analyse`'s tables (as it was computed one after another).
+_FRAME_TABLE_ORDER = (
+    "repetitions",
+    "repetition_means",
+    "repetition_tests",
+    "figure2_points",
+    "repetition_metrics",
+    "clinical_points",
+    "clinical",
+    "subjects",
+    "agreement",
+    "verdict",
+    "effects",
+    "curves",
+    "ensemble",
+    "spm",
+    "spm_statistic",
+    "coverage",
+)
+
+
+def _import_fitting() -> None:
+    """Import the mixed model's module before forking: each process would, otherwise."""
+    import statsmodels.regression.mixed_linear_model  # noqa: F401
+
+
+def _repetition_chain(frames: Table) -> tuple[Table, Table, Table]:
+    """Per-seed repetition metrics, the clinical points and the side-pooled values."""
+    per_seed = verdict.repetition_metrics(frames)
+    values = verdict.repetition_values(per_seed)
+    return per_seed, clinical.clinical_points(values), verdict.side_pooled(values)
+
+
+def _repetition_tables(frames: Table, pairs: list[tuple[str, str]]) -> dict[str, Table]:
+    repetitions = results.repetitions_table(frames)
+    return {
+        "repetitions": repetitions,
+        "repetition_means": stats.repetition_flexion_means(repetitions),
+        "repetition_tests": stats.repetition_tests(repetitions, pairs),
+    }
+
+
+def _curve_tables(frames: Table, pairs: list[tuple[str, str]]) -> dict[str, Table]:
+    table = curves.curves_table(frames)
+    spm, statistic = curves.spm_tables(table, verdict.one_direction(pairs))
+    return {
+        "curves": table,
+        "ensemble": curves.ensemble_table(table),
+        "spm": spm,
+        "spm_statistic": statistic,
+    }
+
+
+def write_derived(out_dir: Path, tables: dict[str, Table], workers: int | None = None) -> None:
+    """Save derived tables; a table not given has its stale file removed.
+
+    ``workers``: processes writing the files, this one included (default
+    :func:`.forkjoin.default_workers`); each file is written by one of them, whole.
+    """
     out_dir = Path(out_dir)
+    writes = []
     for name, file in DERIVED_FILES.items():
         path = out_dir / file
         if name in tables:
-            tables[name].to_csv(path)
+            writes.append(partial(tables[name].to_csv, path))
         elif path.is_file():
             path.unlink()  # e.g. frames.csv gone: no per-repetition table from old frames
+    # Formatting millions of cells is most of the cost; the largest tables come first,
+    # so that the small ones fill in around them.
+    writes.sort(key=lambda job: -len(job.func.__self__))
+    forkjoin.run_jobs(writes, workers)
 
 
 def read_derived(out_dir: Path) -> dict[str, Table]:
@@ -359,7 +454,9 @@ def _unit_files_in_plan_order(out_dir: Path, units_dir: Path, suffix: str) -> li
     return sorted(units_dir.glob(f"*{suffix}"))
 
 
-def analyse_folder(out_dir: Path, frames: Table | None = None) -> dict[str, Table]:
+def analyse_folder(
+    out_dir: Path, frames: Table | None = None, workers: int | None = None
+) -> dict[str, Table]:
     """Compute and save the derived tables of a folder from its saved primary tables.
 
     Parameters
@@ -368,6 +465,8 @@ def analyse_folder(out_dir: Path, frames: Table | None = None) -> dict[str, Tabl
     frames : Table, optional
         The per-frame table if already in memory (else read from the folder's per-frame
         file, whichever its format).
+    workers : int, optional
+        Processes to use, this one included (:func:`analyse`); 1: this one only.
 
     Raises
     ------
@@ -381,8 +480,9 @@ def analyse_folder(out_dir: Path, frames: Table | None = None) -> dict[str, Tabl
         primary["comparisons"],
         read_diagnostics(out_dir),
         *settings(_resolved_config(out_dir)),
+        workers=workers,
     )
-    write_derived(out_dir, tables)
+    write_derived(out_dir, tables, workers)
     return tables
 
 

@@ -1,0 +1,261 @@
+"""The report on every core gives what it gives on one (issue 16: report ≤ 15 s).
+
+* :func:`forkjoin.run_jobs` returns the serial results in job order, raises the serial
+  error (the first failing job's), and leaves no process behind (an error, Ctrl-C, a
+  helper that dies);
+* the derived tables, figures and ``report.md`` of a re-render are the same bytes with
+  ``workers=1`` (this process only) and ``workers=2`` (forked helpers);
+* a time-series figure drawn on the reused axes of the previous one has the pixels of a
+  new figure.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import shutil
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from jointbench.evaluation.reporting import figures as plots
+from jointbench.evaluation.reporting import report
+from jointbench.evaluation.studies import analysis, forkjoin
+from jointbench.evaluation.tables import Table
+from jointbench.testing.standins import tiny_study_doc
+from jointbench.types.errors import ReportError
+
+pytestmark = pytest.mark.usefixtures("standin_estimators")
+needs_fork = pytest.mark.skipif(not forkjoin.can_fork(), reason="no fork on this platform")
+
+
+def _no_helpers_left() -> bool:
+    return multiprocessing.active_children() == []
+
+
+# --- run_jobs ---------------------------------------------------------------------------
+
+
+def _busy(i: int, seconds: float = 0.05):
+    def job():
+        end = time.time() + seconds
+        while time.time() < end:
+            pass
+        return i, os.getpid()
+
+    return job
+
+
+@needs_fork
+def test_results_come_in_job_order_from_both_processes():
+    out = forkjoin.run_jobs([_busy(i) for i in range(12)], workers=2)
+    assert [i for i, _pid in out] == list(range(12))
+    assert len({pid for _i, pid in out}) == 2  # the helper took some: the forked path ran
+    assert _no_helpers_left()
+
+
+def test_one_worker_runs_every_job_here():
+    out = forkjoin.run_jobs([_busy(i, 0.0) for i in range(5)], workers=1)
+    assert out == [(i, os.getpid()) for i in range(5)]
+    with pytest.raises(ValueError, match="at least 1"):
+        forkjoin.run_jobs([_busy(0)], workers=0)
+
+
+def _failing(i: int, bad: set[int], delay: float = 0.02):
+    def job():
+        time.sleep(delay * (10 - i) if i in bad else delay)  # later failures fail sooner
+        if i in bad:
+            raise ReportError(f"figure {i}: cannot be drawn")
+        return i
+
+    return job
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_the_first_failing_job_is_the_error_as_in_the_serial_loop(workers):
+    jobs = [_failing(i, {3, 5}) for i in range(8)]
+    with pytest.raises(ReportError) as caught:
+        forkjoin.run_jobs(jobs, workers=workers)
+    assert str(caught.value) == "figure 3: cannot be drawn"
+    assert _no_helpers_left()
+
+
+class _Unpicklable(Exception):
+    def __init__(self, message: str, handle) -> None:  # two arguments: no round trip
+        super().__init__(message)
+        self.handle = handle
+
+    def __reduce__(self):
+        raise TypeError("not picklable")
+
+
+@needs_fork
+def test_an_error_that_cannot_be_sent_back_keeps_its_message():
+    parent = os.getpid()
+
+    def job():
+        if os.getpid() != parent:
+            raise _Unpicklable("the helper's message", threading.Lock())
+        time.sleep(0.3)  # the parent waits here: the helper takes the other job
+        return 0
+
+    with pytest.raises(forkjoin.JobError, match="the helper's message"):
+        forkjoin.run_jobs([job, job], workers=2)
+    assert _no_helpers_left()
+
+
+@needs_fork
+def test_a_helper_that_dies_is_an_error_not_a_hang():
+    parent = os.getpid()
+
+    def job():
+        if os.getpid() != parent:
+            os._exit(3)  # the helper dies mid-job
+        time.sleep(0.3)
+        return 0
+
+    with pytest.raises(forkjoin.JobError, match="ended unexpectedly"):
+        forkjoin.run_jobs([job, job, job], workers=2)
+    assert _no_helpers_left()
+
+
+@needs_fork
+def test_ctrl_c_ends_the_helpers_at_once():
+    parent = os.getpid()
+
+    def job():
+        if os.getpid() == parent:
+            raise KeyboardInterrupt
+        time.sleep(60)  # a helper in a long job: terminated, not waited for
+
+    start = time.time()
+    with pytest.raises(KeyboardInterrupt):
+        forkjoin.run_jobs([job, job], workers=2)
+    assert time.time() - start < 10
+    assert _no_helpers_left()
+
+
+# --- the report, serial and forked -------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    """A tiny study with every figure kind the stand-ins give, and 2 time series."""
+    from jointbench.evaluation import pipeline
+    from jointbench.evaluation.studies.config import parse_study
+
+    out = tmp_path_factory.mktemp("workers")
+    doc = tiny_study_doc(
+        out,
+        estimators=[{"name": "test-still"}, {"name": "passthrough"}, {"name": "test-jitter"}],
+        output={"dir": str(out), "timeseries": 2, "figures": True},
+    )
+    doc["study"]["seeds"] = [0]
+    outcome = pipeline.run_study(parse_study(doc, "tiny.toml"))
+    assert outcome.failed == 0
+    return out
+
+
+def _rerender(source, target, workers: int) -> None:
+    shutil.copytree(source, target)
+    shutil.rmtree(target / "figures")
+    frames = analysis.read_tables(target)["frames"]
+    analysis.analyse_folder(target, frames, workers=workers)
+    report.render(target, frames, workers=workers)
+
+
+def _outputs(folder) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(folder)): p.read_bytes()
+        for p in sorted(folder.rglob("*"))
+        if p.suffix in (".csv", ".md", ".png")
+    }
+
+
+@needs_fork
+def test_one_and_two_workers_write_the_same_bytes(study, tmp_path):
+    _rerender(study, tmp_path / "serial", workers=1)
+    _rerender(study, tmp_path / "forked", workers=2)
+    serial, forked = _outputs(tmp_path / "serial"), _outputs(tmp_path / "forked")
+    assert sum(name.endswith(".png") for name in serial) >= 5
+    assert any(name.startswith("figures/timeseries/") for name in serial)
+    assert serial.keys() == forked.keys()
+    assert [n for n in serial if serial[n] != forked[n]] == []
+    assert _no_helpers_left()
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_failing_figure_gives_the_serial_error(study, tmp_path, monkeypatch, workers):
+    """Every Figure 2 fails, each with its own message: the first one's is raised."""
+
+    def broken(pairs, baseline, estimator, path):
+        raise ReportError(f"{estimator} against {baseline}: cannot be drawn")
+
+    monkeypatch.setattr(plots, "error_scatter", broken)
+    copy = tmp_path / "copy"
+    shutil.copytree(study, copy)
+    comparisons = analysis.read_tables(copy, with_frames=False)["comparisons"]
+    pairs = analysis.comparison_pairs(comparisons)
+    assert len(pairs) >= 2 and "figure2_points" in analysis.SavedDerived(copy)
+    baseline, estimator = pairs[0]
+    with pytest.raises(ReportError) as caught:
+        report.render(copy, workers=workers)
+    assert str(caught.value) == f"{estimator} against {baseline}: cannot be drawn"
+    assert _no_helpers_left()
+
+
+def test_a_reused_time_series_figure_has_the_pixels_of_a_new_one(study, tmp_path, monkeypatch):
+    frames = analysis.read_tables(study)["frames"]
+    trials = report._spread_trials(frames)[:2]
+    assert len(trials) == 2
+    estimators = frames.unique("estimator")
+    made = []
+    new_figure = plots.Figure
+
+    def counted(*args, **kwargs):
+        made.append(1)
+        return new_figure(*args, **kwargs)
+
+    monkeypatch.setattr(plots, "Figure", counted)
+    with plots.reusing_figures():
+        for trial in trials:
+            plots.trial_timeseries(frames, trial, estimators, tmp_path / "reused" / f"{trial}.png")
+    assert len(made) == 1  # the second figure was drawn on the first one's axes
+    plots.trial_timeseries(frames, trials[1], estimators, tmp_path / "new.png")
+    assert len(made) == 2
+    reused = (tmp_path / "reused" / f"{trials[1]}.png").read_bytes()
+    assert reused == (tmp_path / "new.png").read_bytes()
+    # The first trial's figure is not what the second shows (the comparison can fail).
+    assert (tmp_path / "reused" / f"{trials[0]}.png").read_bytes() != reused
+
+
+def test_the_verdict_is_the_same_whatever_order_its_fits_run_in(study):
+    """verdict_tables' ``run``: the fits, run in another order, give the same tables."""
+    from jointbench.evaluation.scoring import verdict
+
+    pooled = Table.read_csv(
+        study / "repetition_metrics.csv", text=analysis.DERIVED_TEXT["repetition_metrics"]
+    )
+    pooled = verdict.side_pooled(verdict.repetition_values(pooled))
+    pairs = analysis.comparison_pairs(
+        Table.read_csv(study / "comparisons.csv", text=analysis.TEXT_COLUMNS["comparisons"])
+    )
+    calls = []
+
+    def reversed_runner(jobs):
+        calls.append(len(jobs))
+        return list(reversed([job() for job in reversed(jobs)]))
+
+    plain = verdict.verdict_tables(pooled, pairs)
+    other = verdict.verdict_tables(pooled, pairs, run=reversed_runner)
+    assert calls and calls[0] > 0
+    for a, b in zip(plain, other, strict=True):
+        assert a.columns == b.columns
+        for name in a.columns:
+            x, y = a[name], b[name]
+            if x.dtype.kind == "f":
+                np.testing.assert_array_equal(x, y, err_msg=name)
+            else:
+                assert list(x) == list(y), name
