@@ -6,9 +6,15 @@ has), the analysis (derived tables) and the rendering (figures and report.md). I
 re-renders DIR in place, as ``jointbench report DIR`` does.
 
 With ``--steps``, also the wall seconds of the analysis' costliest steps and of each kind
-of figure (summed over its figures; the wrapping costs microseconds a call).
+of figure (summed over its figures; the wrapping costs microseconds a call). The steps are
+those this process ran: with two workers, the forked helper's share is not in them (its
+CPU is not in the stage's ``cpu`` either; ``wall`` is the stage's).
 
-Run from the repository root: python benchmarks/report_stages.py results/ui-prmd [--steps]
+``--workers N`` sets the processes of the analysis and the rendering (default: as
+``jointbench report``, the usable cores up to 2; ``--workers 1``: the serial path).
+
+Run from the repository root:
+python benchmarks/report_stages.py results/ui-prmd [--steps] [--workers N]
 """
 
 import collections
@@ -63,7 +69,7 @@ def _wrap_steps() -> tuple[dict[str, float], collections.Counter]:
     return spent, calls
 
 
-def main(out: Path, steps: bool = False) -> None:
+def main(out: Path, steps: bool = False, workers: int | None = None) -> None:
     cpu0, wall0 = time.process_time(), time.time()
     from jointbench.evaluation.reporting import report
     from jointbench.evaluation.studies import analysis, frames_io
@@ -73,9 +79,9 @@ def main(out: Path, steps: bool = False) -> None:
     path = frames_io.find_frames(out)
     frames = analysis.read_tables(out)["frames"]
     cpu, wall = _lap("read", cpu, wall)
-    analysis.analyse_folder(out, frames)
+    analysis.analyse_folder(out, frames, workers=workers)
     cpu, wall = _lap("analysis", cpu, wall)
-    report.render(out, frames)
+    report.render(out, frames, workers=workers)
     _lap("render", cpu, wall)
     _lap("total", cpu0, wall0)
     if path is not None:
@@ -85,4 +91,6 @@ def main(out: Path, steps: bool = False) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]), "--steps" in sys.argv[2:])
+    rest = sys.argv[2:]
+    n = int(rest[rest.index("--workers") + 1]) if "--workers" in rest else None
+    main(Path(sys.argv[1]), "--steps" in rest, n)

@@ -117,6 +117,28 @@ def test_an_integer_beyond_int64_reads_as_a_float_not_a_traceback(tmp_path):
     assert tables.parse_column(["1", "99999999999999999999999"]).dtype == float
 
 
+def test_the_reader_switches_pyarrows_allocator_back_whatever_happens(tmp_path, monkeypatch):
+    import pyarrow as pa
+
+    before = pa.default_memory_pool().backend_name
+    seen = []
+    real_read = pa.csv.read_csv
+
+    def spy(*args, **kwargs):
+        seen.append(pa.default_memory_pool().backend_name)
+        return real_read(*args, **kwargs)
+
+    monkeypatch.setattr(pa.csv, "read_csv", spy)
+    good, bad = tmp_path / "good.csv", tmp_path / "bad.csv"
+    good.write_text("a,b\n1,x\n2,y\n")
+    bad.write_text("a,b\n1,2\n3\n")  # pyarrow fails: the exact reader's message
+    assert Table.read_csv(good)["a"].tolist() == [1, 2]
+    with pytest.raises(ValueError, match="line 3"):
+        Table.read_csv(bad)
+    assert seen == ["system", "system"]  # both reads parsed with the system allocator
+    assert pa.default_memory_pool().backend_name == before
+
+
 def _nested(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unbalanced subjects × exercises × repetitions, rows shuffled."""
     g, w = [], []
