@@ -231,6 +231,29 @@ def test_a_reused_time_series_figure_has_the_pixels_of_a_new_one(study, tmp_path
     assert (tmp_path / "reused" / f"{trials[0]}.png").read_bytes() != reused
 
 
+def test_a_reused_figure_2_has_the_pixels_of_a_new_one(study, tmp_path, monkeypatch):
+    derived = analysis.SavedDerived(study)
+    comparisons = analysis.read_tables(study, with_frames=False)["comparisons"]
+    pairs = analysis.comparison_pairs(comparisons)[:2]
+    assert len(pairs) == 2
+    made = []
+    new_figure = plots.Figure
+
+    def counted(*args, **kwargs):
+        made.append(1)
+        return new_figure(*args, **kwargs)
+
+    monkeypatch.setattr(plots, "Figure", counted)
+    with plots.reusing_figures():
+        for k, (baseline, estimator) in enumerate(pairs):
+            report._error_scatter(derived, baseline, estimator, tmp_path / f"reused{k}.png")
+    assert len(made) == 1  # the second was drawn on the first one's panels
+    report._error_scatter(derived, *pairs[1], tmp_path / "new.png")
+    reused = (tmp_path / "reused1.png").read_bytes()
+    assert reused == (tmp_path / "new.png").read_bytes()
+    assert (tmp_path / "reused0.png").read_bytes() != reused
+
+
 def test_the_verdict_is_the_same_whatever_order_its_fits_run_in(study):
     """verdict_tables' ``run``: the fits, run in another order, give the same tables."""
     from jointbench.evaluation.scoring import verdict

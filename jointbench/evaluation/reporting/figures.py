@@ -137,9 +137,7 @@ def error_scatter(
     panels = [p for p in SCATTER_PANELS if any((s, *p) in pairs for s in SIDE_COLOURS)]
     if not panels:
         return None
-    fig = Figure(figsize=(3.2 * len(panels), SCATTER_HEIGHT), dpi=DPI)
-    axes = fig.subplots(1, len(panels), squeeze=False)[0]
-    _scatter_margins(fig, len(panels))
+    fig, axes = _scatter_grid(len(panels))
     for ax, (joint, component) in zip(axes, panels, strict=True):
         top = 1.0
         for side, colour in SIDE_COLOURS.items():
@@ -165,9 +163,31 @@ def error_scatter(
         ax.set_ylabel(f"{estimator} |error| (deg)")
     axes[0].legend(loc="upper left", markerscale=3, fontsize="small")
     title = fig.suptitle(f"{estimator} vs {baseline}: below the diagonal, {estimator} is better")
-    if not _labels_fit(fig, title):
+    fixed = _labels_fit(fig, title)
+    if not fixed:
         fig.set_layout_engine("constrained")  # long labels: the margins they need
-    return save(fig, path)
+    save(fig, path)
+    if fixed:  # a figure laid out by constrained layout keeps its own margins: not reused
+        _keep_for_reuse(("scatter", len(panels)), fig, axes)
+    return path
+
+
+def _scatter_grid(n_panels: int) -> tuple[Figure, np.ndarray]:
+    """The Figure 2 analogue's panels: new, or the last one of that width cleared."""
+    kept = _REUSABLE.pop(("scatter", n_panels), None) if _REUSABLE is not None else None
+    if kept is not None:
+        fig, axes = kept
+        for ax in axes:
+            for artist in [*ax.collections, *ax.lines]:
+                artist.remove()
+            if ax.get_legend() is not None:
+                ax.get_legend().remove()
+            ax.relim()
+        return fig, axes
+    fig = Figure(figsize=(3.2 * n_panels, SCATTER_HEIGHT), dpi=DPI)
+    axes = fig.subplots(1, n_panels, squeeze=False)[0]
+    _scatter_margins(fig, n_panels)
+    return fig, axes
 
 
 #: Height of the Figure 2 analogue (inches).
@@ -360,12 +380,14 @@ _REUSABLE: dict[tuple, tuple[Figure, np.ndarray]] | None = None
 
 @contextlib.contextmanager
 def reusing_figures() -> Iterator[None]:
-    """Within, a time-series figure is drawn on the axes of the last one of its grid.
+    """Within, a time-series or Figure 2 figure is drawn on the axes of the last one of
+    its grid.
 
     Making a figure's axes (their axis, ticks and labels: thousands of objects) cost a
-    third of drawing a time-series figure. Within, the previous figure of the same grid
-    is cleared of its lines, legend and titles instead, and drawn again: the same
-    pixels as a new figure (tested). Outside (the default), every figure is new.
+    fifth to a third of drawing one of these figures. Within, the previous figure of the
+    same grid is cleared of its lines, points, legend and titles instead, and drawn
+    again: the same pixels as a new figure (tested). Outside (the default), every
+    figure is new.
     """
     global _REUSABLE
     previous, _REUSABLE = _REUSABLE, {}

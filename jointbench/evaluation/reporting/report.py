@@ -300,6 +300,8 @@ def _figure_jobs(
     fig_dir = out_dir / "figures"
     jobs: list[FigureJob] = []
     if frames is not None and len(frames) and "figure2_points" in derived:
+        # Read here, once, rather than by each process that draws one of these figures.
+        derived["figure2_points"]
         for baseline, estimator in _pairs(comparisons):
             jobs.append(
                 (
