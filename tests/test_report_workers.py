@@ -14,6 +14,8 @@ from __future__ import annotations
 import multiprocessing
 import os
 import shutil
+import subprocess
+import sys
 import threading
 import time
 
@@ -135,6 +137,53 @@ def test_ctrl_c_ends_the_helpers_at_once():
         forkjoin.run_jobs([job, job], workers=2)
     assert time.time() - start < 10
     assert _no_helpers_left()
+
+
+_KILLED_PARENT = """
+import os, sys, time
+from jointbench.evaluation.studies import forkjoin
+
+parent = os.getpid()
+
+def job():
+    if os.getpid() != parent:
+        with open(sys.argv[1], "w") as f:
+            f.write(str(os.getpid()))
+    time.sleep(60)
+
+forkjoin.run_jobs([job, job], workers=2)
+"""
+
+
+@needs_fork
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_helpers_end_when_their_parent_is_killed(tmp_path):
+    pid_file = tmp_path / "helper.pid"
+    proc = subprocess.Popen([sys.executable, "-c", _KILLED_PARENT, str(pid_file)])
+    try:
+        deadline = time.time() + 30
+        while not (pid_file.is_file() and pid_file.read_text()) and time.time() < deadline:
+            time.sleep(0.05)
+        helper = int(pid_file.read_text())
+        proc.kill()  # SIGKILL: no clean-up in the parent at all
+        proc.wait()
+        deadline = time.time() + 10
+        while _alive(helper) and time.time() < deadline:
+            time.sleep(0.05)
+        assert not _alive(helper)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie, ended but not yet reaped, counts as ended)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ")[1][0] != "Z"
+    except FileNotFoundError:
+        return False
 
 
 # --- the report, serial and forked -------------------------------------------------------

@@ -107,7 +107,7 @@ def _run_forked(jobs: list[Callable[[], Any]], helpers: int) -> list[Any]:
     try:
         for _ in range(helpers):
             receive, send = ctx.Pipe(duplex=False)
-            proc = ctx.Process(target=_helper, args=(jobs, counter, send), daemon=True)
+            proc = ctx.Process(target=_helper, args=(jobs, counter, send, os.getpid()), daemon=True)
             proc.start()
             send.close()  # the helper's end: EOF here once the helper is gone
             procs.append(proc)
@@ -165,10 +165,13 @@ def _stop(counter, n: int) -> None:
         counter.value = n
 
 
-def _helper(jobs: list[Callable[[], Any]], counter, send) -> None:
+def _helper(jobs: list[Callable[[], Any]], counter, send, parent: int) -> None:
     """A helper's loop: take jobs until none is left, send each outcome, then None."""
     # Ctrl-C reaches the whole process group: the parent handles it and ends helpers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Terminated means end now, whatever handler the parent had (a study's raises).
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _end_with_parent(parent)
     n = len(jobs)
     try:
         while (i := _next(counter, n)) is not None:
@@ -183,8 +186,27 @@ def _helper(jobs: list[Callable[[], Any]], counter, send) -> None:
                 _stop(counter, n)
                 send.send((i, False, JobError(f"job {i}: result cannot be sent back ({e})")))
         send.send(None)
+    except OSError:
+        return  # the parent is gone (its end of the pipe closed): nobody to tell
     finally:
         send.close()
+
+
+def _end_with_parent(parent: int) -> None:
+    """Have the kernel end this helper if the parent dies (killed, say), where it can.
+
+    Linux's ``PR_SET_PDEATHSIG``; elsewhere a helper whose parent died stops at its
+    next result, when the pipe is found closed.
+    """
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # it died before the request was made
+        os._exit(1)
 
 
 def _sendable(error: Exception) -> Exception:
