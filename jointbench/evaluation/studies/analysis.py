@@ -276,7 +276,7 @@ def _frame_tables(
     # the clinical table first (its job is the longest).
     clinical_table: list[Table] = []
 
-    def run_fits(fits):
+    def run_fits(fits: list) -> list:
         done = forkjoin.run_jobs([partial(clinical.clinical_table, points, seed), *fits], workers)
         clinical_table.append(done[0])
         return done[1:]
@@ -287,7 +287,8 @@ def _frame_tables(
     out["verdict"], out["effects"] = verdict.verdict_tables(
         pooled_sides, pairs, correction, seed, run=run_fits
     )
-    out["clinical"] = clinical_table[0]
+    # verdict_tables calls run_fits even with no fit to run; here if it ever does not.
+    out["clinical"] = clinical_table[0] if clinical_table else clinical.clinical_table(points, seed)
     out.update(curve_tables)
     if len(cover):  # no filter in the study: no coverage table
         out["coverage"] = cover
