@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import os
 import sys
 import threading
@@ -733,14 +734,45 @@ def bounded_exit(code: int, grace_s: float = EXIT_GRACE_S) -> None:
     threading.Thread(target=cut_short, name="jointbench-exit-deadline", daemon=True).start()
 
 
+#: Commands whose successful exit skips the interpreter's teardown (:func:`quick_exit`):
+#: every output is written and closed when they return, and they leave no process or
+#: service behind that an exit hook would have to stop (a study's Dask cluster would).
+QUICK_EXIT_COMMANDS = frozenset({"report"})
+
+
+def quick_exit(code: int) -> None:
+    """End the process now with ``code``, after flushing the standard streams and logging.
+
+    Tearing down the interpreter after ``jointbench report`` costs 0.5-0.9 s (freeing the
+    per-frame table's millions of objects and the plotting modules), a twentieth of the
+    command (issue 16); nothing it does matters once the report is written.
+    """
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    logging.shutdown()
+    os._exit(code)
+
+
+def _command(argv: Sequence[str]) -> str | None:
+    """The command word of a ``jointbench`` command line (options before it skipped)."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
 def console_main() -> int:
-    """The ``jointbench`` console script: :func:`main`, with an interrupted exit bounded.
+    """The ``jointbench`` console script: :func:`main`, with an interrupted exit bounded
+    and a successful :data:`QUICK_EXIT_COMMANDS` exit quick.
 
     Only here, not in :func:`main`, which tests and other programs call in-process.
     """
-    code = main()
+    argv = sys.argv[1:]
+    code = main(argv)
     if code == EXIT_INTERRUPTED:
         bounded_exit(code)
+    elif code == EXIT_OK and _command(argv) in QUICK_EXIT_COMMANDS:
+        quick_exit(code)
     return code
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -170,6 +172,37 @@ def test_report_re_renders_from_the_saved_tables(rendered, tmp_path):
     assert sorted(p.name for p in (copy / "figures").rglob("*.png")) == sorted(
         p.name for p in (out / "figures").rglob("*.png")
     )
+
+
+def _console_report(folder) -> subprocess.CompletedProcess:
+    """``jointbench report FOLDER`` through the console script, with an exit hook that
+    prints "teardown" if the interpreter's exit runs."""
+    script = (
+        "import atexit, sys\n"
+        "atexit.register(lambda: print('teardown'))\n"
+        "from jointbench.cli import console_main\n"
+        f"sys.argv = ['jointbench', 'report', {str(folder)!r}]\n"
+        "sys.exit(console_main())\n"
+    )
+    return subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=300
+    )
+
+
+def test_a_successful_report_exits_without_the_interpreter_teardown(rendered, tmp_path):
+    out, _ = rendered
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    (copy / "report.md").unlink()
+    done = _console_report(copy)
+    assert done.returncode == 0, done.stderr
+    # Everything printed is flushed, the report is whole, and the teardown was skipped.
+    assert done.stdout.splitlines() == [f"wrote {copy / 'report.md'}"]
+    assert (copy / "report.md").read_text() == (out / "report.md").read_text()
+    # A failing report exits the usual way (its hooks run).
+    failed = _console_report(tmp_path / "missing")
+    assert failed.returncode == 2 and "no such folder" in failed.stderr
+    assert failed.stdout.strip() == "teardown"
 
 
 def test_mot_files_of_every_unit(rendered):
