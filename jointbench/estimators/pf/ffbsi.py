@@ -23,6 +23,18 @@ Memory and cost: ``T × N × 19`` floats for the particles and ``T × N`` for th
 (about 19 MB for 240 frames of 512 particles), ``O(T · M · N)`` for the backward pass,
 vectorised over the ``N`` particles (compiled ``difference``) per backward trajectory.
 Offline use only.
+
+MCMC backward kernel (``mcmc_steps = K >= 1``; Bunch & Godsill 2013, "Improved particle
+approximations to the joint smoothing distribution using Markov chain Monte Carlo",
+IEEE TSP 61(4); Dau & Chopin 2022, "On backward smoothing algorithms", Ann. Statist.
+50(6); Chopin's ``particles.smoothing.backward_sampling_mcmc``): instead of the exact
+draw from ``π(i) ∝ w_t^i f(x̃_{t+1} | x_t^i)``, each trajectory's index starts at the
+forward genealogy's ancestor of its particle at t+1 and takes ``K`` independent
+Metropolis–Hastings steps proposing from ``w_t`` (accepted with the ratio of transition
+densities, :mod:`jointbench.models.kernels.backward`). The MH kernel leaves ``π``
+invariant, so the smoother targets the same distribution, at ``O(T · M · K)``. The
+ancestors are ``T × N`` ints, found from the cloud's one-frame ancestry
+(:func:`ancestor_index`).
 """
 
 from __future__ import annotations
@@ -41,6 +53,13 @@ from jointbench.types.contract import Estimate, IntervalMap
 
 #: The diagnostics key of the distinct particles among the backward paths at a frame.
 DISTINCT_KEY = "backward_distinct"
+#: The diagnostics key of the MCMC backward kernel's accepted moves at a frame (0 to 1;
+#: NaN for the exact kernel and the last frame).
+ACCEPTED_KEY = "backward_accepted"
+#: Odd 64-bit multipliers of :func:`_row_keys` (one per DOF): a row's key mixes all its bits.
+_KEY_MULTIPLIERS = np.random.default_rng(20131203).integers(
+    1, 2**62, N_DOF, dtype=np.uint64
+) * np.uint64(2) + np.uint64(1)
 #: Smallest step SD (rad) the transition density divides by: a DOF the noise model keeps
 #: still would otherwise make every backward weight 0/0.
 MIN_STEP_SD = 1e-9
@@ -123,6 +142,115 @@ def _backward_draw(logw: np.ndarray, log_f: np.ndarray, rng: np.random.Generator
     return _draw_rows(backward, rng)
 
 
+def _row_keys(thetas: np.ndarray) -> np.ndarray:
+    """A 64-bit key per row of ``thetas`` (N, 19) from its exact bits (wrapping integer
+    arithmetic: equal rows give equal keys, whatever their position)."""
+    bits = np.ascontiguousarray(thetas, dtype=np.float64).view(np.uint64)
+    with np.errstate(over="ignore"):
+        return (bits * _KEY_MULTIPLIERS).sum(axis=1, dtype=np.uint64)
+
+
+def ancestor_index(ancestors: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    """Each particle's ancestor as an index into the previous frame's particles.
+
+    The forward pass's one-frame ancestry (``Cloud.ancestry`` at lag 1, re-indexed at
+    every resampling) holds the ancestors' postures: exact copies of rows of the
+    previous frame's weighted cloud, so each is found by its bits.
+
+    Parameters
+    ----------
+    ancestors : array, shape (N, 19)
+        The ancestors' postures, radians.
+    previous : array, shape (N', 19)
+        The previous frame's particles (the stored weighted cloud), radians.
+
+    Returns
+    -------
+    array of int, shape (N,)
+        Index into ``previous``; -1 where no row is equal (the MCMC kernel then starts
+        that chain from the filtering weights instead).
+    """
+    keys = _row_keys(previous)
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order]
+    wanted = _row_keys(ancestors)
+    pos = np.minimum(np.searchsorted(sorted_keys, wanted), len(order) - 1)
+    index = order[pos]
+    found = np.all(previous[index] == ancestors, axis=1)
+    return np.where(found, index, -1).astype(np.intp)
+
+
+def _draw_from(
+    log_weights: np.ndarray, shape: tuple[int, ...], rng: np.random.Generator
+) -> np.ndarray:
+    """Indices drawn ∝ ``exp(log_weights)`` (N,), in an array of ``shape`` (inverse CDF)."""
+    cdf = np.cumsum(np.exp(log_weights - np.max(log_weights)))
+    u = rng.random(shape) * cdf[-1]
+    return np.minimum(np.searchsorted(cdf, u, side="right"), len(cdf) - 1)
+
+
+def mcmc_backward_indices(
+    targets: np.ndarray,
+    particles: np.ndarray,
+    inv_sd: np.ndarray,
+    start: np.ndarray,
+    proposals: np.ndarray,
+    log_u: np.ndarray,
+    compiled: bool = True,
+) -> tuple[np.ndarray, int]:
+    """``K`` independent MH steps of the backward kernel per trajectory.
+
+    Target ``π(i) ∝ w_t^i f(x̃_{t+1,j} | x_t^i)``, proposal ``w_t`` (so the acceptance is
+    the ratio of transition densities). Compiled:
+    :func:`jointbench.models.kernels.backward.mh_backward_indices`; this numpy loop over
+    the ``K`` steps is its reference.
+
+    Parameters
+    ----------
+    targets : array, shape (M, 19)
+        The trajectories at frame t+1, radians.
+    particles : array, shape (N, 19)
+        Frame t's particles, radians.
+    inv_sd : array, shape (19,)
+        ``1 / step_sd``, 1/rad.
+    start : array of int, shape (M,)
+        First index of each chain.
+    proposals : array of int, shape (M, K)
+        Drawn from the filtering weights.
+    log_u : array, shape (M, K)
+        Log-uniforms.
+    compiled : bool
+
+    Returns
+    -------
+    index : array of int, shape (M,)
+    accepted : int
+        Accepted moves to another index.
+    """
+    if compiled:
+        from jointbench.models.kernels import backward  # late: numba compiles on first use
+
+        return backward.mh_backward_indices(targets, particles, inv_sd, start, proposals, log_u)
+    targets = np.atleast_2d(np.asarray(targets, float))
+
+    def log_f(index: np.ndarray) -> np.ndarray:
+        steps = rotations.difference(targets, particles[index])
+        return -0.5 * np.sum((steps * inv_sd) ** 2, axis=1)
+
+    current = np.asarray(start, np.intp).copy()
+    current_log_f = log_f(current)
+    accepted = 0
+    for k in range(proposals.shape[1]):
+        proposed = np.asarray(proposals[:, k], np.intp)
+        proposed_log_f = log_f(proposed)
+        with np.errstate(invalid="ignore"):
+            move = (proposed != current) & (log_u[:, k] < proposed_log_f - current_log_f)
+        accepted += int(move.sum())
+        current = np.where(move, proposed, current)
+        current_log_f = np.where(move, proposed_log_f, current_log_f)
+    return current, accepted
+
+
 class BackwardPaths(NamedTuple):
     """What :func:`backward_simulation` drew.
 
@@ -134,10 +262,14 @@ class BackwardPaths(NamedTuple):
         Distinct particles among the M draws at each frame (with blocks: the mean over
         the blocks): M for independent draws, 1 when every path went through one
         particle (the path degeneracy FFBSi is meant to avoid).
+    accepted : array, shape (T,)
+        The MCMC backward kernel's accepted moves at each frame, as a fraction of
+        ``M · K``; NaN for the exact kernel (and at the last frame, drawn exactly).
     """
 
     paths: np.ndarray
     distinct: np.ndarray
+    accepted: np.ndarray
 
 
 def joint_block_starts() -> np.ndarray:
@@ -153,6 +285,8 @@ def backward_simulation(
     rng: np.random.Generator,
     compiled: bool = True,
     block_starts: np.ndarray | None = None,
+    ancestors: list[np.ndarray] | None = None,
+    mcmc_steps: int = 0,
 ) -> BackwardPaths:
     """Draw ``n_trajectories`` smoothing trajectories backwards (Godsill et al. 2004).
 
@@ -178,6 +312,14 @@ def backward_simulation(
         high-dimensional state-space models", IEEE TSP 65(22): biased (it drops the
         dependence between blocks given the next frame), but its backward weights do not
         degenerate with the state's dimension.
+    ancestors : sequence of T arrays of int, shape (N,), optional
+        Frame t's particles' ancestors as indices into frame t-1's (-1: unknown; frame
+        0's unused), from :func:`ancestor_index`. Needed with ``mcmc_steps``.
+    mcmc_steps : int
+        0 (default): the exact backward kernel, ``O(M · N)`` densities a frame. K >= 1:
+        the MCMC backward kernel (Bunch & Godsill 2013; Dau & Chopin 2022), each chain
+        started at the ancestor and moved by K MH steps, ``O(M · K)`` a frame; the same
+        target. Not with ``block_starts``.
 
     Returns
     -------
@@ -186,15 +328,39 @@ def backward_simulation(
     n_frames = len(particles)
     if n_trajectories < 1:
         raise ValueError(f"n_trajectories must be >= 1, got {n_trajectories}")
+    if mcmc_steps < 0:
+        raise ValueError(f"mcmc_steps must be >= 0, got {mcmc_steps}")
+    if mcmc_steps and (ancestors is None or block_starts is not None):
+        raise ValueError("the MCMC backward kernel needs ancestors and no block_starts")
     if n_frames == 0:
-        return BackwardPaths(np.empty((0, n_trajectories, len(step_sd))), np.empty(0))
+        empty = np.empty(0)
+        return BackwardPaths(np.empty((0, n_trajectories, len(step_sd))), empty, empty)
     n_dof = particles[0].shape[1]
     out = np.empty((n_frames, n_trajectories, n_dof))
     distinct = np.empty(n_frames)
+    accepted = np.full(n_frames, np.nan)
     last = np.asarray(log_weights[-1], float)
     index = _draw_rows(np.broadcast_to(last, (n_trajectories, len(last))), rng)
     out[-1] = particles[-1][index]
     distinct[-1] = len(np.unique(index))
+    if mcmc_steps:
+        inv_sd = 1.0 / np.maximum(np.asarray(step_sd, float), MIN_STEP_SD)
+        for t in range(n_frames - 2, -1, -1):
+            logw = np.asarray(log_weights[t], float)
+            start = np.asarray(ancestors[t + 1], np.intp)[index]
+            unknown = start < 0  # no ancestor found: the chain starts from the weights
+            if unknown.any():
+                start = start.copy()
+                start[unknown] = _draw_from(logw, (int(unknown.sum()),), rng)
+            proposals = _draw_from(logw, (n_trajectories, mcmc_steps), rng)
+            log_u = np.log(rng.random((n_trajectories, mcmc_steps)))
+            index, moves = mcmc_backward_indices(
+                out[t + 1], particles[t], inv_sd, start, proposals, log_u, compiled
+            )
+            out[t] = particles[t][index]
+            distinct[t] = len(np.unique(index))
+            accepted[t] = moves / (n_trajectories * mcmc_steps)
+        return BackwardPaths(out, distinct, accepted)
     bounds = None
     if block_starts is not None:
         starts = np.asarray(block_starts, np.intp)
@@ -213,7 +379,7 @@ def backward_simulation(
             out[t, :, lo:hi] = particles[t][index, lo:hi]
             counts.append(len(np.unique(index)))
         distinct[t] = float(np.mean(counts))
-    return BackwardPaths(out, distinct)
+    return BackwardPaths(out, distinct, accepted)
 
 
 class BackwardSimulationSmoother:
@@ -241,12 +407,15 @@ class BackwardSimulationSmoother:
         The compiled ``difference`` kernel for the transition density.
     block_starts : array of int, optional
         Blocked backward kernel (:func:`backward_simulation`); None: exact FFBSi.
+    mcmc_steps : int
+        0: the exact backward kernel. K >= 1: the MCMC backward kernel with K MH steps;
+        the smoother then asks the forward pass for a one-frame ancestry (``lag`` 1) to
+        find each particle's ancestor.
 
     Each revised estimate's diagnostics add ``backward_distinct``: the distinct particles
-    among the M paths at that frame (:class:`BackwardPaths`).
+    among the M paths at that frame (:class:`BackwardPaths`), and with the MCMC kernel
+    ``backward_accepted``.
     """
-
-    lag = 0
 
     def __init__(
         self,
@@ -257,9 +426,14 @@ class BackwardSimulationSmoother:
         rng: np.random.Generator,
         compiled: bool = True,
         block_starts: np.ndarray | None = None,
+        mcmc_steps: int = 0,
     ) -> None:
         self.n_trajectories = int(n_trajectories)
         self.block_starts = block_starts
+        self.mcmc_steps = int(mcmc_steps)
+        #: Frames of ancestry the forward pass keeps (``smc_step`` reads it): the MCMC
+        #: kernel's chains start at the ancestors, the exact kernel needs none.
+        self.lag = 1 if self.mcmc_steps else 0
         self.step_sd = np.asarray(step_sd, float).copy()
         self.weighted_mean = weighted_mean
         self.tangent_covariance = tangent_covariance
@@ -267,6 +441,7 @@ class BackwardSimulationSmoother:
         self.compiled = compiled
         self._particles: list[np.ndarray] = []
         self._log_weights: list[np.ndarray] = []
+        self._ancestors: list[np.ndarray] = []
         self._filtered: list[Estimate] = []
         #: The backward draws, once per recording (None: not yet).
         self.backward_: BackwardPaths | None = None
@@ -282,7 +457,15 @@ class BackwardSimulationSmoother:
             raise ValueError(
                 f"FFBSi expects frames in order: got {frame}, next {len(self._particles)}"
             )
-        self._particles.append(np.array(cloud.particles.thetas, dtype=float))
+        thetas = np.array(cloud.particles.thetas, dtype=float)
+        if self.mcmc_steps:
+            # Frame 0 has no previous frame (and no ancestry): its row is never read.
+            self._ancestors.append(
+                ancestor_index(cloud.ancestry[-1], self._particles[-1])
+                if frame > 0 and cloud.ancestry
+                else np.full(len(thetas), -1, dtype=np.intp)
+            )
+        self._particles.append(thetas)
         self._log_weights.append(np.array(cloud.log_weights, dtype=float))
         self.backward_ = None
 
@@ -324,8 +507,10 @@ class BackwardSimulationSmoother:
                 self.rng,
                 self.compiled,
                 self.block_starts,
+                self._ancestors if self.mcmc_steps else None,
+                self.mcmc_steps,
             )
-        paths, distinct = self.backward_
+        paths, distinct, accepted = self.backward_
         equal = np.full(self.n_trajectories, 1.0 / self.n_trajectories)
         smoothed: dict[int, Estimate] = {}
         for t, filtered in enumerate(self._filtered[: len(paths)]):
@@ -342,6 +527,10 @@ class BackwardSimulationSmoother:
                 covariance=cov,
                 intervals=intervals,
                 interval_joints=() if interval_map is None else interval_map.joints,
-                diagnostics={**filtered.diagnostics, DISTINCT_KEY: float(distinct[t])},
+                diagnostics={
+                    **filtered.diagnostics,
+                    DISTINCT_KEY: float(distinct[t]),
+                    **({ACCEPTED_KEY: float(accepted[t])} if self.mcmc_steps else {}),
+                },
             )
         return smoothed

@@ -15,9 +15,10 @@ from typing import TYPE_CHECKING, Annotated, ClassVar, Literal
 import numpy as np
 
 from jointbench.estimators.base import Estimate, Frame
-from jointbench.estimators.params import Doc, Interval, documented
+from jointbench.estimators.params import AppliesWhen, Doc, Interval, documented
 from jointbench.estimators.pf.facade import ParticleFilter
 from jointbench.estimators.pf.ffbsi import (
+    ACCEPTED_KEY,
     DISTINCT_KEY,
     BackwardSimulationSmoother,
     joint_block_starts,
@@ -64,6 +65,13 @@ class FFBSiParticleFilter(ParticleFilter):
     a bias; the diagnostics' ``backward_distinct`` says how many particles the paths go
     through at each frame (NaN in the streamed estimates, which precede the pass).
 
+    ``backward = "mcmc"`` replaces the exact backward draw (``O(M · particles)``
+    transition densities a frame) by the MCMC backward kernel of Bunch & Godsill (2013)
+    and Dau & Chopin (2022): each path's particle starts at the forward genealogy's
+    ancestor and takes ``mcmc_steps`` Metropolis–Hastings steps proposing from the
+    filtering weights (``O(M · mcmc_steps)``). Its target is the same; the diagnostics
+    add ``backward_accepted`` (the fraction of accepted moves at the frame).
+
     **Offline** (``online = False``): the estimates streamed by
     :func:`jointbench.estimators.base.stream` are the filter's;
     :func:`jointbench.estimators.base.run` puts the smoothed ones (new objects, from
@@ -95,6 +103,21 @@ class FFBSiParticleFilter(ParticleFilter):
             "with the 19 dimensions)."
         ),
     ] = "state"
+    backward: Annotated[
+        Literal["exact", "mcmc"],
+        Doc(
+            "Backward kernel: the exact draw over all particles (Godsill et al. 2004,\n"
+            "O(M · particles) a frame) or the MCMC one (Bunch & Godsill 2013; Dau & Chopin\n"
+            "2022: from the ancestor, mcmc_steps MH steps proposing from the filter's\n"
+            "weights; the same target, O(M · mcmc_steps) a frame)."
+        ),
+    ] = "exact"
+    mcmc_steps: Annotated[
+        int,
+        Interval(1, None, integer=True),
+        AppliesWhen("backward", ("mcmc",)),
+        Doc("Metropolis–Hastings steps per path and frame of the MCMC backward kernel."),
+    ] = 2
 
     def check_params(self) -> None:
         """As :meth:`ParticleFilter.check_params`, and the smoother's own constraints."""
@@ -108,6 +131,11 @@ class FFBSiParticleFilter(ParticleFilter):
             raise ValueError(
                 f"smoothing_lag={self.smoothing_lag} does not apply to pf-ffbsi (it smooths "
                 "by backward simulation; leave smoothing_lag at 0)"
+            )
+        if self.backward == "mcmc" and self.backward_blocks != "state":
+            raise ValueError(
+                f"backward='mcmc' with backward_blocks={self.backward_blocks!r}: the MCMC "
+                "backward kernel moves whole states (use backward_blocks='state')"
             )
 
     def reset(
@@ -132,15 +160,17 @@ class FFBSiParticleFilter(ParticleFilter):
             smoothing_rng,
             compiled=backend.compiled,
             block_starts=joint_block_starts() if self.backward_blocks == "joints" else None,
+            mcmc_steps=self.mcmc_steps if self.backward == "mcmc" else 0,
         )
         self.components_ = dataclasses.replace(self.components_, smoother=smoother)
 
     def step(self, frame: Frame) -> Estimate:
         estimate = super().step(frame)
         # The same diagnostics keys as the revisions: unknown until the backward pass.
-        return dataclasses.replace(
-            estimate, diagnostics={**estimate.diagnostics, DISTINCT_KEY: float("nan")}
-        )
+        unknown = {DISTINCT_KEY: float("nan")}
+        if self.backward == "mcmc":
+            unknown[ACCEPTED_KEY] = float("nan")
+        return dataclasses.replace(estimate, diagnostics={**estimate.diagnostics, **unknown})
 
     def revisions(self) -> Mapping[int, Estimate]:
         """Every frame's smoothed estimate (new objects), with intervals if asked for."""

@@ -1,0 +1,126 @@
+"""Compiled MCMC backward kernel of FFBSi (Bunch & Godsill 2013; Dau & Chopin 2022).
+
+One call moves every backward trajectory's particle index at frame t by ``K``
+independent Metropolis–Hastings steps. The target is the exact backward kernel
+``π(i) ∝ w_t^i f(x̃_{t+1} | x_t^i)``; the proposal is the filtering weights
+``q(i) = w_t^i``, so the weights cancel and a proposal ``p`` replaces the current
+index ``c`` with probability ``min(1, f(x̃_{t+1} | x_t^p) / f(x̃_{t+1} | x_t^c))``.
+The chain starts at the forward genealogy's ancestor (a step away from the target, so
+it starts where ``π`` is large). Each step costs one transition density per
+trajectory: ``O(M · K)`` a frame instead of the exact kernel's ``O(M · N)``.
+
+Reference: :func:`jointbench.estimators.pf.ffbsi.mcmc_backward_indices` (numpy), the
+same decisions (its densities through :func:`jointbench.models.rotations.difference`).
+The draws (proposals and uniforms) are made by the caller from the run's
+``numpy.random.Generator``; the kernel draws nothing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from jointbench.models.kernels.scalar import (
+    CACHE,
+    REV,
+    SPH,
+    quat_from_rotvec,
+    quat_product,
+    rotvec_from_quat,
+)
+from jointbench.models.skeleton import N_DOF
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def _pair_log_density(target, particle, inv_sd) -> float:
+    """``-½ |difference(target, particle) / step_sd|²`` of one pair (19,) and (19,)."""
+    total = 0.0
+    for q in range(5):
+        s = SPH[q]
+        ax, ay, az, aw = quat_from_rotvec(target[s], target[s + 1], target[s + 2])
+        bx, by, bz, bw = quat_from_rotvec(particle[s], particle[s + 1], particle[s + 2])
+        x, y, z, w = quat_product(-ax, -ay, -az, aw, bx, by, bz, bw)
+        c0, c1, c2 = rotvec_from_quat(x, y, z, w)
+        v0 = c0 * inv_sd[s]
+        v1 = c1 * inv_sd[s + 1]
+        v2 = c2 * inv_sd[s + 2]
+        total += v0 * v0 + v1 * v1 + v2 * v2
+    for r in REV:
+        v = (particle[r] - target[r]) * inv_sd[r]
+        total += v * v
+    return -0.5 * total
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _mh_kernel(targets, particles, inv_sd, start, proposals, log_u, out) -> int:
+    """``out[j]``: the index after ``K`` MH steps from ``start[j]``; returns the accepted
+    moves (a proposal equal to the current index is not counted)."""
+    accepted = 0
+    for j in range(targets.shape[0]):
+        target = targets[j]
+        current = start[j]
+        log_f = _pair_log_density(target, particles[current], inv_sd)
+        for k in range(proposals.shape[1]):
+            p = proposals[j, k]
+            if p == current:
+                continue
+            log_fp = _pair_log_density(target, particles[p], inv_sd)
+            # log u < log f_p - log f_c; a current density of -inf accepts any finite one
+            if log_u[j, k] < log_fp - log_f:
+                current = p
+                log_f = log_fp
+                accepted += 1
+        out[j] = current
+    return accepted
+
+
+def mh_backward_indices(
+    targets: np.ndarray,
+    particles: np.ndarray,
+    inv_sd: np.ndarray,
+    start: np.ndarray,
+    proposals: np.ndarray,
+    log_u: np.ndarray,
+) -> tuple[np.ndarray, int]:
+    """Particle indices at frame t after ``K`` independent MH steps per trajectory.
+
+    Parameters
+    ----------
+    targets : array, shape (M, 19)
+        The backward trajectories at frame t+1, radians.
+    particles : array, shape (N, 19)
+        The filter's particles at frame t, radians.
+    inv_sd : array, shape (19,)
+        ``1 / step_sd`` of the random walk, 1/rad.
+    start : array of int, shape (M,)
+        Each chain's first index (the ancestor), in ``[0, N)``.
+    proposals : array of int, shape (M, K)
+        Proposed indices, drawn from the filtering weights ``w_t``.
+    log_u : array, shape (M, K)
+        ``log`` of uniform draws on (0, 1).
+
+    Returns
+    -------
+    index : array of int, shape (M,)
+    accepted : int
+        Moves accepted (of at most ``M · K``).
+    """
+    targets = np.ascontiguousarray(np.atleast_2d(targets), dtype=np.float64)
+    particles = np.ascontiguousarray(particles, dtype=np.float64)
+    inv_sd = np.ascontiguousarray(inv_sd, dtype=np.float64)
+    start = np.ascontiguousarray(start, dtype=np.int64)
+    proposals = np.ascontiguousarray(np.atleast_2d(proposals), dtype=np.int64)
+    log_u = np.ascontiguousarray(np.atleast_2d(log_u), dtype=np.float64)
+    m, n = targets.shape[0], particles.shape[0]
+    if targets.shape[1] != N_DOF or particles.ndim != 2 or particles.shape[1] != N_DOF:
+        raise ValueError(f"targets and particles must be (., {N_DOF})")
+    if inv_sd.shape != (N_DOF,):
+        raise ValueError(f"inv_sd must have shape ({N_DOF},), got {inv_sd.shape}")
+    if start.shape != (m,) or proposals.shape[0] != m or log_u.shape != proposals.shape:
+        raise ValueError("start (M,), proposals (M, K) and log_u (M, K) must match targets")
+    for name, idx in (("start", start), ("proposals", proposals)):
+        if idx.size and (idx.min() < 0 or idx.max() >= n):
+            raise ValueError(f"{name} must index the {n} particles")
+    out = np.empty(m, dtype=np.int64)
+    accepted = _mh_kernel(targets, particles, inv_sd, start, proposals, log_u, out)
+    return out, int(accepted)
