@@ -212,7 +212,7 @@ def test_the_mcmc_smoother_is_reproducible_from_the_seed_and_keeps_the_forward_p
     assert not np.array_equal(smoothed, smoothed_exact)
     # Every ancestor was found, and the diagnostics carry the acceptance.
     smoother = est.components_.smoother
-    assert all(np.all(a >= 0) for a in smoother._ancestors[1:])
+    assert all(np.all(a >= 0) for a in smoother.forward_record[2][1:])
     revised = est.revisions()
     assert 0.0 <= revised[3].diagnostics[ACCEPTED_KEY] <= 1.0
 

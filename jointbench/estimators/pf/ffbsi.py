@@ -451,6 +451,14 @@ class BackwardSimulationSmoother:
         """The backward trajectories, shape (T, M, 19), radians (None: not drawn yet)."""
         return None if self.backward_ is None else self.backward_.paths
 
+    @property
+    def forward_record(self) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+        """What the forward pass left: per frame the particles (N, 19), their normalised
+        log-weights (N,) and (with the MCMC kernel; else empty) their ancestors (N,)
+        as indices into the previous frame's particles. For drawing other backward
+        passes from one forward pass (:func:`backward_simulation`); not copies."""
+        return self._particles, self._log_weights, self._ancestors
+
     def revise(self, frame: int, cloud: Cloud, weights: np.ndarray) -> None:
         """Store frame ``frame``'s weighted particles (before its resampling)."""
         if frame != len(self._particles):
