@@ -178,15 +178,18 @@ def test_mcmc_ffbsi_gives_the_rts_smoother_on_a_linear_gaussian_random_walk(step
     assert np.nanmin(drawn.accepted) > 0.1
 
 
-def test_the_ancestors_are_found_by_their_bits() -> None:
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "numpy"])
+def test_the_ancestors_are_found_by_their_bits(compiled: bool) -> None:
     rng = np.random.default_rng(2)
     previous = rng.normal(size=(30, N_DOF))
     previous[7] = previous[3]  # a duplicate row: either index has the same posture
-    parents = rng.integers(0, 30, 30)
-    found = ancestor_index(previous[parents], previous)
+    parents = rng.integers(0, 30, 40)
+    found = ancestor_index(previous[parents], previous, compiled)
     np.testing.assert_array_equal(previous[found], previous[parents])
-    strangers = previous[parents] + 1e-15
-    assert np.all(ancestor_index(strangers, previous) == -1)
+    # The compiled kernel chooses the numpy steps' index among equal rows too.
+    np.testing.assert_array_equal(found, ancestor_index(previous[parents], previous, False))
+    strangers = np.nextafter(previous[parents], np.inf)  # one ulp away: not a copy
+    assert np.all(ancestor_index(strangers, previous, compiled) == -1)
 
 
 def _smoothed(params: dict, seed: int):

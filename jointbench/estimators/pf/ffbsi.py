@@ -150,12 +150,15 @@ def _row_keys(thetas: np.ndarray) -> np.ndarray:
         return (bits * _KEY_MULTIPLIERS).sum(axis=1, dtype=np.uint64)
 
 
-def ancestor_index(ancestors: np.ndarray, previous: np.ndarray) -> np.ndarray:
+def ancestor_index(
+    ancestors: np.ndarray, previous: np.ndarray, compiled: bool = True
+) -> np.ndarray:
     """Each particle's ancestor as an index into the previous frame's particles.
 
     The forward pass's one-frame ancestry (``Cloud.ancestry`` at lag 1, re-indexed at
     every resampling) holds the ancestors' postures: exact copies of rows of the
-    previous frame's weighted cloud, so each is found by its bits.
+    previous frame's weighted cloud, so each is found by its bits (a 64-bit key per row,
+    a stable sort and a binary search; the row then compared bit for bit).
 
     Parameters
     ----------
@@ -163,20 +166,30 @@ def ancestor_index(ancestors: np.ndarray, previous: np.ndarray) -> np.ndarray:
         The ancestors' postures, radians.
     previous : array, shape (N', 19)
         The previous frame's particles (the stored weighted cloud), radians.
+    compiled : bool
+        :func:`jointbench.models.kernels.backward.ancestor_index` (the same indices)
+        instead of these numpy steps.
 
     Returns
     -------
     array of int, shape (N,)
-        Index into ``previous``; -1 where no row is equal (the MCMC kernel then starts
-        that chain from the filtering weights instead).
+        Index into ``previous`` (of equal rows, the first by key order); -1 where no
+        row has the same bits (the MCMC kernel then starts that chain from the
+        filtering weights instead).
     """
+    if compiled:
+        from jointbench.models.kernels import backward
+
+        return backward.ancestor_index(ancestors, previous, _KEY_MULTIPLIERS)
+    previous = np.ascontiguousarray(previous, dtype=np.float64)
+    ancestors = np.ascontiguousarray(ancestors, dtype=np.float64)
     keys = _row_keys(previous)
     order = np.argsort(keys, kind="stable")
     sorted_keys = keys[order]
     wanted = _row_keys(ancestors)
     pos = np.minimum(np.searchsorted(sorted_keys, wanted), len(order) - 1)
     index = order[pos]
-    found = np.all(previous[index] == ancestors, axis=1)
+    found = np.all(previous[index].view(np.uint64) == ancestors.view(np.uint64), axis=1)
     return np.where(found, index, -1).astype(np.intp)
 
 
@@ -469,7 +482,7 @@ class BackwardSimulationSmoother:
         if self.mcmc_steps:
             # Frame 0 has no previous frame (and no ancestry): its row is never read.
             self._ancestors.append(
-                ancestor_index(cloud.ancestry[-1], self._particles[-1])
+                ancestor_index(cloud.ancestry[-1], self._particles[-1], self.compiled)
                 if frame > 0 and cloud.ancestry
                 else np.full(len(thetas), -1, dtype=np.intp)
             )

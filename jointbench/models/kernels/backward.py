@@ -124,3 +124,74 @@ def mh_backward_indices(
     out = np.empty(m, dtype=np.int64)
     accepted = _mh_kernel(targets, particles, inv_sd, start, proposals, log_u, out)
     return out, int(accepted)
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _row_keys_kernel(bits, multipliers, keys) -> None:
+    """``keys[i] = Σ_k bits[i, k] · multipliers[k]`` in wrapping 64-bit arithmetic."""
+    for i in range(bits.shape[0]):
+        h = np.uint64(0)
+        for k in range(bits.shape[1]):
+            h += bits[i, k] * multipliers[k]
+        keys[i] = h
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _ancestor_kernel(previous_bits, ancestor_bits, multipliers, out) -> None:
+    """``out[j]``: the row of ``previous_bits`` equal to ``ancestor_bits[j]`` (-1: none).
+
+    An open-addressing table of the previous rows' keys (linear probing, the first row
+    of each key kept): O(N), where a sort costs several times more at N = 512.
+    """
+    n = previous_bits.shape[0]
+    size = 1
+    while size < 2 * n:
+        size *= 2
+    mask = np.uint64(size - 1)
+    slot_key = np.zeros(size, dtype=np.uint64)
+    slot_row = np.full(size, -1, dtype=np.int64)
+    keys = np.empty(n, dtype=np.uint64)
+    _row_keys_kernel(previous_bits, multipliers, keys)
+    shift = np.uint64(32)
+    for i in range(n):
+        s = np.int64((keys[i] >> shift) & mask)
+        while slot_row[s] >= 0 and slot_key[s] != keys[i]:
+            s = np.int64((s + 1) & (size - 1))
+        if slot_row[s] < 0:  # a key seen before keeps its first row
+            slot_key[s] = keys[i]
+            slot_row[s] = i
+    wanted = np.empty(ancestor_bits.shape[0], dtype=np.uint64)
+    _row_keys_kernel(ancestor_bits, multipliers, wanted)
+    for j in range(ancestor_bits.shape[0]):
+        s = np.int64((wanted[j] >> shift) & mask)
+        while slot_row[s] >= 0 and slot_key[s] != wanted[j]:
+            s = np.int64((s + 1) & (size - 1))
+        i = slot_row[s]
+        if i >= 0:
+            for k in range(previous_bits.shape[1]):
+                if previous_bits[i, k] != ancestor_bits[j, k]:
+                    i = -1
+                    break
+        out[j] = i
+
+
+def ancestor_index(
+    ancestors: np.ndarray, previous: np.ndarray, multipliers: np.ndarray
+) -> np.ndarray:
+    """Each row of ``ancestors`` (N, 19) as an index into ``previous`` (N', 19), by bits.
+
+    The compiled :func:`jointbench.estimators.pf.ffbsi.ancestor_index` (the same rows,
+    the same choice among equal keys: the lowest index); ``multipliers`` (19,) uint64,
+    odd. -1 where no row has the same bits.
+    """
+    previous_bits = np.ascontiguousarray(previous, dtype=np.float64).view(np.uint64)
+    ancestor_bits = np.ascontiguousarray(ancestors, dtype=np.float64).view(np.uint64)
+    if previous_bits.ndim != 2 or ancestor_bits.shape[1:] != previous_bits.shape[1:]:
+        raise ValueError("ancestors and previous must be (., 19) arrays")
+    if len(previous_bits) == 0:
+        return np.full(len(ancestor_bits), -1, dtype=np.intp)
+    out = np.empty(len(ancestor_bits), dtype=np.intp)
+    _ancestor_kernel(
+        previous_bits, ancestor_bits, np.ascontiguousarray(multipliers, np.uint64), out
+    )
+    return out
