@@ -235,3 +235,39 @@ def test_ffbsi_refuses_bad_mcmc_settings(params, named) -> None:
 def test_an_unknown_backward_kernel_is_refused_with_its_key() -> None:
     with pytest.raises(Exception, match="backward"):
         registry.build("pf-ffbsi", {"backward": "rejection"})
+
+
+def test_the_compiled_backward_pass_is_the_numpy_loop() -> None:
+    """The whole MCMC pass in one compiled call draws what the per-frame numpy loop does
+    (the same uniforms, CDFs and decisions), unknown ancestors included."""
+    rng = np.random.default_rng(21)
+    n, frames, m = 40, 12, 16
+    target, first, sd = _cloud_near(rng, n, 1.0)
+    particles, logws, ancestors = [first], [], []
+    for _ in range(frames - 1):
+        parents = rng.integers(0, n, n)
+        ancestors.append(parents)
+        steps = rng.standard_normal((n, N_DOF)) * sd
+        particles.append(rotations.integrate(particles[-1][parents], steps))
+    ancestors = [np.full(n, -1), *ancestors]
+    ancestors[5][:10] = -1  # chains that must start from the weights
+    for _ in range(frames):
+        logw = rng.normal(0.0, 1.0, n)
+        logws.append(logw - np.log(np.sum(np.exp(logw))))
+    runs = [
+        backward_simulation(
+            particles,
+            logws,
+            sd,
+            m,
+            np.random.default_rng(3),
+            compiled,
+            ancestors=ancestors,
+            mcmc_steps=3,
+        )
+        for compiled in (True, False)
+    ]
+    np.testing.assert_array_equal(runs[0].paths, runs[1].paths)
+    np.testing.assert_array_equal(runs[0].accepted, runs[1].accepted)
+    np.testing.assert_array_equal(runs[0].distinct, runs[1].distinct)
+    assert np.nansum(runs[0].accepted) > 0.0  # some moves: the decisions were compared

@@ -193,13 +193,10 @@ def ancestor_index(
     return np.where(found, index, -1).astype(np.intp)
 
 
-def _draw_from(
-    log_weights: np.ndarray, shape: tuple[int, ...], rng: np.random.Generator
-) -> np.ndarray:
-    """Indices drawn ∝ ``exp(log_weights)`` (N,), in an array of ``shape`` (inverse CDF)."""
-    cdf = np.cumsum(np.exp(log_weights - np.max(log_weights)))
-    u = rng.random(shape) * cdf[-1]
-    return np.minimum(np.searchsorted(cdf, u, side="right"), len(cdf) - 1)
+def _invert_cdf(cdf: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
+    """Indices at ``uniforms`` (any shape) of the running sum ``cdf`` (N,) of weights:
+    the inverse CDF, as the compiled pass does it."""
+    return np.minimum(np.searchsorted(cdf, uniforms * cdf[-1], side="right"), len(cdf) - 1)
 
 
 def mcmc_backward_indices(
@@ -357,22 +354,52 @@ def backward_simulation(
     out[-1] = particles[-1][index]
     distinct[-1] = len(np.unique(index))
     if mcmc_steps:
+        # Every uniform drawn up front (the same numbers for the compiled pass and the
+        # numpy loop): unknown starts, proposals, MH tests; frame t's at row t.
         inv_sd = 1.0 / np.maximum(np.asarray(step_sd, float), MIN_STEP_SD)
-        for t in range(n_frames - 2, -1, -1):
-            logw = np.asarray(log_weights[t], float)
-            start = np.asarray(ancestors[t + 1], np.intp)[index]
-            unknown = start < 0  # no ancestor found: the chain starts from the weights
-            if unknown.any():
-                start = start.copy()
-                start[unknown] = _draw_from(logw, (int(unknown.sum()),), rng)
-            proposals = _draw_from(logw, (n_trajectories, mcmc_steps), rng)
-            log_u = np.log(rng.random((n_trajectories, mcmc_steps)))
-            index, moves = mcmc_backward_indices(
-                out[t + 1], particles[t], inv_sd, start, proposals, log_u, compiled
+        shape = (n_frames - 1, n_trajectories)
+        u_start = rng.random(shape)
+        u_prop = rng.random((*shape, mcmc_steps))
+        log_u = np.log(rng.random((*shape, mcmc_steps)))
+        # The filtering weights' running sums, once for both paths (the same numbers).
+        logws = np.stack(log_weights)
+        cdfs = np.cumsum(np.exp(logws - logws.max(axis=1, keepdims=True)), axis=1)
+        if compiled:
+            from jointbench.models.kernels import backward
+
+            indices, moves = backward.mcmc_backward_pass(
+                np.stack(particles),
+                cdfs,
+                np.stack(ancestors),
+                inv_sd,
+                index,
+                u_start,
+                u_prop,
+                log_u,
             )
-            out[t] = particles[t][index]
-            distinct[t] = len(np.unique(index))
-            accepted[t] = moves / (n_trajectories * mcmc_steps)
+        else:
+            indices = np.empty((n_frames, n_trajectories), dtype=np.intp)
+            moves = np.zeros(n_frames, dtype=np.intp)
+            indices[-1] = index
+            for t in range(n_frames - 2, -1, -1):
+                start = np.asarray(ancestors[t + 1], np.intp)[indices[t + 1]]
+                unknown = start < 0  # no ancestor found: the chain starts from the weights
+                start = np.where(unknown, _invert_cdf(cdfs[t], u_start[t]), start)
+                proposals = _invert_cdf(cdfs[t], u_prop[t])
+                indices[t], moves[t] = mcmc_backward_indices(
+                    particles[t + 1][indices[t + 1]],
+                    particles[t],
+                    inv_sd,
+                    start,
+                    proposals,
+                    log_u[t],
+                    compiled=False,
+                )
+        for t in range(n_frames):
+            out[t] = particles[t][indices[t]]
+        ordered = np.sort(indices, axis=1)
+        distinct[:] = 1 + np.count_nonzero(np.diff(ordered, axis=1), axis=1)
+        accepted[:-1] = moves[:-1] / (n_trajectories * mcmc_steps)
         return BackwardPaths(out, distinct, accepted)
     bounds = None
     if block_starts is not None:

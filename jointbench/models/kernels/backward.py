@@ -195,3 +195,105 @@ def ancestor_index(
         previous_bits, ancestor_bits, np.ascontiguousarray(multipliers, np.uint64), out
     )
     return out
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _mcmc_pass_kernel(
+    particles, cdfs, ancestors, inv_sd, last, u_start, u_prop, log_u, index, accepted
+) -> None:
+    """The whole MCMC backward pass: ``index[t]`` (M,) for t = T-2 .. 0 from ``last``.
+
+    Per frame: the chains' starts (the ancestors; an unknown one, -1, drawn from the
+    filtering weights' unnormalised CDF ``cdfs[t]`` with ``u_start``), the proposals (the
+    CDF inverted at ``u_prop``) and the MH steps of :func:`_mh_kernel`'s loop.
+    """
+    n_frames, n = cdfs.shape
+    m = last.shape[0]
+    n_steps = u_prop.shape[2]
+    index[n_frames - 1] = last
+    for t in range(n_frames - 2, -1, -1):
+        cdf = cdfs[t]
+        total = cdf[n - 1]
+        moves = 0
+        for j in range(m):
+            target = particles[t + 1, index[t + 1, j]]
+            current = ancestors[t + 1, index[t + 1, j]]
+            if current < 0:
+                current = min(np.searchsorted(cdf, u_start[t, j] * total, side="right"), n - 1)
+            log_f = _pair_log_density(target, particles[t, current], inv_sd)
+            for k in range(n_steps):
+                p = min(np.searchsorted(cdf, u_prop[t, j, k] * total, side="right"), n - 1)
+                if p == current:
+                    continue
+                log_fp = _pair_log_density(target, particles[t, p], inv_sd)
+                if log_u[t, j, k] < log_fp - log_f:
+                    current = p
+                    log_f = log_fp
+                    moves += 1
+            index[t, j] = current
+        accepted[t] = moves
+
+
+def mcmc_backward_pass(
+    particles: np.ndarray,
+    cdfs: np.ndarray,
+    ancestors: np.ndarray,
+    inv_sd: np.ndarray,
+    last: np.ndarray,
+    u_start: np.ndarray,
+    u_prop: np.ndarray,
+    log_u: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Every frame's particle index of every backward path, by the MCMC kernel, one call.
+
+    Parameters
+    ----------
+    particles : array, shape (T, N, 19)
+        Radians.
+    cdfs : array, shape (T, N)
+        Each frame's filtering weights' running sum (any positive scale; the numpy
+        steps': ``cumsum(exp(logw - max(logw)))``).
+    ancestors : array of int, shape (T, N)
+        Index into frame t-1's particles (-1: unknown).
+    inv_sd : array, shape (19,)
+        1/rad.
+    last : array of int, shape (M,)
+        The paths' indices at the last frame.
+    u_start, u_prop, log_u : arrays, shapes (T-1, M), (T-1, M, K), (T-1, M, K)
+        Uniforms for unknown starts and proposals, log-uniforms for the MH tests (frame
+        t's at row t).
+
+    Returns
+    -------
+    index : array of int, shape (T, M)
+    accepted : array of int, shape (T,)
+        Accepted moves per frame (0 at the last).
+    """
+    particles = np.ascontiguousarray(particles, dtype=np.float64)
+    cdfs = np.ascontiguousarray(cdfs, dtype=np.float64)
+    ancestors = np.ascontiguousarray(ancestors, dtype=np.int64)
+    n_frames = particles.shape[0]
+    m = len(last)
+    if particles.ndim != 3 or particles.shape[2] != N_DOF:
+        raise ValueError(f"particles must be (T, N, {N_DOF})")
+    if cdfs.shape != particles.shape[:2] or ancestors.shape != cdfs.shape:
+        raise ValueError("cdfs and ancestors must be (T, N)")
+    if u_start.shape != (n_frames - 1, m) or u_prop.shape[:2] != (n_frames - 1, m):
+        raise ValueError("u_start (T-1, M) and u_prop (T-1, M, K) must match")
+    if log_u.shape != u_prop.shape:
+        raise ValueError("log_u must have u_prop's shape")
+    index = np.empty((n_frames, m), dtype=np.int64)
+    accepted = np.zeros(n_frames, dtype=np.int64)
+    _mcmc_pass_kernel(
+        particles,
+        cdfs,
+        ancestors,
+        np.ascontiguousarray(inv_sd, dtype=np.float64),
+        np.ascontiguousarray(last, dtype=np.int64),
+        np.ascontiguousarray(u_start, dtype=np.float64),
+        np.ascontiguousarray(u_prop, dtype=np.float64),
+        np.ascontiguousarray(log_u, dtype=np.float64),
+        index,
+        accepted,
+    )
+    return index, accepted
