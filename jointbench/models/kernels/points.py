@@ -86,20 +86,25 @@ def point_log_g(
     fk = np.ascontiguousarray(fk, dtype=np.float64)
     if fk.ndim != 2 or fk.shape[1] != N_OBS:
         raise ValueError(f"fk must have shape (N, {N_OBS}), got {fk.shape}")
-    if whitening.shape != (N_POINTS, 3, 3) or log_norm.shape != (N_POINTS,):
-        raise ValueError("whitening must have shape (12, 3, 3) and log_norm (12,)")
     out = np.empty(fk.shape[0])
     _point_log_g_kernel(
-        fk,
+        fk, *_likelihood_arguments(y, points, whitening, log_norm, density, nu), out
+    )
+    return out
+
+
+def _likelihood_arguments(y, points, whitening, log_norm, density, nu) -> tuple:
+    """The point likelihood's arguments checked and typed as its kernels take them."""
+    if whitening.shape != (N_POINTS, 3, 3) or log_norm.shape != (N_POINTS,):
+        raise ValueError("whitening must have shape (12, 3, 3) and log_norm (12,)")
+    return (
         np.ascontiguousarray(y, dtype=np.float64),
         np.ascontiguousarray(points, dtype=np.int64),
         np.ascontiguousarray(whitening, dtype=np.float64),
         np.ascontiguousarray(log_norm, dtype=np.float64),
         int(density),
         float(nu),
-        out,
     )
-    return out
 
 
 # --- the stage's forward kinematics fused with its likelihood (issue 16) ---------------
@@ -183,19 +188,7 @@ def fk_point_log_g(
     limbs = np.ascontiguousarray(limbs, dtype=np.int64)
     if limbs.shape != (4,) or chain.shape != (4, 12):
         raise ValueError("limbs must have shape (4,) and chain (4, 12)")
-    if whitening.shape != (N_POINTS, 3, 3) or log_norm.shape != (N_POINTS,):
-        raise ValueError("whitening must have shape (12, 3, 3) and log_norm (12,)")
+    arguments = _likelihood_arguments(y, points, whitening, log_norm, density, nu)
     out = np.empty(thetas.shape[0])
-    _fk_log_g_kernel(
-        thetas,
-        np.ascontiguousarray(chain, dtype=np.float64),
-        limbs,
-        np.ascontiguousarray(y, dtype=np.float64),
-        np.ascontiguousarray(points, dtype=np.int64),
-        np.ascontiguousarray(whitening, dtype=np.float64),
-        np.ascontiguousarray(log_norm, dtype=np.float64),
-        int(density),
-        float(nu),
-        out,
-    )
+    _fk_log_g_kernel(thetas, np.ascontiguousarray(chain, dtype=np.float64), limbs, *arguments, out)
     return out
