@@ -17,7 +17,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from jointbench.models.kernels.manifold import add_outer_moments
+from jointbench.models.kernels.manifold import (
+    add_chunk_covariance,
+    add_outer_moments,
+    gather_tangents,
+)
 from jointbench.models.kernels.scalar import (
     BLOCK,
     CACHE,
@@ -178,16 +182,8 @@ def _estimate_kernel(thetas, weights, with_covariance, mean, cov):
         for start in range(chunk, chunk + used, b):
             count = min(b, n - start)
             _difference_block(thetas, start, count, quats[start // b], mq, mean, result)
-            o = start - chunk
-            for j in range(19):
-                for i in range(count):
-                    value = result[j * b + i]
-                    d[j, o + i] = value
-                    dw[j, o + i] = value * weights[start + i]
-        if used < CHUNK:  # the last chunk's unused columns count for nothing
-            d[:, used:] = 0.0
-            dw[:, used:] = 0.0
-        cov += np.dot(dw, d.T)
+            gather_tangents(result, b, count, start - chunk, start, weights, d, dw)
+        add_chunk_covariance(used, d, dw, cov)
 
 
 def weighted_mean_covariance(

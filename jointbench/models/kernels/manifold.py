@@ -454,6 +454,26 @@ def transition_log_density(
     return out[:, :, 0] if block_starts is None else out
 
 
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def gather_tangents(result, b: int, count: int, o: int, start: int, weights, d, dw) -> None:
+    """A block's tangent vectors (``result``, DOF-major in lanes of ``b``) into columns
+    ``o ...`` of a chunk's ``d`` and their weighted copy ``dw`` (19, CHUNK)."""
+    for j in range(19):
+        for i in range(count):
+            value = result[j * b + i]
+            d[j, o + i] = value
+            dw[j, o + i] = value * weights[start + i]
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def add_chunk_covariance(used: int, d, dw, cov) -> None:
+    """``cov += dw d^T`` over a chunk's ``used`` columns, by one BLAS product."""
+    if used < CHUNK:  # the last chunk's unused columns count for nothing
+        d[:, used:] = 0.0
+        dw[:, used:] = 0.0
+    cov += np.dot(dw, d.T)
+
+
 @njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
 def _covariance_kernel(origin, thetas, weights, cov):
     """``cov = sum_i w_i d_i d_i^T`` with ``d_i = difference(origin, thetas[i])`` (19, 19).
@@ -480,16 +500,8 @@ def _covariance_kernel(origin, thetas, weights, cov):
             count = min(BLOCK, n - start)
             load_block(thetas, start, count, states)
             _difference_block(states, count, quats, origin, result)
-            o = start - chunk
-            for j in range(19):
-                for i in range(count):
-                    value = result[j * BLOCK + i]
-                    d[j, o + i] = value
-                    dw[j, o + i] = value * weights[start + i]
-        if used < CHUNK:  # the last chunk's unused columns count for nothing
-            d[:, used:] = 0.0
-            dw[:, used:] = 0.0
-        cov += np.dot(dw, d.T)
+            gather_tangents(result, BLOCK, count, start - chunk, start, weights, d, dw)
+        add_chunk_covariance(used, d, dw, cov)
 
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
