@@ -57,3 +57,31 @@ def test_a_bad_config_path_is_one_clean_error(one_core, capsys) -> None:
     assert benchmark.main(["--estimator", "none", "--config", "no/such.toml"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("jointbench bench: error: ") and "no/such.toml" in err
+
+
+def test_set_reaches_config_cases(one_core, capsys) -> None:
+    """``--set`` changes a --config case's hyperparameter as it does a registered one's;
+    a key no timed case has is one clean error naming the cases."""
+    argv = ["--estimator", "none", "--frames", "6", "--warmup", "0",
+            "--config", str(CONFIGS / "estimators" / "pf-real.toml"),
+            "--noise-model", str(CONFIGS / "noise" / "uiprmd-s01.toml"),
+            "--set", "particles=24"]  # fmt: skip
+    assert benchmark.main(argv) == 0
+    (real,) = _lines(capsys.readouterr().out)
+    assert real["estimator"] == "pf-real" and real["params"]["particles"] == 24
+    assert real["params"]["sampling"] == "partitioned"  # the file's others kept
+
+    argv[-1] = "no_such_key=1"
+    assert benchmark.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--set no_such_key" in err and "pf-real" in err
+
+
+def test_a_bad_set_value_on_a_config_case_names_the_case(one_core, capsys) -> None:
+    argv = ["--estimator", "none", "--frames", "6",
+            "--config", str(CONFIGS / "estimators" / "pf-real.toml"),
+            "--noise-model", str(CONFIGS / "noise" / "uiprmd-s01.toml"),
+            "--set", "particles=-3"]  # fmt: skip
+    assert benchmark.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("jointbench bench: error: ") and "pf-real" in err and "particles" in err

@@ -89,6 +89,8 @@ examples:
   jointbench bench --estimator none --study      paper-synthetic end to end
   jointbench bench --estimator none --config configs/estimators/pf-real.toml \
       --noise-model configs/noise/uiprmd-s01.toml  a shipped configuration
+  jointbench bench --estimator none --config configs/estimators/pf-real.toml \
+      --set particles=2048                         ... with a hyperparameter changed
   jointbench bench --estimator pf --particles 512 --reference   pf vs the fused reference
 """
 
@@ -141,7 +143,8 @@ def _parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="a hyperparameter for every timed estimator that has it (TOML value)",
+        help="a hyperparameter for every timed estimator (registered or --config) that has "
+        "it (TOML value)",
     )
     p.add_argument("--exercise", default="side-hip", help="synthetic exercise (default side-hip)")
     p.add_argument("--seed", type=int, default=2014, help="recording and filter seed")
@@ -438,6 +441,20 @@ def _config_cases(paths: Sequence[str]) -> list[tuple[str, str, dict[str, Any]]]
     return out
 
 
+def _with_overrides(
+    label: str, name: str, params: dict[str, Any], overrides: dict[str, Any]
+) -> dict[str, Any]:
+    """A config case's params with the --set values its estimator has (the others are
+    for other cases), checked now, before anything is timed, naming the case."""
+    from jointbench.estimators import registry
+
+    fields = registry.allowed_params(registry.get(name))
+    merged = {**params, **{k: v for k, v in overrides.items() if k in fields}}
+    if merged != params:
+        registry.build(name, merged, where=f"{label} with --set")
+    return merged
+
+
 # --- the PF-like kernel loop ----------------------------------------------------------
 
 
@@ -588,13 +605,17 @@ def run(args: argparse.Namespace) -> int:
         names = list(dict.fromkeys(args.estimator))
         for name in names:
             registry.get(name)  # ConfigError naming the registered ones
-    if overrides:
-        for key in overrides:
-            if not any(key in registry.allowed_params(registry.get(n)) for n in names):
-                raise BenchmarkError(
-                    f"--set {key}: no timed estimator ({', '.join(names) or 'none'}) has it"
-                )
     configs = _config_cases(args.config)
+    timed = [*names, *(label for label, _, _ in configs)]
+    allowed = [registry.allowed_params(registry.get(n)) for n in names]
+    allowed += [registry.allowed_params(registry.get(name)) for _, name, _ in configs]
+    for key in overrides:
+        if not any(key in fields for fields in allowed):
+            raise BenchmarkError(
+                f"--set {key}: no timed estimator ({', '.join(timed) or 'none'}) has it"
+            )
+    configs = [(label, name, _with_overrides(label, name, params, overrides))
+               for label, name, params in configs]  # fmt: skip
     affinity, cpu = _pin(args.cpu)
     recording = None
     if names or args.kernels or configs or args.reference:
