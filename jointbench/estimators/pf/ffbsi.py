@@ -119,27 +119,41 @@ def transition_log_density(
     return -0.5 * np.add.reduceat(squares, np.asarray(block_starts, np.intp), axis=2)
 
 
-def _draw_rows(log_weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One index per row of ``log_weights`` (M, N), drawn ∝ ``exp`` of the row (inverse CDF).
+def _draw_rows(
+    log_weights: np.ndarray, rng: np.random.Generator, rows: np.ndarray | None = None
+) -> np.ndarray:
+    """One index per draw, ∝ ``exp`` of its row of ``log_weights`` (K, N) (inverse CDF).
 
-    Rows that are ``-inf`` everywhere must have been replaced by the caller.
+    ``rows`` (M,) names each draw's row (None: one draw per row, ``M = K``): rows shared
+    by several draws are exponentiated and summed once, and each draw still takes its
+    own uniform, in draw order, so the indices are those of the rows repeated (M, N)
+    bit for bit (each row's numbers depend on that row alone). Rows that are ``-inf``
+    everywhere must have been replaced by the caller.
     """
     top = np.max(log_weights, axis=1, keepdims=True)
     weights = np.exp(log_weights - top)
     cdf = np.cumsum(weights, axis=1)
-    u = rng.random(len(log_weights)) * cdf[:, -1]
+    if rows is not None:
+        cdf = cdf[rows]
+    u = rng.random(len(cdf)) * cdf[:, -1]
     index = (cdf < u[:, None]).sum(axis=1)
     return np.minimum(index, log_weights.shape[1] - 1)
 
 
-def _backward_draw(logw: np.ndarray, log_f: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Indices ∝ ``w_t^i f(x̃_{t+1,j} | x_t^i)``; ``log_f`` (M, N). A target no particle
-    reaches (every product 0) falls back on the filter's weights alone."""
+def _backward_draw(
+    logw: np.ndarray,
+    log_f: np.ndarray,
+    rng: np.random.Generator,
+    rows: np.ndarray | None = None,
+) -> np.ndarray:
+    """Indices ∝ ``w_t^i f(x̃_{t+1,j} | x_t^i)``; ``log_f`` (K, N), one row per distinct
+    target, ``rows`` (M,) each draw's target (None: one draw per row). A target no
+    particle reaches (every product 0) falls back on the filter's weights alone."""
     backward = logw[None, :] + log_f
     dead = ~np.isfinite(backward.max(axis=1))
     if dead.any():
         backward[dead] = logw
-    return _draw_rows(backward, rng)
+    return _draw_rows(backward, rng, rows)
 
 
 def _row_keys(thetas: np.ndarray) -> np.ndarray:
@@ -287,6 +301,43 @@ def joint_block_starts() -> np.ndarray:
     return np.array(sorted(s.start for s in JOINT_SLICES.values()), dtype=np.intp)
 
 
+def _block_densities(
+    block_index: np.ndarray,
+    bounds: list[tuple[int, int]],
+    previous: np.ndarray,
+    particles: np.ndarray,
+    step_sd: np.ndarray,
+    compiled: bool,
+) -> tuple[np.ndarray, list[np.ndarray | None]]:
+    """The blocked kernel's densities once per distinct particle of each block.
+
+    A block of whole joints has a density that depends on the target's own DOFs in
+    that block only, so the K = max over blocks of the distinct indices in
+    ``block_index`` (M, B) become K synthetic targets: row k's block b is block b of
+    the b-th block's k-th distinct particle of ``previous`` (frame t+1), the last one
+    repeated when block b has fewer. One call gives every block's rows.
+
+    Returns
+    -------
+    log_f : array, shape (K, N, B)
+    rows : list of B arrays of int, shape (M,)
+        Each path's row of ``log_f`` for each block.
+    """
+    uniques: list[np.ndarray] = []
+    rows: list[np.ndarray | None] = []
+    for b in range(len(bounds)):
+        unique, inverse = np.unique(block_index[:, b], return_inverse=True)
+        uniques.append(unique)
+        rows.append(inverse)
+    n_rows = max(len(unique) for unique in uniques)
+    targets = np.empty((n_rows, previous.shape[1]))
+    for (lo, hi), unique in zip(bounds, uniques, strict=True):
+        padded = np.concatenate([unique, np.repeat(unique[-1:], n_rows - len(unique))])
+        targets[:, lo:hi] = previous[padded, lo:hi]
+    starts = np.array([lo for lo, _hi in bounds], dtype=np.intp)
+    return transition_log_density(targets, particles, step_sd, compiled, starts), rows
+
+
 def backward_simulation(
     particles: list[np.ndarray] | np.ndarray,
     log_weights: list[np.ndarray] | np.ndarray,
@@ -297,6 +348,7 @@ def backward_simulation(
     block_starts: np.ndarray | None = None,
     ancestors: list[np.ndarray] | None = None,
     mcmc_steps: int = 0,
+    deduplicate: bool = True,
 ) -> BackwardPaths:
     """Draw ``n_trajectories`` smoothing trajectories backwards (Godsill et al. 2004).
 
@@ -330,6 +382,12 @@ def backward_simulation(
         the MCMC backward kernel (Bunch & Godsill 2013; Dau & Chopin 2022), each chain
         started at the ancestor and moved by K MH steps, ``O(M · K)`` a frame; the same
         target. Not with ``block_starts``.
+    deduplicate : bool
+        True (default): the exact kernel's transition densities and backward CDF once
+        per *distinct* target (the paths share a few particles a frame), each path
+        then drawing with its own uniform, in path order, from its target's CDF; with
+        blocks, once per distinct particle of each block. The same draws, bit for bit,
+        as False: every path's row computed on its own (the reference, for tests).
 
     Returns
     -------
@@ -405,18 +463,40 @@ def backward_simulation(
     if block_starts is not None:
         starts = np.asarray(block_starts, np.intp)
         bounds = list(zip(starts, [*starts[1:], n_dof], strict=True))
+        # Each block's particle index of every path at t+1 (the targets' blocks).
+        block_index = np.repeat(index[:, None], len(bounds), axis=1)
+        # A block's density depends on its own DOFs alone only if it holds whole joints.
+        deduplicate = deduplicate and set(starts.tolist()) <= set(joint_block_starts().tolist())
+    unique, rows = np.unique(index, return_inverse=True)
     for t in range(n_frames - 2, -1, -1):
         logw = np.asarray(log_weights[t], float)
-        log_f = transition_log_density(out[t + 1], particles[t], step_sd, compiled, block_starts)
         if bounds is None:
-            index = _backward_draw(logw, log_f, rng)
+            if deduplicate:
+                # out[t + 1] = particles[t + 1][index]: a density row depends on its
+                # target alone, so one row per distinct index, shared by its paths.
+                targets, paths_rows = particles[t + 1][unique], rows
+            else:
+                targets, paths_rows = out[t + 1], None
+            log_f = transition_log_density(targets, particles[t], step_sd, compiled)
+            index = _backward_draw(logw, log_f, rng, paths_rows)
             out[t] = particles[t][index]
-            distinct[t] = len(np.unique(index))
+            unique, rows = np.unique(index, return_inverse=True)
+            distinct[t] = len(unique)
             continue
+        if deduplicate:
+            log_f, block_rows = _block_densities(
+                block_index, bounds, particles[t + 1], particles[t], step_sd, compiled
+            )
+        else:
+            log_f = transition_log_density(
+                out[t + 1], particles[t], step_sd, compiled, block_starts
+            )
+            block_rows = [None] * len(bounds)
         counts = []
         for b, (lo, hi) in enumerate(bounds):
-            index = _backward_draw(logw, log_f[:, :, b], rng)
+            index = _backward_draw(logw, log_f[:, :, b], rng, block_rows[b])
             out[t, :, lo:hi] = particles[t][index, lo:hi]
+            block_index[:, b] = index
             counts.append(len(np.unique(index)))
         distinct[t] = float(np.mean(counts))
     return BackwardPaths(out, distinct, accepted)
