@@ -12,6 +12,9 @@ path still draws with its own uniform from its target's CDF. It must give the pa
 * for the blocked kernel (whole joints: one row per distinct particle of each block;
   blocks that split a joint are left undeduplicated);
 * on a real forward pass of ``pf-ffbsi``.
+
+The backward weights' ``exp`` skips numpy's slow path for underflowing inputs
+(:func:`exp_underflowing`): it must be ``np.exp`` bit for bit, at every alignment.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from jointbench.estimators.noise import NoiseModel
 from jointbench.estimators.pf.ffbsi import (
     BackwardPaths,
     backward_simulation,
+    exp_underflowing,
     joint_block_starts,
 )
 from jointbench.estimators.pf.ffbsi_filter import FFBSiParticleFilter
@@ -161,3 +165,22 @@ def test_a_real_forward_pass_deduplicated_equals_per_path_rows() -> None:
     )
     assert smoother.backward_ is not None
     _assert_same_bits(smoother.backward_, reference)
+
+
+def test_exp_underflowing_is_numpys_exp_bit_for_bit() -> None:
+    rng = np.random.default_rng(9)
+    x = rng.uniform(-30.0, 0.0, 40_000)
+    x[::8] = rng.uniform(-5000.0, -751.0, 5_000)  # an underflowing lane in each vector
+    x[3::16] = rng.uniform(-760.0, -700.0, 2_500)  # around the smallest subnormal
+    x[5::97] = np.nan
+    x[7::101] = -np.inf
+    x[11::103] = 0.0
+    for offset in range(8):  # every alignment of the SIMD lanes
+        y = x[offset:]
+        np.testing.assert_array_equal(
+            exp_underflowing(y).view(np.uint64), np.exp(y).view(np.uint64)
+        )
+    grid = x.reshape(400, 100)  # and a 2-D row block, as the backward weights
+    np.testing.assert_array_equal(
+        exp_underflowing(grid).view(np.uint64), np.exp(grid).view(np.uint64)
+    )

@@ -119,6 +119,34 @@ def transition_log_density(
     return -0.5 * np.add.reduceat(squares, np.asarray(block_starts, np.intp), axis=2)
 
 
+#: Below this ``exp`` is 0 in float64 (the smallest subnormal is ``exp(-744.4)``).
+EXP_ZERO_BELOW = -750.0
+
+
+def exp_underflowing(x: np.ndarray) -> np.ndarray:
+    """``np.exp(x)`` bit for bit, without numpy's slow path for inputs that underflow.
+
+    NumPy's SIMD ``exp`` takes 10-30 ns an element whose result underflows, against
+    about 1 ns otherwise, and a backward row is mostly such elements (the particles far
+    from the target). Those entries (below :data:`EXP_ZERO_BELOW`) are set to their
+    exact value 0; the others (NaN included) go through ``np.exp``, which computes each
+    element on its own, so they get the same bits.
+
+    Parameters
+    ----------
+    x : array
+        Any shape.
+
+    Returns
+    -------
+    array, the shape of ``x``
+    """
+    out = np.zeros_like(x, dtype=float)
+    keep = ~(x < EXP_ZERO_BELOW)  # not ``x >= ...``: NaN stays NaN
+    out[keep] = np.exp(x[keep])
+    return out
+
+
 def _draw_rows(
     log_weights: np.ndarray, rng: np.random.Generator, rows: np.ndarray | None = None
 ) -> np.ndarray:
@@ -131,13 +159,23 @@ def _draw_rows(
     everywhere must have been replaced by the caller.
     """
     top = np.max(log_weights, axis=1, keepdims=True)
-    weights = np.exp(log_weights - top)
+    weights = exp_underflowing(log_weights - top)
     cdf = np.cumsum(weights, axis=1)
-    if rows is not None:
-        cdf = cdf[rows]
-    u = rng.random(len(cdf)) * cdf[:, -1]
-    index = (cdf < u[:, None]).sum(axis=1)
-    return np.minimum(index, log_weights.shape[1] - 1)
+    n = log_weights.shape[1]
+    if rows is None:
+        u = rng.random(len(cdf)) * cdf[:, -1]
+        return np.minimum((cdf < u[:, None]).sum(axis=1), n - 1)
+    u = rng.random(len(rows)) * cdf[rows, -1]
+    if 4 * len(cdf) > len(rows) or not np.isfinite(cdf[:, -1]).all():
+        index = (cdf[rows] < u[:, None]).sum(axis=1)
+    else:
+        # Few distinct rows, all finite: a running sum of weights >= 0 never decreases,
+        # so the count of its entries below u is its left insertion point.
+        index = np.empty(len(rows), dtype=np.intp)
+        for k in range(len(cdf)):
+            draws = rows == k
+            index[draws] = np.searchsorted(cdf[k], u[draws], side="left")
+    return np.minimum(index, n - 1)
 
 
 def _backward_draw(
@@ -296,6 +334,12 @@ class BackwardPaths(NamedTuple):
     accepted: np.ndarray
 
 
+def _stacked(frames: list[np.ndarray] | np.ndarray) -> np.ndarray:
+    """``frames`` as one (T, ...) array: as it is if it is one already (the smoother's
+    buffers), else stacked."""
+    return frames if isinstance(frames, np.ndarray) else np.stack(frames)
+
+
 def joint_block_starts() -> np.ndarray:
     """First state index of each joint (:data:`jointbench.models.skeleton.JOINTS` order)."""
     return np.array(sorted(s.start for s in JOINT_SLICES.values()), dtype=np.intp)
@@ -346,7 +390,7 @@ def backward_simulation(
     rng: np.random.Generator,
     compiled: bool = True,
     block_starts: np.ndarray | None = None,
-    ancestors: list[np.ndarray] | None = None,
+    ancestors: list[np.ndarray] | np.ndarray | None = None,
     mcmc_steps: int = 0,
     deduplicate: bool = True,
 ) -> BackwardPaths:
@@ -420,15 +464,15 @@ def backward_simulation(
         u_prop = rng.random((*shape, mcmc_steps))
         log_u = np.log(rng.random((*shape, mcmc_steps)))
         # The filtering weights' running sums, once for both paths (the same numbers).
-        logws = np.stack(log_weights)
+        logws = _stacked(log_weights)
         cdfs = np.cumsum(np.exp(logws - logws.max(axis=1, keepdims=True)), axis=1)
         if compiled:
             from jointbench.models.kernels import backward
 
             indices, moves = backward.mcmc_backward_pass(
-                np.stack(particles),
+                _stacked(particles),
                 cdfs,
-                np.stack(ancestors),
+                _stacked(ancestors),
                 inv_sd,
                 index,
                 u_start,
@@ -502,6 +546,59 @@ def backward_simulation(
     return BackwardPaths(out, distinct, accepted)
 
 
+class FrameStore:
+    """Equal-shaped per-frame arrays appended to one preallocated array (doubled when full).
+
+    The smoother's run state: frame t's particles (N, 19), log-weights (N,) or ancestors
+    (N,) are copied into row t, so the backward pass reads one contiguous (T, ...) array
+    (:attr:`frames`) instead of a list of T separate copies to stack.
+
+    Parameters
+    ----------
+    dtype : numpy dtype
+        Of the stored rows.
+    """
+
+    #: Rows allocated at the first append.
+    INITIAL_ROWS = 64
+
+    def __init__(self, dtype: type = float) -> None:
+        self.dtype = np.dtype(dtype)
+        self._data: np.ndarray | None = None
+        self._count = 0
+
+    def __len__(self) -> int:
+        return self._count
+
+    def append(self, row: np.ndarray) -> None:
+        """Copy ``row`` in as the next frame (the shape of the first row appended)."""
+        row = np.asarray(row)
+        if self._data is None:
+            self._data = np.empty((self.INITIAL_ROWS, *row.shape), self.dtype)
+        elif row.shape != self._data.shape[1:]:
+            raise ValueError(
+                f"frame {self._count} has shape {row.shape}, the frames before "
+                f"{self._data.shape[1:]} (FFBSi keeps a fixed number of particles)"
+            )
+        if self._count == len(self._data):
+            grown = np.empty((2 * len(self._data), *self._data.shape[1:]), self.dtype)
+            grown[: self._count] = self._data
+            self._data = grown
+        self._data[self._count] = row
+        self._count += 1
+
+    @property
+    def frames(self) -> np.ndarray:
+        """The frames so far, shape (T, ...): a view, valid until the next append."""
+        if self._data is None:
+            return np.empty((0,), self.dtype)
+        return self._data[: self._count]
+
+    def last(self) -> np.ndarray:
+        """The last frame appended."""
+        return self.frames[-1]
+
+
 class BackwardSimulationSmoother:
     """The particle filter's FFBSi output stage (lag 0: it keeps no ancestry).
 
@@ -559,9 +656,10 @@ class BackwardSimulationSmoother:
         self.tangent_covariance = tangent_covariance
         self.rng = rng
         self.compiled = compiled
-        self._particles: list[np.ndarray] = []
-        self._log_weights: list[np.ndarray] = []
-        self._ancestors: list[np.ndarray] = []
+        # Preallocated and grown by doubling: one copy per frame, no stack at the end.
+        self._particles = FrameStore(float)
+        self._log_weights = FrameStore(float)
+        self._ancestors = FrameStore(np.intp)
         self._filtered: list[Estimate] = []
         #: The backward draws, once per recording (None: not yet).
         self.backward_: BackwardPaths | None = None
@@ -572,12 +670,14 @@ class BackwardSimulationSmoother:
         return None if self.backward_ is None else self.backward_.paths
 
     @property
-    def forward_record(self) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    def forward_record(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """What the forward pass left: per frame the particles (N, 19), their normalised
         log-weights (N,) and (with the MCMC kernel; else empty) their ancestors (N,)
         as indices into the previous frame's particles. For drawing other backward
-        passes from one forward pass (:func:`backward_simulation`); not copies."""
-        return self._particles, self._log_weights, self._ancestors
+        passes from one forward pass (:func:`backward_simulation`); views of the
+        smoother's buffers (shapes (T, N, 19), (T, N), (T, N) or (0,)), not copies,
+        valid until the next frame."""
+        return self._particles.frames, self._log_weights.frames, self._ancestors.frames
 
     def revise(self, frame: int, cloud: Cloud, weights: np.ndarray) -> None:
         """Store frame ``frame``'s weighted particles (before its resampling)."""
@@ -585,16 +685,16 @@ class BackwardSimulationSmoother:
             raise ValueError(
                 f"FFBSi expects frames in order: got {frame}, next {len(self._particles)}"
             )
-        thetas = np.array(cloud.particles.thetas, dtype=float)
+        thetas = cloud.particles.thetas
         if self.mcmc_steps:
             # Frame 0 has no previous frame (and no ancestry): its row is never read.
             self._ancestors.append(
-                ancestor_index(cloud.ancestry[-1], self._particles[-1], self.compiled)
+                ancestor_index(cloud.ancestry[-1], self._particles.last(), self.compiled)
                 if frame > 0 and cloud.ancestry
                 else np.full(len(thetas), -1, dtype=np.intp)
             )
-        self._particles.append(thetas)
-        self._log_weights.append(np.array(cloud.log_weights, dtype=float))
+        self._particles.append(thetas)  # copied into the buffer's row
+        self._log_weights.append(cloud.log_weights)
         self.backward_ = None
 
     def emitted(self, frame: int, estimate: Estimate) -> None:
@@ -627,15 +727,16 @@ class BackwardSimulationSmoother:
             ``backward_distinct``.
         """
         if self.backward_ is None:
+            particles, log_weights, ancestors = self.forward_record
             self.backward_ = backward_simulation(
-                self._particles,
-                self._log_weights,
+                particles,
+                log_weights,
                 self.step_sd,
                 self.n_trajectories,
                 self.rng,
                 self.compiled,
                 self.block_starts,
-                self._ancestors if self.mcmc_steps else None,
+                ancestors if self.mcmc_steps else None,
                 self.mcmc_steps,
             )
         paths, distinct, accepted = self.backward_
