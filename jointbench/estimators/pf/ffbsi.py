@@ -334,12 +334,6 @@ class BackwardPaths(NamedTuple):
     accepted: np.ndarray
 
 
-def _stacked(frames: list[np.ndarray] | np.ndarray) -> np.ndarray:
-    """``frames`` as one (T, ...) array: as it is if it is one already (the smoother's
-    buffers), else stacked."""
-    return frames if isinstance(frames, np.ndarray) else np.stack(frames)
-
-
 def joint_block_starts() -> np.ndarray:
     """First state index of each joint (:data:`jointbench.models.skeleton.JOINTS` order)."""
     return np.array(sorted(s.start for s in JOINT_SLICES.values()), dtype=np.intp)
@@ -464,15 +458,15 @@ def backward_simulation(
         u_prop = rng.random((*shape, mcmc_steps))
         log_u = np.log(rng.random((*shape, mcmc_steps)))
         # The filtering weights' running sums, once for both paths (the same numbers).
-        logws = _stacked(log_weights)
+        logws = np.stack(log_weights)
         cdfs = np.cumsum(np.exp(logws - logws.max(axis=1, keepdims=True)), axis=1)
         if compiled:
             from jointbench.models.kernels import backward
 
             indices, moves = backward.mcmc_backward_pass(
-                _stacked(particles),
+                np.stack(particles),
                 cdfs,
-                _stacked(ancestors),
+                np.stack(ancestors),
                 inv_sd,
                 index,
                 u_start,
@@ -546,59 +540,6 @@ def backward_simulation(
     return BackwardPaths(out, distinct, accepted)
 
 
-class FrameStore:
-    """Equal-shaped per-frame arrays appended to one preallocated array (doubled when full).
-
-    The smoother's run state: frame t's particles (N, 19), log-weights (N,) or ancestors
-    (N,) are copied into row t, so the backward pass reads one contiguous (T, ...) array
-    (:attr:`frames`) instead of a list of T separate copies to stack.
-
-    Parameters
-    ----------
-    dtype : numpy dtype
-        Of the stored rows.
-    """
-
-    #: Rows allocated at the first append.
-    INITIAL_ROWS = 64
-
-    def __init__(self, dtype: type = float) -> None:
-        self.dtype = np.dtype(dtype)
-        self._data: np.ndarray | None = None
-        self._count = 0
-
-    def __len__(self) -> int:
-        return self._count
-
-    def append(self, row: np.ndarray) -> None:
-        """Copy ``row`` in as the next frame (the shape of the first row appended)."""
-        row = np.asarray(row)
-        if self._data is None:
-            self._data = np.empty((self.INITIAL_ROWS, *row.shape), self.dtype)
-        elif row.shape != self._data.shape[1:]:
-            raise ValueError(
-                f"frame {self._count} has shape {row.shape}, the frames before "
-                f"{self._data.shape[1:]} (FFBSi keeps a fixed number of particles)"
-            )
-        if self._count == len(self._data):
-            grown = np.empty((2 * len(self._data), *self._data.shape[1:]), self.dtype)
-            grown[: self._count] = self._data
-            self._data = grown
-        self._data[self._count] = row
-        self._count += 1
-
-    @property
-    def frames(self) -> np.ndarray:
-        """The frames so far, shape (T, ...): a view, valid until the next append."""
-        if self._data is None:
-            return np.empty((0,), self.dtype)
-        return self._data[: self._count]
-
-    def last(self) -> np.ndarray:
-        """The last frame appended."""
-        return self.frames[-1]
-
-
 class BackwardSimulationSmoother:
     """The particle filter's FFBSi output stage (lag 0: it keeps no ancestry).
 
@@ -656,10 +597,12 @@ class BackwardSimulationSmoother:
         self.tangent_covariance = tangent_covariance
         self.rng = rng
         self.compiled = compiled
-        # Preallocated and grown by doubling: one copy per frame, no stack at the end.
-        self._particles = FrameStore(float)
-        self._log_weights = FrameStore(float)
-        self._ancestors = FrameStore(np.intp)
+        # One copy a frame, in a list: a preallocated (T, N, 19) buffer grown by doubling
+        # was slower here, its fresh pages (tens of MB) costing more to fault in than
+        # the per-frame copies, which reuse the heap's (docs/issue-16/pf-ffbsi-backward.md).
+        self._particles: list[np.ndarray] = []
+        self._log_weights: list[np.ndarray] = []
+        self._ancestors: list[np.ndarray] = []
         self._filtered: list[Estimate] = []
         #: The backward draws, once per recording (None: not yet).
         self.backward_: BackwardPaths | None = None
@@ -670,14 +613,12 @@ class BackwardSimulationSmoother:
         return None if self.backward_ is None else self.backward_.paths
 
     @property
-    def forward_record(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def forward_record(self) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
         """What the forward pass left: per frame the particles (N, 19), their normalised
         log-weights (N,) and (with the MCMC kernel; else empty) their ancestors (N,)
         as indices into the previous frame's particles. For drawing other backward
-        passes from one forward pass (:func:`backward_simulation`); views of the
-        smoother's buffers (shapes (T, N, 19), (T, N), (T, N) or (0,)), not copies,
-        valid until the next frame."""
-        return self._particles.frames, self._log_weights.frames, self._ancestors.frames
+        passes from one forward pass (:func:`backward_simulation`); not copies."""
+        return self._particles, self._log_weights, self._ancestors
 
     def revise(self, frame: int, cloud: Cloud, weights: np.ndarray) -> None:
         """Store frame ``frame``'s weighted particles (before its resampling)."""
@@ -685,16 +626,16 @@ class BackwardSimulationSmoother:
             raise ValueError(
                 f"FFBSi expects frames in order: got {frame}, next {len(self._particles)}"
             )
-        thetas = cloud.particles.thetas
+        thetas = np.array(cloud.particles.thetas, dtype=float)
         if self.mcmc_steps:
             # Frame 0 has no previous frame (and no ancestry): its row is never read.
             self._ancestors.append(
-                ancestor_index(cloud.ancestry[-1], self._particles.last(), self.compiled)
+                ancestor_index(cloud.ancestry[-1], self._particles[-1], self.compiled)
                 if frame > 0 and cloud.ancestry
                 else np.full(len(thetas), -1, dtype=np.intp)
             )
-        self._particles.append(thetas)  # copied into the buffer's row
-        self._log_weights.append(cloud.log_weights)
+        self._particles.append(thetas)
+        self._log_weights.append(np.array(cloud.log_weights, dtype=float))
         self.backward_ = None
 
     def emitted(self, frame: int, estimate: Estimate) -> None:
