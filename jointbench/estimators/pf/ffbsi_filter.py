@@ -65,12 +65,14 @@ class FFBSiParticleFilter(ParticleFilter):
     a bias; the diagnostics' ``backward_distinct`` says how many particles the paths go
     through at each frame (NaN in the streamed estimates, which precede the pass).
 
-    ``backward = "mcmc"`` replaces the exact backward draw (``O(M · particles)``
-    transition densities a frame) by the MCMC backward kernel of Bunch & Godsill (2013)
-    and Dau & Chopin (2022): each path's particle starts at the forward genealogy's
-    ancestor and takes ``mcmc_steps`` Metropolis–Hastings steps proposing from the
-    filtering weights (``O(M · mcmc_steps)``). Its target is the same; the diagnostics
-    add ``backward_accepted`` (the fraction of accepted moves at the frame).
+    ``backward = "mcmc"`` replaces the exact backward draw (``O(K · particles)``
+    transition densities a frame, with K <= M the distinct particles the paths pass
+    through at the next frame: computed once per distinct target) by the MCMC backward
+    kernel of Bunch & Godsill (2013) and Dau & Chopin (2022): each path's particle
+    starts at the forward genealogy's ancestor and takes ``mcmc_steps``
+    Metropolis–Hastings steps proposing from the filtering weights
+    (``O(M · mcmc_steps)``). Its target is the same; the diagnostics add
+    ``backward_accepted`` (the fraction of accepted moves at the frame).
 
     **Offline** (``online = False``): the estimates streamed by
     :func:`jointbench.estimators.base.stream` are the filter's;
@@ -91,7 +93,8 @@ class FFBSiParticleFilter(ParticleFilter):
         int,
         Interval(1, None, integer=True),
         Doc(
-            "Backward trajectories M drawn after the last frame; cost O(T · M · particles).\n"
+            "Backward trajectories M drawn after the last frame; cost O(T · K · particles)\n"
+            "for K <= M distinct particles the paths pass through a frame.\n"
             "Monte Carlo SD of a smoothed mean: posterior SD / sqrt(M)."
         ),
     ] = 64
@@ -107,7 +110,7 @@ class FFBSiParticleFilter(ParticleFilter):
         Literal["exact", "mcmc"],
         Doc(
             "Backward kernel: the exact draw over all particles (Godsill et al. 2004,\n"
-            "O(M · particles) a frame) or the MCMC one (Bunch & Godsill 2013; Dau & Chopin\n"
+            "O(K · particles) a frame) or the MCMC one (Bunch & Godsill 2013; Dau & Chopin\n"
             "2022: from the ancestor, mcmc_steps MH steps proposing from the filter's\n"
             "weights; the same target, O(M · mcmc_steps) a frame)."
         ),
