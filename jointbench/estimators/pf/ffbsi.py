@@ -127,11 +127,12 @@ EXP_ZERO_BELOW = -750.0
 def exp_underflowing(x: np.ndarray) -> np.ndarray:
     """``np.exp(x)`` bit for bit, without numpy's slow path for inputs that underflow.
 
-    NumPy's SIMD ``exp`` takes 10-30 ns an element whose result underflows, against
-    about 1 ns otherwise, and a backward row is mostly such elements (the particles far
-    from the target). Those entries (below :data:`EXP_ZERO_BELOW`) are set to their
-    exact value 0; the others (NaN included) go through ``np.exp``, which computes each
-    element on its own, so they get the same bits.
+    NumPy's SIMD ``exp`` takes about 5-13 ns an element whose result underflows,
+    against about 1 ns otherwise (docs/issue-16/pf-ffbsi-backward.md), and a backward
+    row is mostly such elements (the particles far from the target). Those entries
+    (below :data:`EXP_ZERO_BELOW`) are set to their exact value 0; the others (NaN
+    included) go through ``np.exp``, which computes each element on its own, so they
+    get the same bits.
 
     Parameters
     ----------
@@ -351,10 +352,11 @@ def _block_densities(
     """The blocked kernel's densities once per distinct particle of each block.
 
     A block of whole joints has a density that depends on the target's own DOFs in
-    that block only, so the K = max over blocks of the distinct indices in
-    ``block_index`` (M, B) become K synthetic targets: row k's block b is block b of
-    the b-th block's k-th distinct particle of ``previous`` (frame t+1), the last one
-    repeated when block b has fewer. One call gives every block's rows.
+    that block only. So K synthetic targets suffice, K the most distinct particles any
+    block's column of ``block_index`` (M, B) holds: target k's DOFs of block b are
+    those of the k-th distinct particle (of ``previous``, frame t+1) in block b's
+    column, the last one repeated where that column has fewer. One call gives every
+    block's rows.
 
     Returns
     -------
