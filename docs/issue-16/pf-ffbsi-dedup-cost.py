@@ -10,6 +10,10 @@ and the MCMC kernel with K = 2. Prints the median CPU ms per frame and the disti
 targets a frame.
 
 Usage: ``python docs/issue-16/pf-ffbsi-dedup-cost.py ROUNDS CONFIG.toml ...``
+
+Run it single-threaded and pinned, as ``jointbench bench`` runs (BLAS threads that
+spin count as CPU time): prefix ``OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1
+MKL_NUM_THREADS=1 taskset -c 0``.
 """
 
 from __future__ import annotations

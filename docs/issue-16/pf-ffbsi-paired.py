@@ -13,6 +13,10 @@ Every "on" run's states are compared bit for bit with the paired "off" run's.
 Usage::
 
     python docs/issue-16/pf-ffbsi-paired.py OFF_TREE ROUNDS CONFIG.toml ...
+
+Run it single-threaded and pinned, as ``jointbench bench`` runs (BLAS threads that
+spin count as CPU time): prefix ``OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1
+MKL_NUM_THREADS=1 taskset -c 0``.
 """
 
 from __future__ import annotations

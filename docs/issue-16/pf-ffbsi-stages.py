@@ -12,6 +12,10 @@ trained noise model, per config, ROUNDS rounds (the first untimed), each case in
   90% intervals of four joints.
 
 Usage: ``python docs/issue-16/pf-ffbsi-stages.py ROUNDS CONFIG.toml ...``
+
+Run it single-threaded and pinned, as ``jointbench bench`` runs (BLAS threads that
+spin count as CPU time): prefix ``OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1
+MKL_NUM_THREADS=1 taskset -c 0``.
 """
 
 from __future__ import annotations
