@@ -27,6 +27,7 @@ from jointbench.estimators.pf.backend import CompiledBox
 from jointbench.estimators.pf.proposals import RomTrimming
 from jointbench.models import limits
 from jointbench.models.kernels import draws, manifold, proposal
+from jointbench.models.kernels import frame as frame_kernels
 from jointbench.models.kernels import resampling as resampling_kernels
 from jointbench.models.kernels import stage as stage_kernels
 from jointbench.models.skeleton import N_DOF
@@ -274,12 +275,19 @@ def test_a_run_is_the_same_with_and_without_the_fused_proposal(params, monkeypat
         return fused_stage(*args)
 
     monkeypatch.setattr(stage_kernels, "stage_step", counted_stage)
+    fused_frame = frame_kernels.frame_step
+
+    def counted_frame(*args):
+        calls.extend(["frame_step"] * stages)  # a frame call runs every stage
+        return fused_frame(*args)
+
+    monkeypatch.setattr(frame_kernels, "frame_step", counted_frame)
+    stages = 1 if "sampling" not in params else 5
     noise = NoiseModel.paper()
     fused = run(ParticleFilter(**params), obs, cal, noise, np.random.default_rng(4))
-    stages = 1 if "sampling" not in params else 5
     assert len(calls) >= 20 * stages
-    if params.get("resampling") == "systematic":  # every observed frame's stages, one call each
-        assert calls.count("stage_step") >= 19 * stages
+    if params.get("resampling") == "systematic":  # every observed frame's stages, fused
+        assert calls.count("stage_step") + calls.count("frame_step") >= 19 * stages
     elif "sampling" in params:  # no fused stage: the walk and the fit draws fused
         assert calls.count("stage_walk_reject") == 20 * stages
         assert calls.count("fit_draws") >= 19 * stages

@@ -113,7 +113,17 @@ def smc_step(
 
     increment, clamped, layers, injected = 0.0, 0, 0, 0
     ess_min, resampled = np.inf, False
-    for k, stage in enumerate(c.stages):
+    stages = c.stages
+    if c.fused_stage is not None and observed:
+        # every stage in one compiled call (issue 16, round 4; the same numbers)
+        done_frame = c.fused_stage.frame(stages, cloud, rng, context, y, mask)
+        if done_frame is not None:
+            cloud = done_frame.cloud
+            clamped, injected = done_frame.clamped, done_frame.injected
+            increment, layers = 0.0 + done_frame.increment, done_frame.layers
+            ess_min, resampled = done_frame.ess_min, True
+            stages = ()
+    for k, stage in enumerate(stages):
         last = k == len(c.stages) - 1
         if c.fused_stage is not None and observed:
             done = c.fused_stage.step(stage, cloud, rng, context, y, mask, not last)

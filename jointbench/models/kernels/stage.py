@@ -239,37 +239,13 @@ def stage_step(
     clamped = 0
     status = call(0)
     if status == AFTER_WALK:
-        m, rounds, undecided = counts[:3].tolist()
-        while True:  # proposal.stage_walk_reject's loop, from where the kernel stopped
-            if undecided:
-                round_rows = rows[:m]
-                inside = codes[:m] == INSIDE
-                unsure = np.flatnonzero(codes[:m] == UNDECIDED)
-                inside[unsure] = decide(walked[round_rows[unsure]])
-                left = round_rows[~inside]
-                m = len(left)
-                rows[:m] = left
-            if rounds == 0 or m == 0:
-                break
-            m, rounds, undecided = _stage_rounds_kernel(
-                previous, dofs, step_sd, moved, lower, upper, joints, False, rounds, h, walked,
-                rows, m, codes,
-            )  # fmt: skip
-            if not undecided:
-                break
-        if m:
-            outside = rows[:m].copy()
-            walked[np.ix_(outside, dofs)] = clamp(walked[outside])[:, dofs]
-            clamped = m
+        clamped = finish_walk(
+            previous, dofs, step_sd, moved, lower, upper, joints, h, walked, rows, codes, counts,
+            decide, clamp,
+        )  # fmt: skip
         status = call(1)
     if status == AFTER_FIT:
-        inside = fit_codes == INSIDE
-        if counts[3]:
-            unsure = np.flatnonzero(fit_codes == UNDECIDED)
-            inside[unsure] = decide(walked[fit_index[unsure]])
-        outside = fit_index[~inside]
-        if len(outside):
-            walked[np.ix_(outside, dofs)] = clamp(walked[outside])[:, dofs]
+        finish_fit(walked, dofs, fit_index, fit_codes, counts, decide, clamp)
         status = call(2)
     proposed = walked
     total, ess, u = values.tolist()
@@ -285,3 +261,118 @@ def stage_step(
         index if resample and done else None,
         taken if resample and done else None,
     )
+
+
+def finish_walk(
+    previous: np.ndarray,
+    dofs: np.ndarray,
+    step_sd: np.ndarray,
+    moved: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    joints: np.ndarray,
+    h: np.ndarray,
+    walked: np.ndarray,
+    rows: np.ndarray,
+    codes: np.ndarray,
+    counts: np.ndarray,
+    decide: Decide,
+    clamp: Clamp,
+) -> int:
+    """The walk of a stage the kernel stopped :data:`AFTER_WALK`, finished in numpy.
+
+    ``proposal.stage_walk_reject``'s loop from where the kernel stopped: the undecided
+    states decided by ``decide``, the rounds left walked by the same kernel, then the
+    states still outside clamped by ``clamp`` (only ``dofs`` kept). ``walked`` is
+    completed in place; the kernel then goes on from phase 1.
+
+    Parameters
+    ----------
+    previous : array, shape (N, 19)
+        The particles before the stage, radians.
+    dofs : array of int64
+        The stage's DOFs.
+    step_sd : array, shape (19,)
+        The walk's SD, radians per frame.
+    moved : array of bool, shape (9,)
+        ``manifold.moved_joints(dofs)``.
+    lower, upper : array, shape (19,)
+        The anatomical bounds, radians.
+    joints : array of int64, shape (9,)
+        ``rom.joint_flags(dofs)``.
+    h : array of uint64, shape (6,)
+        ``draws.handle(rng)``.
+    walked : array, shape (N, 19)
+        The walk so far (written).
+    rows, codes : array, shape (N,)
+        The kernel's row and code buffers (read, then reused).
+    counts : array of int64
+        ``counts[:3] = (m, rounds_left, undecided)`` as the kernel left them.
+    decide, clamp : callable
+        As :func:`stage_step`.
+
+    Returns
+    -------
+    int
+        The walked particles clamped (``trim_reject``'s count).
+    """
+    m, rounds, undecided = counts[:3].tolist()
+    while True:  # proposal.stage_walk_reject's loop, from where the kernel stopped
+        if undecided:
+            round_rows = rows[:m]
+            inside = codes[:m] == INSIDE
+            unsure = np.flatnonzero(codes[:m] == UNDECIDED)
+            inside[unsure] = decide(walked[round_rows[unsure]])
+            left = round_rows[~inside]
+            m = len(left)
+            rows[:m] = left
+        if rounds == 0 or m == 0:
+            break
+        m, rounds, undecided = _stage_rounds_kernel(
+            previous, dofs, step_sd, moved, lower, upper, joints, False, rounds, h, walked,
+            rows, m, codes,
+        )  # fmt: skip
+        if not undecided:
+            break
+    if m:
+        outside = rows[:m].copy()
+        walked[np.ix_(outside, dofs)] = clamp(walked[outside])[:, dofs]
+    return m
+
+
+def finish_fit(
+    walked: np.ndarray,
+    dofs: np.ndarray,
+    fit_index: np.ndarray,
+    fit_codes: np.ndarray,
+    counts: np.ndarray,
+    decide: Decide,
+    clamp: Clamp,
+) -> None:
+    """The fit rows of a stage the kernel stopped :data:`AFTER_FIT`, finished in numpy.
+
+    The undecided rows (``counts[3]`` of them) decided by ``decide``, the rows outside
+    clamped by ``clamp`` (only ``dofs`` kept), in ``walked`` in place; the kernel then
+    goes on from phase 2 (the weighing).
+
+    Parameters
+    ----------
+    walked : array, shape (N, 19)
+        The proposal with the fit rows drawn, radians (written).
+    dofs : array of int64
+    fit_index : array of int64, shape (M,)
+        The rows the fit drew.
+    fit_codes : array of int8, shape (M,)
+        Their anatomical codes.
+    counts : array of int64
+        As the kernel left them.
+    decide, clamp : callable
+        As :func:`stage_step`.
+    """
+    inside = fit_codes == INSIDE
+    if counts[3]:
+        unsure = np.flatnonzero(fit_codes == UNDECIDED)
+        inside[unsure] = decide(walked[fit_index[unsure]])
+    outside = fit_index[~inside]
+    if len(outside):
+        walked[np.ix_(outside, dofs)] = clamp(walked[outside])[:, dofs]
