@@ -192,10 +192,12 @@ def test_a_run_takes_one_frame_call_per_observed_frame(monkeypatch) -> None:
 def test_no_in_kernel_draws_falls_back_to_the_numpy_path(config: str, monkeypatch) -> None:
     """``draws.supported()`` false: no fused walk, stage or frame; the numpy-drawn path
     runs, with the numbers of the fused one (every path is the same stream)."""
+    from jointbench.estimators import resampling
     from jointbench.estimators.base import run
     from jointbench.estimators.noise import NoiseModel
     from jointbench.estimators.pf import ParticleFilter
-    from jointbench.models.kernels import draws, proposal
+    from jointbench.models.kernels import draws, joint, proposal
+    from jointbench.models.kernels import resampling as kernel_resampling
     from jointbench.testing.recordings import noiseless_recording
 
     params: dict = {"particles": 64}
@@ -220,6 +222,8 @@ def test_no_in_kernel_draws_falls_back_to_the_numpy_path(config: str, monkeypatc
 
     for module, name in (
         (frame_kernels, "frame_step"),
+        (joint, "walk_weigh"),
+        (kernel_resampling, "multinomial_index"),
         (stage_kernels, "stage_step"),
         (proposal, "walk_reject_box"),
         (proposal, "stage_walk_reject"),
@@ -229,6 +233,110 @@ def test_no_in_kernel_draws_falls_back_to_the_numpy_path(config: str, monkeypatc
     pf = ParticleFilter(**params)
     plain = run(pf, obs, cal, noise, np.random.default_rng(9))
     assert pf.components_.fused_stage is None
+    assert pf.components_.fused_joint is None
+    assert pf.components_.resampler.scheme is not resampling.compiled_multinomial
     assert not pf.components_.proposal.trimming.fused_walk
     assert calls == []
     assert np.array_equal(fused.states, plain.states)
+
+
+# --- the paper's filter: walk, redraws and weighing in one call; multinomial compiled ----
+
+
+@pytest.mark.parametrize(
+    "weights",
+    [
+        "random",
+        "one-heavy",  # one particle holds almost all the weight: long runs of equal sums
+        "zeros",  # most weights exactly 0: equal cumulative sums, ties for the search
+    ],
+)
+def test_compiled_multinomial_is_numpys_bit_for_bit(weights: str) -> None:
+    """``multinomial_index`` against ``resampling.multinomial``: the same indices and the
+    same generator state after (it must draw ``rng.random(N)`` in numpy's order)."""
+    from jointbench.estimators import resampling
+    from jointbench.models.kernels.resampling import multinomial_index
+
+    source = np.random.default_rng(11)
+    for n in (1, 7, 512, 2048):
+        w = source.random(n)
+        if weights == "one-heavy":
+            w = np.full(n, 1e-300)
+            w[n // 2] = 1.0
+        elif weights == "zeros":
+            w = np.where(source.random(n) < 0.9, 0.0, w)
+            w[0] = 0.0
+            w[-1] = max(w[-1], 0.5)
+        w = w / w.sum()
+        compiled_rng, numpy_rng = np.random.default_rng(n), np.random.default_rng(n)
+        got = multinomial_index(w, compiled_rng)
+        want = resampling.multinomial(w, numpy_rng)
+        assert np.array_equal(got, want)
+        assert compiled_rng.bit_generator.state == numpy_rng.bit_generator.state
+
+
+def _joint_components(step_scale: float):
+    """A reset ``pf`` (joint sampling, attitude box, full-Σy Gaussian) and a recording."""
+    from jointbench.estimators.noise import NoiseModel
+    from jointbench.estimators.pf import ParticleFilter
+    from jointbench.testing.recordings import noiseless_recording
+
+    obs, cal, _truth = noiseless_recording(4)
+    pf = ParticleFilter(particles=N, step_scale=step_scale)
+    pf.reset(cal.skeleton, cal, NoiseModel.paper(), np.random.default_rng(0))
+    return pf.components_, obs, cal
+
+
+@pytest.mark.parametrize("tracking", ["all", "no-left-hand"])
+@pytest.mark.parametrize("case", ["near", "spread", "impossible"])
+def test_the_fused_joint_step_is_propose_then_weigh_bit_for_bit(case: str, tracking: str) -> None:
+    """``FusedJoint.step`` against ``Bootstrap.propose`` then ``OnePass.weigh`` over three
+    frames: the same particles, log-weights, increment, ESS, clamp count and generator
+    state. The wide steps leave rows outside after the redraws (the call stops for the
+    clamp); an observation 1e200 m away makes every particle impossible."""
+    from jointbench.models.kernels import joint
+
+    calls: list[int] = []
+    kernel = joint._walk_weigh_kernel
+
+    def recorded(*args):
+        calls.append(kernel(*args))
+        return calls[-1]
+
+    joint._walk_weigh_kernel = recorded
+    try:
+        c, obs, cal = _joint_components(8.0 if case == "spread" else 1.0)
+        assert c.fused_joint is not None
+        stage = c.stages[0]
+        mask = np.ones(36, dtype=bool)
+        if tracking == "no-left-hand":
+            mask[15:18] = False
+        thetas = cal.theta0 + np.random.default_rng(2).normal(0.0, 0.05, (N, N_DOF))
+        fused = plain = Cloud.uniform(ParticleState(thetas))
+        fused_rng, plain_rng = np.random.default_rng(40), np.random.default_rng(40)
+        for t in range(1, 4):
+            y = obs.points[t].reshape(-1) * (1e200 if case == "impossible" else 1.0)
+            y = np.where(mask, y, np.nan)
+            got = c.fused_joint.step(fused, fused_rng, y, mask)
+            assert got is not None
+            proposed = c.proposal.propose(stage, plain.particles, plain_rng, None)
+            moved = plain.with_particles(proposed.particles)
+
+            def log_g(st, x, _y=y):
+                return c.likelihood.stage_log_g(st.partition, True, x, _y, mask)
+
+            want = c.weighting.weigh(stage, moved, log_g, plain_rng)
+            assert np.array_equal(got.weighed.cloud.particles.thetas, want.cloud.particles.thetas)
+            assert np.array_equal(got.weighed.cloud.log_weights, want.cloud.log_weights)
+            assert got.weighed.increment == want.increment
+            assert got.weighed.ess_min == want.ess_min
+            assert got.clamped == proposed.clamped
+            assert fused_rng.bit_generator.state == plain_rng.bit_generator.state
+            fused, plain = got.weighed.cloud, want.cloud
+    finally:
+        joint._walk_weigh_kernel = kernel
+    if case == "spread":
+        assert any(m > 0 for m in calls)  # the call stopped for a clamp
+    if case == "impossible":
+        assert got.weighed.increment == -np.inf
+    assert 0 in calls

@@ -30,9 +30,10 @@ from jointbench.estimators.params import (
     check_params,
     documented,
 )
-from jointbench.estimators.pf.backend import numba_backend, numpy_backend
+from jointbench.estimators.pf.backend import CompiledBox, numba_backend, numpy_backend
+from jointbench.estimators.pf.fused_joint import FusedJoint
 from jointbench.estimators.pf.fused_stage import FusedStage
-from jointbench.estimators.pf.likelihood import Pointwise, build_likelihood
+from jointbench.estimators.pf.likelihood import Pointwise, WholeBodyGaussian, build_likelihood
 from jointbench.estimators.pf.proposals import (
     Bootstrap,
     Diffusion,
@@ -55,6 +56,13 @@ def _in_kernel_draws() -> bool:
     from jointbench.models.kernels import draws  # late: numba compiles on first use
 
     return draws.supported()
+
+
+def _is_compiled_likelihood(log_likelihood: object) -> bool:
+    """Whether ``log_likelihood`` is the compiled full-Σy Gaussian (its kernel fusable)."""
+    from jointbench.models.kernels import likelihood  # late: numba compiles on first use
+
+    return isinstance(log_likelihood, likelihood.Likelihood)
 
 
 if TYPE_CHECKING:
@@ -457,6 +465,9 @@ class ParticleFilter(Estimator):
             if self.compiled and self.resampling == "systematic"
             else resampling.get_scheme(self.resampling)
         )
+        if self.compiled and self.resampling == "multinomial" and _in_kernel_draws():
+            # the paper's scheme with its draws inside the kernel (issue 16, round 4)
+            scheme = resampling.compiled_multinomial
         resampler = Resampler(scheme, resampling.get_trigger(self.trigger), self.ess_threshold)
         # Partitioned sampling resampling systematically after every stage: each stage's
         # weighing and resampling in one compiled call (issue 16; equal to rounding, so
@@ -497,6 +508,20 @@ class ParticleFilter(Estimator):
         if fused and trimming.fused_walk and self.rom_space == "anatomical":
             if isinstance(likelihood, Pointwise):
                 fused_stage = FusedStage(proposal, likelihood)
+        # The paper's filter's walk, redraws and full-Σy weighing in one compiled call
+        # (issue 16, round 4; the same numbers).
+        fused_joint = None
+        if (
+            self.sampling == "joint"
+            and isinstance(weighting, OnePass)
+            and trimming.fused_walk
+            and self.rom_space == "attitude"
+            and isinstance(trimming.rom, CompiledBox)
+            and type(proposal) is Bootstrap
+            and isinstance(likelihood, WholeBodyGaussian)
+            and _is_compiled_likelihood(likelihood.log_likelihood)
+        ):
+            fused_joint = FusedJoint(proposal, likelihood.log_likelihood, weighting)
         self.components_ = Components(
             stages=stages,
             proposal=proposal,
@@ -508,6 +533,7 @@ class ParticleFilter(Estimator):
             covariance=self.covariance,
             fused_stages=fused,
             fused_stage=fused_stage,
+            fused_joint=fused_joint,
             report_stages=report_stages,
         )
         self.rng_ = rng

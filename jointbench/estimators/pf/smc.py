@@ -29,6 +29,7 @@ from typing import NamedTuple
 import numpy as np
 
 from jointbench.estimators.pf.backend import Backend
+from jointbench.estimators.pf.fused_joint import FusedJoint
 from jointbench.estimators.pf.fused_stage import FusedStage
 from jointbench.estimators.pf.likelihood import StageLikelihood
 from jointbench.estimators.pf.proposals import Bootstrap, Stage
@@ -72,6 +73,10 @@ class Components:
     #: compiled call (the same numbers; set with ``fused_stages`` when the proposal's
     #: walk is compiled and the likelihood point-wise: ``pf.fused_stage``).
     fused_stage: FusedStage | None = None
+    #: The paper's filter's observed frame proposed and weighed in one compiled call
+    #: (the same numbers; set for compiled joint sampling with the attitude box, the
+    #: full-Σy Gaussian and one-pass weighting: ``pf.fused_joint``).
+    fused_joint: FusedJoint | None = None
 
 
 def smc_step(
@@ -122,6 +127,15 @@ def smc_step(
             clamped, injected = done_frame.clamped, done_frame.injected
             increment, layers = 0.0 + done_frame.increment, done_frame.layers
             ess_min, resampled = done_frame.ess_min, True
+            stages = ()
+    if c.fused_joint is not None and observed:
+        # the whole-state walk and its weighing in one compiled call (round 4)
+        joint = c.fused_joint.step(cloud, rng, y, mask)
+        if joint is not None:
+            weighed = joint.weighed
+            cloud = weighed.cloud
+            clamped, increment, layers = joint.clamped, 0.0 + weighed.increment, weighed.layers
+            ess_min, resampled = min(ess_min, weighed.ess_min), weighed.resampled
             stages = ()
     for k, stage in enumerate(stages):
         last = k == len(c.stages) - 1

@@ -97,7 +97,11 @@ class OnePass:
         rng: np.random.Generator,
     ) -> Weighed:
         """Weigh ``cloud`` by the stage's likelihood; prior weights kept if all are 0."""
-        unnormalised = cloud.log_weights + log_g(stage, cloud.particles.thetas)
+        return self.weighed(cloud, cloud.log_weights + log_g(stage, cloud.particles.thetas))
+
+    def weighed(self, cloud: Cloud, unnormalised: np.ndarray) -> Weighed:
+        """:meth:`weigh` from ``cloud.log_weights + log_g`` (N,) already summed (by a
+        compiled call that computed ``log_g``: ``pf.fused_joint``)."""
         total = logsumexp(unnormalised)
         if not np.isfinite(total):  # every particle impossible: keep the prior weights
             return Weighed(cloud, -np.inf, 1, np.inf, False)

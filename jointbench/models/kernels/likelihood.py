@@ -116,6 +116,15 @@ class Likelihood:
             raise ValueError(f"observed_mask must have shape ({N_OBS},), got {mask.shape}")
         return self._factors.factor(mask)
 
+    def kernel_arguments(self, y: np.ndarray, observed_mask: np.ndarray) -> tuple:
+        """``(chain, y_obs, index, whiten, diagonal, constant)``: what the kernel takes
+        after the states for this observation (for a caller fusing it with other steps,
+        ``kernels.joint``; :meth:`__call__` passes the same)."""
+        factor = self.factor(observed_mask)
+        index = factor.index
+        y_obs = np.ascontiguousarray(np.asarray(y, dtype=np.float64).reshape(N_OBS)[index])
+        return self._chain, y_obs, index, factor.whiten_c, self.diagonal, factor.log_norm
+
     def __call__(
         self,
         particles: np.ndarray,
