@@ -340,3 +340,23 @@ def test_the_fused_joint_step_is_propose_then_weigh_bit_for_bit(case: str, track
     if case == "impossible":
         assert got.weighed.increment == -np.inf
     assert 0 in calls
+
+
+@pytest.mark.parametrize("space", ["attitude", "anatomical"])
+def test_a_stage_clamp_is_the_whole_clamp_on_its_joints_bit_for_bit(space: str) -> None:
+    """``RangeOfMotion.clamp(..., dofs=)`` (its canonical vectors of the stage's joints
+    only) against the whole-state clamp: the stage's joints equal bit for bit, the other
+    joints as given; and far outside states so that every joint clamps."""
+    from jointbench.estimators import motion
+    from jointbench.estimators.likelihoods import body_partitions
+
+    rom = motion.load_range_of_motion()
+    thetas = np.random.default_rng(6).normal(0.0, 2.5, (200, N_DOF))  # beyond pi, too
+    whole = rom.clamp(thetas, space)
+    assert not np.array_equal(whole, thetas)
+    for partition in body_partitions():
+        dofs = np.asarray(partition.dofs)
+        got = rom.clamp(thetas, space, dofs=dofs)
+        assert np.array_equal(got[:, dofs], whole[:, dofs]), partition.name
+        others = np.setdiff1d(np.arange(N_DOF), dofs)
+        assert np.array_equal(got[:, others], thetas[:, others]), partition.name

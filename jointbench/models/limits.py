@@ -84,7 +84,7 @@ The paper evaluates the lower limbs only.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
@@ -379,8 +379,15 @@ class RangeOfMotion:
         _check_space(space)
         thetas = _check_states(thetas)
         out = thetas.copy()
-        canon = canonical_attitude(thetas)
         chosen = None if dofs is None else set(np.asarray(dofs).ravel().tolist())
+        joints = None
+        if chosen is not None:  # only the clamped joints' canonical vectors are read
+            joints = [
+                name
+                for name, _n in JOINTS
+                if not chosen.isdisjoint(range(JOINT_SLICES[name].start, JOINT_SLICES[name].stop))
+            ]
+        canon = canonical_attitude(thetas, joints)
         for name, n in JOINTS:
             s = JOINT_SLICES[name]
             if chosen is not None and chosen.isdisjoint(range(s.start, s.stop)):
@@ -435,16 +442,20 @@ class RangeOfMotion:
 # --- vectorised helpers ---------------------------------------------------------------
 
 
-def canonical_attitude(thetas: np.ndarray) -> np.ndarray:
+def canonical_attitude(thetas: np.ndarray, joints: Sequence[str] | None = None) -> np.ndarray:
     """States with each 3-DOF attitude vector's angle wrapped into [0, pi], (..., 19).
 
     The same postures as :func:`jointbench.models.rotations.canonical`, in closed form
     (a rotation by ``t`` about ``n`` is a rotation by ``t - 2 pi`` about ``n``).
+
+    ``joints``: wrap only these joints (names of ``JOINTS``), the others copied as they
+    are; each joint's result is the same bit for bit (issue 16: a stage's clamp reads
+    only its own joints). Default: every joint.
     """
     thetas = np.asarray(thetas, dtype=float)
     out = thetas.copy()
     for name, n in JOINTS:
-        if n != 3:
+        if n != 3 or (joints is not None and name not in joints):
             continue
         s = JOINT_SLICES[name]
         v = thetas[..., s]
