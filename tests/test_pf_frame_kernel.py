@@ -103,6 +103,7 @@ def test_the_frame_kernel_is_the_stages_one_by_one_bit_for_bit(
         context = cal.theta0 + 0.05 * t if fit else None
         got = c.fused_stage.frame(stages, framed, framed_rng, context, y, mask)
         assert got is not None
+        assert c.fused_stage._frame_plan(stages, mask).carry  # the trunk's rotations carried
         cloud, increment, layers, ess_min, clamped, injected = _stage_by_stage(
             c, stages, stepped, stepped_rng, context, y, mask
         )
@@ -360,3 +361,14 @@ def test_a_stage_clamp_is_the_whole_clamp_on_its_joints_bit_for_bit(space: str) 
         assert np.array_equal(got[:, dofs], whole[:, dofs]), partition.name
         others = np.setdiff1d(np.arange(N_DOF), dofs)
         assert np.array_equal(got[:, others], thetas[:, others]), partition.name
+
+
+def test_carrying_the_trunk_needs_the_trunk_first_and_alone() -> None:
+    """The trunk's rotations are carried only when stage 0 moves the trunk and no later
+    stage does (otherwise a later stage's FK would read a stale rotation)."""
+    trunk, arm, hip = np.r_[0:3], np.r_[3:7], np.r_[11:15]
+    assert frame_kernels.carries_trunk([trunk, arm, hip])
+    assert not frame_kernels.carries_trunk([arm, trunk, hip])
+    assert not frame_kernels.carries_trunk([trunk, np.r_[0:7]])
+    assert not frame_kernels.carries_trunk([np.r_[0:7], hip])
+    assert not frame_kernels.carries_trunk([])

@@ -220,6 +220,7 @@ class FusedStage:
                     nu=float(nu),
                     decide=tuple(f[8] for f in fixed),
                     clamp=tuple(f[9] for f in fixed),
+                    carry=frame.carries_trunk([f[0] for f in fixed]),
                 )
         if len(self._plans) < 256:  # memory stays flat on long recordings
             self._plans[key] = plan

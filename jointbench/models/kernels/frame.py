@@ -31,6 +31,7 @@ import numpy as np
 from numba import njit
 
 from jointbench.models.kernels.draws import handle
+from jointbench.models.kernels.points import KEEP_TRUNK, READ_TRUNK
 from jointbench.models.kernels.resampling import systematic_index
 from jointbench.models.kernels.scalar import CACHE
 from jointbench.models.kernels.stage import (
@@ -56,7 +57,7 @@ def _frame_kernel(
     points, point_offsets, step_sd, lower, upper, redraws, centre, fit_scale, chain, y,
     whitening, log_norm, density, nu, h, ping, walked, final, rows, codes, fit_index,
     fit_codes, log_g, scratch_log_weights, final_log_weights, index, counts, values, totals,
-    esses,
+    esses, carry, trunk, trunk_ping,
 ):  # fmt: skip
     """Stages ``start`` on (stage ``start`` from ``phase``), each ``_stage_kernel``.
 
@@ -67,6 +68,11 @@ def _frame_kernel(
     stage's status (``stage.AFTER_WALK`` / ``AFTER_FIT``, or :data:`IMPOSSIBLE` after
     its weighing) with ``counts[5]`` the stage; ``totals[k]``, ``esses[k]`` written for
     every stage done (and ``values`` holding the stopped stage's ``(total, ess, u)``).
+
+    ``carry``: stage 0 is the trunk's and no later stage moves it, so stage 0 keeps each
+    proposal's trunk rotation in ``trunk`` (N, 9), each resampling gathers them into
+    ``trunk_ping[k % 2]`` and the limbs' stages read them (``points.READ_TRUNK``)
+    instead of recomputing them.
     """
     n_stages = dof_offsets.shape[0] - 1
     for k in range(start, n_stages):
@@ -81,11 +87,18 @@ def _frame_kernel(
         resample = not last
         stage_dofs = dofs[dof_offsets[k] : dof_offsets[k + 1]]
         stage_points = points[point_offsets[k] : point_offsets[k + 1]]
+        trunk_mode = 0
+        trunk_in = trunk
+        if carry:
+            trunk_mode = KEEP_TRUNK if k == 0 else READ_TRUNK
+            if k > 0:
+                trunk_in = trunk_ping[(k - 1) % 2]
+        trunk_out = trunk_ping[k % 2]
         status = _stage_kernel(
             stage_phase, previous, weights_in, stage_dofs, step_sd, moved[k], lower, upper,
             joints[k], redraws, centre, fit_scale, chain, limbs[k], y, stage_points, whitening,
             log_norm, density, nu, resample, h, out, rows, codes, fit_index, fit_codes, log_g,
-            out_log_weights, index, taken, counts, values,
+            out_log_weights, index, taken, counts, values, trunk_in, trunk_mode, trunk_out,
         )  # fmt: skip
         if status != DONE:
             counts[5] = k
@@ -129,6 +142,8 @@ class FramePlan:
         As ``points.fk_point_log_g``.
     decide, clamp : tuple of callables, one per stage
         As ``stage.stage_step``'s.
+    carry : bool
+        Carry the trunk's rotations from stage 0 (:func:`carries_trunk`).
     """
 
     dofs: np.ndarray
@@ -150,6 +165,9 @@ class FramePlan:
     nu: float
     decide: tuple[Decide, ...]
     clamp: tuple[Clamp, ...]
+    #: Stage 0 moves the trunk's DOFs (0-2) and no later stage does: the trunk's
+    #: rotations are carried from stage 0 (see ``_frame_kernel``).
+    carry: bool = False
 
     @property
     def stages(self) -> int:
@@ -159,6 +177,15 @@ class FramePlan:
     def stage_dofs(self, k: int) -> np.ndarray:
         """Stage ``k``'s DOFs (a view)."""
         return self.dofs[self.dof_offsets[k] : self.dof_offsets[k + 1]]
+
+
+def carries_trunk(stage_dofs: Sequence[np.ndarray]) -> bool:
+    """Whether the first stage moves exactly the trunk's DOFs (0, 1, 2) and no later
+    stage moves any of them (then the trunk's rotation of a particle is the one the
+    first stage computed, through every later stage)."""
+    if not stage_dofs or sorted(np.asarray(stage_dofs[0]).tolist()) != [0, 1, 2]:
+        return False
+    return all(not set(np.asarray(d).tolist()) & {0, 1, 2} for d in stage_dofs[1:])
 
 
 def offsets(parts: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -192,6 +219,8 @@ class FrameBuffers:
         self.esses = np.empty(stages)
         # Cloud.resampled's weights: np.full(n, -np.log(n)), the same bits
         self.uniform = np.full(n, -np.log(n))
+        self.trunk = np.empty((n, 9))  # the trunk's stage's rotations (row-major 3x3)
+        self.trunk_ping = np.empty((2, n, 9))
 
     def fits(self, n: int, n_fit: int, stages: int) -> bool:
         """Whether these buffers are for ``n`` particles, ``n_fit`` fit rows, ``stages``."""
@@ -270,7 +299,8 @@ def frame_step(
             plan.lower, plan.upper, plan.redraws, centre, plan.fit_scale, plan.chain, y,
             plan.whitening, plan.log_norm, plan.density, plan.nu, h, b.ping, b.walked, final,
             b.rows, b.codes, b.fit_index, b.fit_codes, b.log_g, b.log_weights,
-            final_log_weights, b.index, b.counts, b.values, b.totals, b.esses,
+            final_log_weights, b.index, b.counts, b.values, b.totals, b.esses, plan.carry,
+            b.trunk, b.trunk_ping,
         )  # fmt: skip
 
     last = plan.stages - 1
@@ -301,5 +331,7 @@ def frame_step(
             weights = np.exp(weights_in)  # Cloud.weights(), as the per-stage path
             index = systematic_index(weights / weights.sum(), float(b.values[2]))
             b.ping[k % 2] = walked[index]
+            if plan.carry:  # the carried trunk rotations follow their particles
+                b.trunk_ping[k % 2] = (b.trunk if k == 0 else b.trunk_ping[(k - 1) % 2])[index]
             status = call(k + 1, 0)
     return FrameResult(final, final_log_weights, b.totals.tolist(), b.esses.tolist(), clamped)

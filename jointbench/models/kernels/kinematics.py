@@ -167,11 +167,25 @@ def block_points_some(states, count: int, chain, limbs, rts, pts) -> None:
     Shared by :func:`_fk_some_kernel` and the fused FK + likelihood kernel
     (:mod:`jointbench.models.kernels.points`).
     """
+    block_trunk_rotations(states, count, rts)
+    block_limb_points(states, count, chain, limbs, rts, pts)
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def block_trunk_rotations(states, count: int, rts) -> None:
+    """The trunk's rotation of each particle of a loaded block, into ``rts`` (9 rows)."""
     b = BLOCK
     for i in range(count):
         rt = rotmat(states[i], states[b + i], states[2 * b + i])
         for j in range(9):
             rts[j * b + i] = rt[j]
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def block_limb_points(states, count: int, chain, limbs, rts, pts) -> None:
+    """:func:`block_points_some` after the trunk's rotations (``rts``, however got:
+    computed by :func:`block_trunk_rotations` or carried from an earlier stage)."""
+    b = BLOCK
     for k in range(4):
         level = limbs[k]
         if level == SKIP:

@@ -23,7 +23,11 @@ import math
 import numpy as np
 from numba import njit
 
-from jointbench.models.kernels.kinematics import block_points_some
+from jointbench.models.kernels.kinematics import (
+    block_limb_points,
+    block_points_some,
+    block_trunk_rotations,
+)
 from jointbench.models.kernels.scalar import BLOCK, CACHE, as_states, load_block
 from jointbench.models.skeleton import N_OBS, N_POINTS
 
@@ -120,7 +124,6 @@ def _fk_log_g_kernel(thetas, chain, limbs, y, points, whitening, log_norm, densi
     is theirs bit for bit.
     """
     b = BLOCK
-    half_nu3 = 0.5 * (nu + 3.0)
     states = np.empty(19 * b)
     rts = np.empty(9 * b)
     pts = np.empty(36 * b)
@@ -129,22 +132,66 @@ def _fk_log_g_kernel(thetas, chain, limbs, y, points, whitening, log_norm, densi
         count = min(b, n - start)
         load_block(thetas, start, count, states)
         block_points_some(states, count, chain, limbs, rts, pts)
-        for i in range(count):
-            total = 0.0
-            for m in range(points.shape[0]):
-                k = points[m]
-                r0 = y[3 * k] - pts[(3 * k) * b + i]
-                r1 = y[3 * k + 1] - pts[(3 * k + 1) * b + i]
-                r2 = y[3 * k + 2] - pts[(3 * k + 2) * b + i]
-                q = 0.0
-                for j in range(3):
-                    w = whitening[k, j, 0] * r0 + whitening[k, j, 1] * r1 + whitening[k, j, 2] * r2
-                    q += w * w
-                if density == 0:
-                    total += log_norm[k] - 0.5 * q
-                else:
-                    total += log_norm[k] - half_nu3 * math.log1p(q / nu)
-            out[start + i] = -np.inf if math.isnan(total) else total
+        _block_log_g(pts, start, count, y, points, whitening, log_norm, density, nu, out)
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def _block_log_g(pts, start, count, y, points, whitening, log_norm, density, nu, out) -> None:
+    """``_point_log_g_kernel``'s sum for a block's points (``pts``, structure of arrays)."""
+    b = BLOCK
+    half_nu3 = 0.5 * (nu + 3.0)
+    for i in range(count):
+        total = 0.0
+        for m in range(points.shape[0]):
+            k = points[m]
+            r0 = y[3 * k] - pts[(3 * k) * b + i]
+            r1 = y[3 * k + 1] - pts[(3 * k + 1) * b + i]
+            r2 = y[3 * k + 2] - pts[(3 * k + 2) * b + i]
+            q = 0.0
+            for j in range(3):
+                w = whitening[k, j, 0] * r0 + whitening[k, j, 1] * r1 + whitening[k, j, 2] * r2
+                q += w * w
+            if density == 0:
+                total += log_norm[k] - 0.5 * q
+            else:
+                total += log_norm[k] - half_nu3 * math.log1p(q / nu)
+        out[start + i] = -np.inf if math.isnan(total) else total
+
+
+#: ``trunk_mode`` of :func:`_fk_log_g_carried_kernel`: compute the trunk's rotations and
+#: keep them, or read the ones kept.
+KEEP_TRUNK, READ_TRUNK = 1, 2
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _fk_log_g_carried_kernel(
+    thetas, trunk, trunk_mode, chain, limbs, y, points, whitening, log_norm, density, nu, out
+):
+    """``_fk_log_g_kernel`` with the trunk's rotation of each particle carried (issue 16,
+    round 4): ``trunk`` (N, 9) is written (:data:`KEEP_TRUNK`: the trunk's stage) or read
+    (:data:`READ_TRUNK`: a limb's stage, whose particles kept the trunk of the stage that
+    wrote them, gathered through each resampling) instead of each limb's stage
+    recomputing it. The same ``rotmat`` of the same trunk values, so the same bits.
+    """
+    b = BLOCK
+    states = np.empty(19 * b)
+    rts = np.empty(9 * b)
+    pts = np.empty(36 * b)
+    n = thetas.shape[0]
+    for start in range(0, n, b):
+        count = min(b, n - start)
+        load_block(thetas, start, count, states)
+        if trunk_mode == KEEP_TRUNK:
+            block_trunk_rotations(states, count, rts)
+            for i in range(count):
+                for j in range(9):
+                    trunk[start + i, j] = rts[j * b + i]
+        else:
+            for i in range(count):
+                for j in range(9):
+                    rts[j * b + i] = trunk[start + i, j]
+        block_limb_points(states, count, chain, limbs, rts, pts)
+        _block_log_g(pts, start, count, y, points, whitening, log_norm, density, nu, out)
 
 
 def fk_point_log_g(
