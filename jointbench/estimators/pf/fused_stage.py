@@ -9,6 +9,12 @@ resampling after every stage) spent most of a stage in the Python between its ke
 order, so the same particles, weights, ancestors and random stream bit for bit as
 ``Bootstrap``/``FitMixture.propose`` followed by ``CompiledOnePass.weigh`` or
 ``weigh_resample`` (``tests/test_pf_proposal_kernels.py`` runs both).
+
+:meth:`FusedStage.frame` (issue 16, round 4) goes one further: every stage of an observed
+frame in one compiled call (:func:`jointbench.models.kernels.frame.frame_step`), the
+stages looped inside the kernel, their fixed arguments gathered once per tracking
+pattern and the scratch buffers once per run; the same numbers as :meth:`FusedStage.step`
+stage after stage (``tests/test_pf_frame_kernel.py``).
 """
 
 from __future__ import annotations
