@@ -193,12 +193,10 @@ def test_a_run_takes_one_frame_call_per_observed_frame(monkeypatch) -> None:
 def test_no_in_kernel_draws_falls_back_to_the_numpy_path(config: str, monkeypatch) -> None:
     """``draws.supported()`` false: no fused walk, stage or frame; the numpy-drawn path
     runs, with the numbers of the fused one (every path is the same stream)."""
-    from jointbench.estimators import resampling
     from jointbench.estimators.base import run
     from jointbench.estimators.noise import NoiseModel
     from jointbench.estimators.pf import ParticleFilter
     from jointbench.models.kernels import draws, joint, proposal
-    from jointbench.models.kernels import resampling as kernel_resampling
     from jointbench.testing.recordings import noiseless_recording
 
     params: dict = {"particles": 64}
@@ -224,7 +222,6 @@ def test_no_in_kernel_draws_falls_back_to_the_numpy_path(config: str, monkeypatc
     for module, name in (
         (frame_kernels, "frame_step"),
         (joint, "walk_weigh"),
-        (kernel_resampling, "multinomial_index"),
         (stage_kernels, "stage_step"),
         (proposal, "walk_reject_box"),
         (proposal, "stage_walk_reject"),
@@ -235,45 +232,12 @@ def test_no_in_kernel_draws_falls_back_to_the_numpy_path(config: str, monkeypatc
     plain = run(pf, obs, cal, noise, np.random.default_rng(9))
     assert pf.components_.fused_stage is None
     assert pf.components_.fused_joint is None
-    assert pf.components_.resampler.scheme is not resampling.compiled_multinomial
     assert not pf.components_.proposal.trimming.fused_walk
     assert calls == []
     assert np.array_equal(fused.states, plain.states)
 
 
-# --- the paper's filter: walk, redraws and weighing in one call; multinomial compiled ----
-
-
-@pytest.mark.parametrize(
-    "weights",
-    [
-        "random",
-        "one-heavy",  # one particle holds almost all the weight: long runs of equal sums
-        "zeros",  # most weights exactly 0: equal cumulative sums, ties for the search
-    ],
-)
-def test_compiled_multinomial_is_numpys_bit_for_bit(weights: str) -> None:
-    """``multinomial_index`` against ``resampling.multinomial``: the same indices and the
-    same generator state after (it must draw ``rng.random(N)`` in numpy's order)."""
-    from jointbench.estimators import resampling
-    from jointbench.models.kernels.resampling import multinomial_index
-
-    source = np.random.default_rng(11)
-    for n in (1, 7, 512, 2048):
-        w = source.random(n)
-        if weights == "one-heavy":
-            w = np.full(n, 1e-300)
-            w[n // 2] = 1.0
-        elif weights == "zeros":
-            w = np.where(source.random(n) < 0.9, 0.0, w)
-            w[0] = 0.0
-            w[-1] = max(w[-1], 0.5)
-        w = w / w.sum()
-        compiled_rng, numpy_rng = np.random.default_rng(n), np.random.default_rng(n)
-        got = multinomial_index(w, compiled_rng)
-        want = resampling.multinomial(w, numpy_rng)
-        assert np.array_equal(got, want)
-        assert compiled_rng.bit_generator.state == numpy_rng.bit_generator.state
+# --- the paper's filter: walk, redraws and weighing in one call ---------------------------
 
 
 def _joint_components(step_scale: float):
@@ -298,13 +262,13 @@ def test_the_fused_joint_step_is_propose_then_weigh_bit_for_bit(case: str, track
     from jointbench.models.kernels import joint
 
     calls: list[int] = []
-    kernel = joint._walk_weigh_kernel
+    kernel = joint._walk_reject_box_kernel
 
     def recorded(*args):
         calls.append(kernel(*args))
         return calls[-1]
 
-    joint._walk_weigh_kernel = recorded
+    joint._walk_reject_box_kernel = recorded
     try:
         c, obs, cal = _joint_components(8.0 if case == "spread" else 1.0)
         assert c.fused_joint is not None
@@ -335,12 +299,12 @@ def test_the_fused_joint_step_is_propose_then_weigh_bit_for_bit(case: str, track
             assert fused_rng.bit_generator.state == plain_rng.bit_generator.state
             fused, plain = got.weighed.cloud, want.cloud
     finally:
-        joint._walk_weigh_kernel = kernel
+        joint._walk_reject_box_kernel = kernel
     if case == "spread":
-        assert any(m > 0 for m in calls)  # the call stopped for a clamp
+        assert any(m > 0 for m in calls)  # rows left outside: the clamp between the kernels
     if case == "impossible":
         assert got.weighed.increment == -np.inf
-    assert 0 in calls
+    assert len(calls) == 3  # one walk a frame
 
 
 @pytest.mark.parametrize("space", ["attitude", "anatomical"])

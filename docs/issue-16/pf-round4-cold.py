@@ -2,8 +2,8 @@
 
 Run with an empty ``NUMBA_CACHE_DIR`` for the cold figures (again for the cached ones).
 In order: the draws probe, the two kernels ``pf``'s fused call wraps (the walk with its
-redraws, the full-Σy likelihood), then ``joint.walk_weigh`` (round 4), the compiled
-multinomial (round 4), a partitioned stage (``stage.stage_step``, whose kernel took the
+redraws, the full-Σy likelihood), then ``joint.walk_weigh`` (round 4: the two in turn,
+nothing new to compile), a partitioned stage (``stage.stage_step``, whose kernel took the
 carried-trunk FK in round 4) and the frame call (``frame.frame_step``, round 4). Each
 line's first call compiles what the calls before it did not.
 
@@ -25,7 +25,7 @@ def main() -> None:
     from jointbench.estimators.noise import NoiseModel
     from jointbench.estimators.pf import ParticleFilter
     from jointbench.estimators.pf.state import Cloud
-    from jointbench.models.kernels import draws, proposal, resampling
+    from jointbench.models.kernels import draws, proposal
     from jointbench.models.kernels.likelihood import Likelihood
     from jointbench.testing.recordings import noiseless_recording
 
@@ -67,9 +67,6 @@ def main() -> None:
         ),
         "likelihood.Likelihood": lambda: lik(thetas, y, mask),
         "joint.walk_weigh (FusedJoint.step)": joint_step,
-        "resampling.multinomial_index": lambda: resampling.multinomial_index(
-            np.full(512, 1 / 512), rng
-        ),
         "stage.stage_step (FusedStage.step)": stage_step,
         "frame.frame_step (FusedStage.frame)": frame_step,
     }

@@ -1,11 +1,11 @@
 """Paired CPU timing of issue 16's round-4 changes inside one process, switched on and off.
 
 Round 4 runs every partitioned stage of a frame in one compiled call
-(``FusedStage.frame``, ``kernels/frame.py``) and, for the paper's ``pf``, the walk, its
-redraws and the full-Σy weighing in one call (``pf/fused_joint.py``) with multinomial
-resampling drawn inside a kernel (``resampling.compiled_multinomial``). "off" is round
-3's paths: ``FusedStage.frame`` returning None (one call per stage), no ``FusedJoint``
-and numpy's multinomial. (The stage clamp's restriction to its own joints,
+(``FusedStage.frame``, ``kernels/frame.py``, with the trunk's rotations carried) and,
+for the paper's ``pf``, the walk, its redraws and the full-Σy weighing in one call
+without the Python layers between them (``pf/fused_joint.py``). "off" is round 3's
+paths: ``FusedStage.frame`` returning None (one call per stage) and no ``FusedJoint``.
+(The stage clamp's restriction to its own joints,
 ``limits.canonical_attitude(joints=)``, is not switched: it is on in both.) Every path
 gives the same numbers, so only the time differs. Each round also times the fused
 reference kernel (``jointbench bench --reference``'s) on the same recording, so ``pf``'s
@@ -32,7 +32,7 @@ import warnings  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from jointbench.estimators import base, registry, resampling  # noqa: E402
+from jointbench.estimators import base, registry  # noqa: E402
 from jointbench.estimators.noise import NoiseModel  # noqa: E402
 from jointbench.estimators.pf import facade, fused_stage  # noqa: E402
 from jointbench.evaluation import reference_kernel  # noqa: E402
@@ -41,16 +41,15 @@ from jointbench.evaluation.benchmark import make_recording  # noqa: E402
 
 @contextlib.contextmanager
 def round_three():
-    """Round 3's paths: one compiled call per stage, no fused joint step, numpy's
-    multinomial (the components are built at ``reset``, inside the block)."""
-    saved = (fused_stage.FusedStage.frame, facade.FusedJoint, resampling.compiled_multinomial)
+    """Round 3's paths: one compiled call per stage and no fused joint step (the
+    components are built at ``reset``, inside the block)."""
+    saved = (fused_stage.FusedStage.frame, facade.FusedJoint)
     fused_stage.FusedStage.frame = lambda *args, **kwargs: None
     facade.FusedJoint = lambda *args, **kwargs: None
-    resampling.compiled_multinomial = resampling.multinomial
     try:
         yield
     finally:
-        fused_stage.FusedStage.frame, facade.FusedJoint, resampling.compiled_multinomial = saved
+        fused_stage.FusedStage.frame, facade.FusedJoint = saved
 
 
 def main() -> None:

@@ -20,7 +20,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from jointbench.models.kernels.resampling import multinomial_index, systematic_index
+from jointbench.models.kernels.resampling import systematic_index
 from jointbench.types.errors import UnknownNameError
 
 Scheme = Callable[[np.ndarray, np.random.Generator], np.ndarray]
@@ -98,13 +98,6 @@ def compiled_systematic(weights: np.ndarray, rng: np.random.Generator) -> np.nda
     """:func:`systematic` by the compiled kernel: the same indices, bit for bit, and the
     same one ``rng.random()`` (the numba backend's scheme for ``"systematic"``)."""
     return systematic_index(weights, rng.random())
-
-
-def compiled_multinomial(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """:func:`multinomial` by the compiled kernel, drawing its ``rng.random(N)`` inside:
-    the same indices and generator state, bit for bit (the numba backend's scheme for
-    ``"multinomial"`` where ``draws.supported()``; issue 16, round 4)."""
-    return multinomial_index(weights, rng)
 
 
 def without_replacement(n: int, uniforms: np.ndarray) -> np.ndarray:

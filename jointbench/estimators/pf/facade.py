@@ -465,9 +465,6 @@ class ParticleFilter(Estimator):
             if self.compiled and self.resampling == "systematic"
             else resampling.get_scheme(self.resampling)
         )
-        if self.compiled and self.resampling == "multinomial" and _in_kernel_draws():
-            # the paper's scheme with its draws inside the kernel (issue 16, round 4)
-            scheme = resampling.compiled_multinomial
         resampler = Resampler(scheme, resampling.get_trigger(self.trigger), self.ess_threshold)
         # Partitioned sampling resampling systematically after every stage: each stage's
         # weighing and resampling in one compiled call (issue 16; equal to rounding, so
@@ -508,7 +505,7 @@ class ParticleFilter(Estimator):
         if fused and trimming.fused_walk and self.rom_space == "anatomical":
             if isinstance(likelihood, Pointwise):
                 fused_stage = FusedStage(proposal, likelihood)
-        # The paper's filter's walk, redraws and full-Σy weighing in one compiled call
+        # The paper's filter's walk, redraws and full-Σy weighing in one call of its kernels
         # (issue 16, round 4; the same numbers).
         fused_joint = None
         if (

@@ -1,10 +1,10 @@
-"""The paper's filter's proposal and weighing by one compiled call (issue 16, round 4).
+"""The paper's filter's proposal and weighing without the layers between (issue 16, round 4).
 
 ``pf`` (joint sampling, the random walk trimmed by rejection in the attitude box, the
 full-Σy Gaussian, :class:`~jointbench.estimators.pf.weighting.OnePass`) spent about as
 much of a frame in the Python around its kernels as the reference kernel spends on the
 whole frame. :class:`FusedJoint` runs the walk, its redraws, the likelihood and the sum
-with the prior log-weights in one call
+with the prior log-weights in one call of their two kernels
 (:func:`jointbench.models.kernels.joint.walk_weigh`) and normalises in numpy as
 ``OnePass.weigh`` does: the same particles, weights, clamp count and random stream as
 ``Bootstrap.propose`` then ``OnePass.weigh``, bit for bit
@@ -43,7 +43,7 @@ class JointResult(NamedTuple):
 
 @dataclass(frozen=True)
 class FusedJoint:
-    """The whole-state walk and the full-Σy weighing in one compiled call.
+    """The whole-state walk and the full-Σy weighing in one call of their kernels.
 
     Attributes
     ----------

@@ -73,8 +73,8 @@ class Components:
     #: compiled call (the same numbers; set with ``fused_stages`` when the proposal's
     #: walk is compiled and the likelihood point-wise: ``pf.fused_stage``).
     fused_stage: FusedStage | None = None
-    #: The paper's filter's observed frame proposed and weighed in one compiled call
-    #: (the same numbers; set for compiled joint sampling with the attitude box, the
+    #: The paper's filter's observed frame proposed and weighed in one call of its two
+    #: kernels (the same numbers; set for compiled joint sampling with the attitude box, the
     #: full-Σy Gaussian and one-pass weighting: ``pf.fused_joint``).
     fused_joint: FusedJoint | None = None
 
@@ -129,7 +129,7 @@ def smc_step(
             ess_min, resampled = done_frame.ess_min, True
             stages = ()
     if c.fused_joint is not None and observed:
-        # the whole-state walk and its weighing in one compiled call (round 4)
+        # the whole-state walk and its weighing in one call of their kernels (round 4)
         joint = c.fused_joint.step(cloud, rng, y, mask)
         if joint is not None:
             weighed = joint.weighed

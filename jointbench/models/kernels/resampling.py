@@ -1,4 +1,4 @@
-"""Compiled systematic and multinomial resampling: the ancestor indices of N positions.
+"""Compiled systematic resampling: the ancestor indices of N evenly spaced positions.
 
 Reference: :func:`jointbench.estimators.resampling.systematic`, bit for bit: the same
 cumulative sum (numpy's ``cumsum`` adds in order, as this loop does) pinned to 1 at
@@ -6,13 +6,6 @@ the end, the same positions ``(u + i) / N`` and the first index whose cumulative
 weight exceeds each position (``searchsorted(..., side="right")``), found here by one
 merge pass since the positions are sorted. The partitioned filter resamples after
 every stage, where the numpy version's dozen small calls cost more than the search.
-
-Multinomial (:func:`multinomial_index`, the paper's ``pf``; issue 16, round 4):
-:func:`jointbench.estimators.resampling.multinomial` bit for bit, its ``rng.random(N)``
-drawn inside the kernel (:mod:`jointbench.models.kernels.draws`: numpy's values and
-generator state), the same division by numpy's (pairwise) sum, in-order cumulative sum
-pinned to 1 and the first index whose cumulative weight reaches each position
-(``searchsorted(..., side="left")``, by bisection: the positions are not sorted).
 """
 
 from __future__ import annotations
@@ -20,7 +13,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from jointbench.models.kernels.draws import generator, handle
 from jointbench.models.kernels.scalar import CACHE
 
 
@@ -102,51 +94,4 @@ def without_replacement(n: int, uniforms: np.ndarray) -> np.ndarray:
         raise ValueError(f"uniforms must have shape (k,) with k <= n = {n}, got {u.shape}")
     out = np.empty(len(u), dtype=np.int64)
     _without_replacement_kernel(int(n), u, out)
-    return out
-
-
-@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
-def _multinomial_kernel(weights, total, h, out) -> None:
-    rng = generator(h)
-    n = weights.shape[0]
-    cumulative = np.empty(n)
-    acc = 0.0
-    for j in range(n):
-        acc += weights[j] / total  # numpy's cumsum(w / w.sum()): divide, then add in order
-        cumulative[j] = acc
-    cumulative[n - 1] = 1.0  # round-off must not leave a position past the end
-    for i in range(n):
-        u = rng.random()
-        lo, hi = 0, n
-        while lo < hi:  # the first j with cumulative[j] >= u (searchsorted "left")
-            mid = (lo + hi) >> 1
-            if cumulative[mid] < u:
-                lo = mid + 1
-            else:
-                hi = mid
-        out[i] = min(lo, n - 1)
-
-
-def multinomial_index(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Indices of multinomial resampling, drawing ``rng.random(N)`` inside the kernel.
-
-    ``resampling.multinomial(weights, rng)`` bit for bit, with the same generator state
-    after it (only where ``draws.supported()``; the caller checks).
-
-    Parameters
-    ----------
-    weights : array, shape (N,)
-        Non-negative, finite, any positive total.
-    rng : numpy.random.Generator
-
-    Returns
-    -------
-    array of int, shape (N,)
-    """
-    w = np.ascontiguousarray(weights, dtype=np.float64)
-    if w.ndim != 1 or len(w) == 0:
-        raise ValueError(f"weights must have shape (N,) with N >= 1, got {w.shape}")
-    out = np.empty(len(w), dtype=np.int64)
-    # numpy's (pairwise) sum, as the reference's _cumulative divides by it
-    _multinomial_kernel(w, float(w.sum()), handle(rng), out)
     return out
