@@ -10,9 +10,10 @@ redraws between them (numpy's ``RangeOfMotion.clamp``), and does the ``-inf`` an
 addition with the same numpy operations: the stream is ``Bootstrap.propose`` then
 ``OnePass.weigh`` bit for bit (``tests/test_pf_frame_kernel.py``).
 
-The two kernels are not wrapped in a third compiled function on purpose: numba would
-compile the wrapper with both inside (3.9 s cold, measured), and the README's first
-run is ``pf``'s; two dispatches cost a few microseconds a frame.
+The two kernels are not wrapped in a third compiled function on purpose: numba compiles
+such a wrapper with both inside (1.4 s cold on its own, ``docs/issue-16/pf-round4-cold.py``
+on commit 5428983), and the README's first run is ``pf``'s; two dispatches cost a few
+microseconds a frame.
 """
 
 from __future__ import annotations
