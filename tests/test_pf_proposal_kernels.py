@@ -28,6 +28,7 @@ from jointbench.estimators.pf.proposals import RomTrimming
 from jointbench.models import limits
 from jointbench.models.kernels import draws, manifold, proposal
 from jointbench.models.kernels import frame as frame_kernels
+from jointbench.models.kernels import joint as joint_kernels
 from jointbench.models.kernels import resampling as resampling_kernels
 from jointbench.models.kernels import stage as stage_kernels
 from jointbench.models.skeleton import N_DOF
@@ -282,12 +283,21 @@ def test_a_run_is_the_same_with_and_without_the_fused_proposal(params, monkeypat
         return fused_frame(*args)
 
     monkeypatch.setattr(frame_kernels, "frame_step", counted_frame)
+    fused_joint = joint_kernels.walk_weigh
+
+    def counted_joint(*args):
+        calls.append("walk_weigh")  # pf's observed frame: the walk kernel, then its weighing
+        return fused_joint(*args)
+
+    monkeypatch.setattr(joint_kernels, "walk_weigh", counted_joint)
     stages = 1 if "sampling" not in params else 5
     noise = NoiseModel.paper()
     fused = run(ParticleFilter(**params), obs, cal, noise, np.random.default_rng(4))
     assert len(calls) >= 20 * stages
     if params.get("resampling") == "systematic":  # every observed frame's stages, fused
         assert calls.count("stage_step") + calls.count("frame_step") >= 19 * stages
+    elif "sampling" not in params:  # pf: every observed frame's walk and weighing in one
+        assert calls.count("walk_weigh") >= 19
     elif "sampling" in params:  # no fused stage: the walk and the fit draws fused
         assert calls.count("stage_walk_reject") == 20 * stages
         assert calls.count("fit_draws") >= 19 * stages
