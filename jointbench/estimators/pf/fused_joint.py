@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -24,6 +24,9 @@ from jointbench.estimators.pf.backend import CompiledBox
 from jointbench.estimators.pf.proposals import Bootstrap
 from jointbench.estimators.pf.state import Cloud
 from jointbench.estimators.pf.weighting import OnePass, Weighed
+
+if TYPE_CHECKING:
+    from jointbench.models.kernels.likelihood import Likelihood
 
 
 @functools.cache
@@ -55,7 +58,7 @@ class FusedJoint:
     """
 
     proposal: Bootstrap
-    log_likelihood: object
+    log_likelihood: Likelihood
     weighting: OnePass
     #: ``(step_sd, lower, upper, redraws, clamp)``, computed once per run.
     _fixed: list = field(default_factory=list, compare=False, repr=False)
