@@ -252,3 +252,27 @@ def test_figure2_uses_fixed_margins_unless_a_label_needs_more(monkeypatch, tmp_p
     long = "pf[particles=2048,resampling=systematic,proposal=fit,rom=anatomical]"
     engine = _engine_at_save(monkeypatch, long, tmp_path)
     assert type(engine).__name__ == "ConstrainedLayoutEngine"
+
+
+def _zlib_level_class(png: bytes) -> int:
+    """FLEVEL of a PNG's first IDAT chunk (its zlib header): 0 for level 1, 2 for 6."""
+    at = png.index(b"IDAT") + 4  # the chunk type, then its data: the zlib stream
+    return png[at + 1] >> 6
+
+
+def test_save_writes_fast_compressed_png_with_the_same_pixels(tmp_path):
+    """The figures are zlib level 1 (faster to encode), and decode to the pixels of a
+    default-level (6) savefig."""
+    fig = Figure(figsize=(4.0, 3.0))
+    ax = fig.subplots()
+    ax.plot(np.linspace(0, 1, 200), np.sin(np.linspace(0, 30, 200)))
+    ax.set_title("a title")
+    default = io.BytesIO()
+    fig.savefig(default, dpi=figures.DPI)
+    path = figures.save(fig, tmp_path / "fig.png")
+    written = path.read_bytes()
+    assert _zlib_level_class(default.getvalue()) == 2  # Pillow's default, level 6
+    assert figures.PNG_COMPRESS_LEVEL == 1 and _zlib_level_class(written) == 0
+    a = np.asarray(Image.open(io.BytesIO(default.getvalue())))
+    b = np.asarray(Image.open(path))
+    assert a.shape == b.shape and np.array_equal(a, b)

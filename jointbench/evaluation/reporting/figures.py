@@ -38,6 +38,10 @@ MAX_POINTS = 3000
 #: Floor of the log axes, degrees (an error of exactly 0 has no logarithm).
 LOG_FLOOR = 0.01
 DPI = 110
+#: zlib level of the PNG files (Pillow's default is 6). Level 1 encodes a report's 37
+#: figures in 0.66 CPU-s instead of 1.12 s, for files 5% larger (6.81 MB instead of
+#: 6.48 MB on the UI-PRMD study); the decoded pixels are the same (lossless either way).
+PNG_COMPRESS_LEVEL = 1
 
 
 def slug(text: str) -> str:
@@ -46,7 +50,7 @@ def slug(text: str) -> str:
 
 
 def save(fig: Figure, path: Path) -> Path:
-    """Write ``fig`` as PNG at :data:`DPI`, laid out once.
+    """Write ``fig`` as PNG at :data:`DPI`, laid out once, zlib level :data:`PNG_COMPRESS_LEVEL`.
 
     ``savefig`` on a figure with a layout engine first draws it without rendering, only
     to run the engine, then draws it again to render: as costly as the rendering itself.
@@ -61,7 +65,7 @@ def save(fig: Figure, path: Path) -> Path:
         fig.set_layout_engine("none")
     for ax in fig.axes:
         _pin_title(ax)
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     if not gc.isenabled():  # within collected_per_figure: free this figure's cycles now
         gc.collect(0)
     return path
