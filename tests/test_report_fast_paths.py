@@ -227,6 +227,19 @@ def test_the_collection_contexts_restore_the_collector():
     assert gc.isenabled() and gc.get_freeze_count() == 0
 
 
+def test_a_nested_frozen_heap_keeps_the_outer_one_frozen():
+    """An inner exit (a figure drawn within the analysis) must not unfreeze the tables."""
+    with tables.frozen_heap():
+        table = Table({"label": np.array(["a", "b"] * 2000, dtype=object)})
+        with tables.frozen_heap():  # freezes the table too
+            pass
+        assert gc.get_freeze_count() > 0  # still frozen: the outer context is open
+        with figures.collected_per_figure():
+            pass
+        assert gc.get_freeze_count() > 0 and gc.isenabled()
+    assert gc.get_freeze_count() == 0 and len(table) == 4000
+
+
 def _engine_at_save(monkeypatch, estimator: str, tmp_path) -> object:
     seen = []
     real = figures.save

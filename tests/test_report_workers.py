@@ -50,6 +50,38 @@ def _busy(i: int, seconds: float = 0.05):
     return job
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_first_here_runs_once_here_before_this_process_takes_a_job(workers):
+    events: list = []  # this process's memory: a helper's appends stay in the helper
+
+    def job(i):
+        def run():
+            events.append(("job", i))
+            return _busy(i)()
+
+        return run
+
+    out = forkjoin.run_jobs(
+        [job(i) for i in range(8)], workers, first_here=lambda: events.append("first")
+    )
+    assert [i for i, _pid in out] == list(range(8))
+    assert events[0] == "first" and events.count("first") == 1
+    here = [i for i, pid in out if pid == os.getpid()]
+    assert [e for e in events[1:]] == [("job", i) for i in here]
+    if workers == 2 and forkjoin.can_fork():
+        assert len(here) < 8  # the helper ran the others: first_here was not run there
+
+
+@needs_fork
+def test_an_error_in_first_here_is_raised_and_ends_the_helpers():
+    def fail():
+        raise RuntimeError("prelude failed")
+
+    with pytest.raises(RuntimeError, match="prelude failed"):
+        forkjoin.run_jobs([_busy(i, 0.2) for i in range(6)], workers=2, first_here=fail)
+    assert _no_helpers_left()
+
+
 @needs_fork
 def test_results_come_in_job_order_from_both_processes():
     out = forkjoin.run_jobs([_busy(i) for i in range(12)], workers=2)
@@ -232,6 +264,34 @@ def test_one_and_two_workers_write_the_same_bytes(study, tmp_path):
     assert any(name.startswith("figures/timeseries/") for name in serial)
     assert serial.keys() == forked.keys()
     assert [n for n in serial if serial[n] != forked[n]] == []
+    assert _no_helpers_left()
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_the_pipelined_report_writes_the_two_step_bytes(study, tmp_path, monkeypatch, workers):
+    """``render_folder`` (time series drawn beside the analysis, tables written during
+    the fits) writes what the analysis then the rendering wrote, one process each."""
+    _rerender(study, tmp_path / "two-step", workers=1)
+    target = tmp_path / "pipelined"
+    shutil.copytree(study, target)
+    shutil.rmtree(target / "figures")
+    (target / "ensemble.csv").unlink()  # rewritten, as every derived table
+    stale = target / analysis.DERIVED_FILES["coverage"]
+    stale.write_text("a,b\n1,2\n")  # the study has no filter: no coverage table
+    alongside: list[int] = []
+    original = analysis.analyse_and_write
+
+    def spy(*args, **kwargs):
+        alongside.append(len(kwargs.get("alongside", ())))
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(analysis, "analyse_and_write", spy)
+    report.render_folder(target, workers=workers)
+    assert alongside == [2]  # the 2 time series went with the analysis' first round
+    assert not stale.exists()
+    two_step, pipelined = _outputs(tmp_path / "two-step"), _outputs(target)
+    assert two_step.keys() == pipelined.keys()
+    assert [n for n in two_step if two_step[n] != pipelined[n]] == []
     assert _no_helpers_left()
 
 

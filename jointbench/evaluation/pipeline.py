@@ -65,8 +65,5 @@ def report_folder(out_dir: Path) -> Path:
     jointbench.evaluation.studies.analysis.StudyFolderError
         The folder lacks a saved table or one does not parse.
     """
-    out_dir = Path(out_dir)
-    # The per-frame table is read once, for the analysis and the figures alike.
-    frames = analysis.read_tables(out_dir)["frames"]
-    analysis.analyse_folder(out_dir, frames)
-    return report.render(out_dir, frames)
+    # The analysis and the figures pipelined (:func:`.reporting.report.render_folder`).
+    return report.render_folder(Path(out_dir))

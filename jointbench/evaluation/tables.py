@@ -229,12 +229,25 @@ def frozen_heap() -> Iterator[None]:
     0.1-0.3 s, and the analysis and figures of a report triggered a dozen. Objects made
     within are collected as usual; on exit the others are tracked again
     (``gc.freeze`` / ``gc.unfreeze``). Nothing is kept alive that would be freed.
+
+    Nested, only the outermost exit unfreezes: ``gc.unfreeze`` releases every frozen
+    object, so an inner exit (a figure drawn within the analysis) would otherwise hand
+    the tables back to the collector while the outer context still runs.
     """
+    global _FREEZE_DEPTH
     gc.freeze()
+    _FREEZE_DEPTH += 1
     try:
         yield
     finally:
-        gc.unfreeze()
+        _FREEZE_DEPTH -= 1
+        if _FREEZE_DEPTH == 0:
+            gc.unfreeze()
+
+
+#: How many :func:`frozen_heap` contexts are open in this process (a forked helper
+#: inherits its parent's, as it inherits the frozen objects).
+_FREEZE_DEPTH = 0
 
 
 def _as_column(values: Sequence | np.ndarray) -> np.ndarray:

@@ -208,7 +208,60 @@ def read_provenance(out_dir: Path) -> dict[str, Any]:
 # --- rendering ----------------------------------------------------------------------
 
 
-def render(out_dir: Path, frames: Table | None = None, workers: int | None = None) -> Path:
+def render_folder(out_dir: Path, workers: int | None = None) -> Path:
+    """Re-render a study folder: its derived tables from the saved ones, then its figures
+    and ``report.md`` (what ``jointbench report DIR`` runs).
+
+    The analysis (:func:`~jointbench.evaluation.studies.analysis.analyse_and_write`)
+    comes first and writes every table the report shows; the time-series figures, which
+    need only the per-frame table, are drawn beside its first round rather than after
+    it, so that both cores stay busy (the same files either way: :func:`render` draws
+    them otherwise).
+
+    Parameters
+    ----------
+    out_dir : Path
+    workers : int, optional
+        Processes in all, this one included (as :func:`render`); 1: this one only.
+
+    Returns
+    -------
+    Path
+        The report written.
+
+    Raises
+    ------
+    jointbench.evaluation.studies.analysis.StudyFolderError
+        The folder lacks a saved table or one does not parse.
+    """
+    out_dir = Path(out_dir)
+    # The per-frame table is read once, for the analysis and the figures alike.
+    frames = analysis.read_tables(out_dir)["frames"]
+    try:
+        output = read_provenance(out_dir).get("resolved_config", {}).get("output", {})
+    except ReportError:
+        output = {"figures": False}  # render reports the broken file, after the analysis
+    early = timeseries_jobs(out_dir, frames, output) if output.get("figures", True) else []
+    with plots.reusing_figures():  # each process draws its next time series on the last
+        _tables, paths = analysis.analyse_and_write(
+            out_dir, frames, workers, alongside=[partial(_collected, job) for _t, job in early]
+        )
+    drawn = {title: path for (title, _job), path in zip(early, paths, strict=True)}
+    return render(out_dir, frames, workers, drawn=drawn)
+
+
+def _collected(job: Callable[[], Path | None]) -> Path | None:
+    """A figure job with one young-generation collection (:func:`plots.collected_per_figure`)."""
+    with plots.collected_per_figure():
+        return job()
+
+
+def render(
+    out_dir: Path,
+    frames: Table | None = None,
+    workers: int | None = None,
+    drawn: Mapping[str, Path | None] | None = None,
+) -> Path:
     """Draw the figures and write ``report.md`` from the saved tables of ``out_dir``.
 
     Reads tables and draws, nothing else: every number shown is in a table of the
@@ -226,6 +279,9 @@ def render(out_dir: Path, frames: Table | None = None, workers: int | None = Non
         :func:`~jointbench.evaluation.studies.forkjoin.default_workers`: the usable
         cores, at most 2); 1 draws them one after another here. The files are the same
         either way.
+    drawn : mapping, optional
+        Figures drawn already, by their title in ``report.md``: the path each job
+        returned (None: nothing to draw). Their jobs are not run again.
     """
     out_dir = Path(out_dir)
     saved = read_tables(out_dir, with_frames=frames is None)
@@ -247,10 +303,12 @@ def render(out_dir: Path, frames: Table | None = None, workers: int | None = Non
                 ),
             )
         )
+    drawn = drawn or {}
     with plots.collected_per_figure(), plots.reusing_figures():
         # Each figure is drawn from tables alone into its own file: independent jobs,
         # spread over the cores by forked processes (the tables stay in memory).
-        paths = forkjoin.run_jobs([job for _title, job in jobs], workers)
+        done = iter(forkjoin.run_jobs([job for title, job in jobs if title not in drawn], workers))
+    paths = [drawn[title] if title in drawn else next(done) for title, _job in jobs]
     figures = [
         (title, str(Path(path).relative_to(out_dir)))
         for (title, _job), path in zip(jobs, paths, strict=True)
@@ -376,24 +434,33 @@ def _figure_jobs(
                     ),
                 )
             )
+    return jobs + timeseries_jobs(out_dir, frames, output)
+
+
+def timeseries_jobs(out_dir: Path, frames: Table | None, output: dict) -> list[FigureJob]:
+    """The report's time-series figures (``output.timeseries`` of them), as jobs not yet
+    run: the only figures drawn from the per-frame table alone, none of the derived
+    tables (so :func:`render_folder` draws them beside the analysis)."""
     n_series = int(output.get("timeseries", 12))
-    if frames is not None and len(frames) and n_series > 0:
-        estimators = frames.unique("estimator")
-        by_trial = _trial_rows(frames)
-        for trial in _spread_trials(frames, by_trial)[:n_series]:
-            jobs.append(
-                (
-                    f"Time series: {trial}",
-                    partial(
-                        _trial_timeseries,
-                        frames,
-                        by_trial[trial],
-                        trial,
-                        estimators,
-                        fig_dir / "timeseries" / f"{plots.slug(trial)}.png",
-                    ),
-                )
+    if frames is None or not len(frames) or n_series <= 0:
+        return []
+    jobs: list[FigureJob] = []
+    estimators = frames.unique("estimator")
+    by_trial = _trial_rows(frames)
+    for trial in _spread_trials(frames, by_trial)[:n_series]:
+        jobs.append(
+            (
+                f"Time series: {trial}",
+                partial(
+                    _trial_timeseries,
+                    frames,
+                    by_trial[trial],
+                    trial,
+                    estimators,
+                    Path(out_dir) / "figures" / "timeseries" / f"{plots.slug(trial)}.png",
+                ),
             )
+        )
     return jobs
 
 

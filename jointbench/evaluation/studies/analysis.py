@@ -38,7 +38,7 @@ DIR`` runs before rendering.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from functools import partial
 from pathlib import Path
 
@@ -219,9 +219,10 @@ def analyse(
         random, or draw from generators of their own.
     """
     with frozen_heap():  # the per-frame table's cells are not revisited by each collection
-        return _analyse(
+        tables, _alongside = _analyse(
             frames, trials, comparisons, diagnostics, correction, seed, particles, workers
         )
+    return tables
 
 
 def _analyse(
@@ -233,7 +234,11 @@ def _analyse(
     seed: int,
     particles: dict[str, float] | None,
     workers: int | None,
-) -> dict[str, Table]:
+    out_dir: Path | None = None,
+    alongside: Sequence[Callable[[], object]] = (),
+) -> tuple[dict[str, Table], list]:
+    """The derived tables, and the results of the ``alongside`` jobs (see
+    :func:`analyse_and_write`); with ``out_dir``, every table is also saved there."""
     pairs = comparison_pairs(comparisons)
     if frames is not None:
         frames = results.scored_frames(frames)  # no statistic sees estimate-only rows
@@ -241,21 +246,43 @@ def _analyse(
         "estimators": results.estimator_units_table(trials),
         "design": results.design_table(trials),
     }
-    if frames is not None:
-        out.update(_frame_tables(frames, pairs, correction, seed, workers))
     if diagnostics is not None:
         out["ess"] = results.ess_table(diagnostics, trials, particles=particles)
-    return out
+    extra: list = []
+    if frames is not None:
+        frame_tables, extra = _frame_tables(
+            frames, pairs, correction, seed, workers, out_dir, dict(out), alongside
+        )
+        out.update(frame_tables)
+    elif alongside:
+        extra = forkjoin.run_jobs(list(alongside), workers)
+    out = {name: out[name] for name in _TABLE_ORDER if name in out}
+    if out_dir is not None:
+        # With the per-frame table, all but the last few were written during the fits.
+        rest = out if frames is None else {k: out[k] for k in _AFTER_FITS if k in out}
+        _remove_stale(out_dir, out)
+        forkjoin.run_jobs(_write_jobs(out_dir, rest), workers)
+    return out, extra
 
 
 def _frame_tables(
-    frames: Table, pairs: list[tuple[str, str]], correction: str, seed: int, workers: int | None
-) -> dict[str, Table]:
+    frames: Table,
+    pairs: list[tuple[str, str]],
+    correction: str,
+    seed: int,
+    workers: int | None,
+    out_dir: Path | None = None,
+    ready: Mapping[str, Table] | None = None,
+    alongside: Sequence[Callable[[], object]] = (),
+) -> tuple[dict[str, Table], list]:
     """The tables derived from the per-frame table, in two rounds of independent steps.
 
     First the steps that read the per-frame table (each a few tenths of a second to two
-    seconds), then the statistics on their results: the verdict's mixed-model fits
-    (most of the time) with the clinical table's bootstrap and ICCs beside them.
+    seconds), beside the caller's ``alongside`` jobs; then the statistics on their
+    results: the verdict's mixed-model fits (most of the time) with the clinical
+    table's bootstrap and ICCs beside them and, with ``out_dir``, the writing of every
+    table known by then (the first round's and ``ready``'s). Returns the tables and the
+    ``alongside`` results. The tables left to write (:data:`_AFTER_FITS`) are small.
     """
     first = forkjoin.run_jobs(
         [
@@ -264,39 +291,52 @@ def _frame_tables(
             partial(_repetition_tables, frames, pairs),
             partial(stats.paired_points, frames, pairs),
             partial(coverage.coverage_from_frames, frames),
+            *alongside,
         ],
         workers,
+        # This process imports the mixed model while the helpers start the round: each
+        # process of the next round needs it, and each would import it otherwise.
+        first_here=_import_fitting,
     )
-    (per_seed, points, pooled_sides), curve_tables, repetition_tables, figure2, cover = first
+    (per_seed, points, pooled_sides), curve_tables, repetition_tables, figure2, cover = first[:5]
     out: dict[str, Table] = dict(repetition_tables)
     out["figure2_points"] = figure2
     out["repetition_metrics"] = per_seed
     out["clinical_points"] = points
+    out.update(curve_tables)
+    if len(cover):  # no filter in the study: no coverage table
+        out["coverage"] = cover
+    # Written during the fits, largest first after the clinical table (the longest job).
+    writes = [] if out_dir is None else _write_jobs(out_dir, {**(ready or {}), **out})
     # The verdict's fits and the clinical table are independent: one round for both,
     # the clinical table first (its job is the longest).
     clinical_table: list[Table] = []
 
     def run_fits(fits: list) -> list:
-        done = forkjoin.run_jobs([partial(clinical.clinical_table, points, seed), *fits], workers)
+        jobs = [partial(clinical.clinical_table, points, seed), *writes, *fits]
+        done = forkjoin.run_jobs(jobs, workers)
         clinical_table.append(done[0])
-        return done[1:]
+        return done[1 + len(writes) :]
 
-    _import_fitting()
     out["subjects"] = verdict.subjects_table(pooled_sides)
     out["agreement"] = verdict.pooled_table(out["subjects"])
     out["verdict"], out["effects"] = verdict.verdict_tables(
         pooled_sides, pairs, correction, seed, run=run_fits
     )
-    # verdict_tables calls run_fits even with no fit to run; here if it ever does not.
-    out["clinical"] = clinical_table[0] if clinical_table else clinical.clinical_table(points, seed)
-    out.update(curve_tables)
-    if len(cover):  # no filter in the study: no coverage table
-        out["coverage"] = cover
-    return {name: out[name] for name in _FRAME_TABLE_ORDER if name in out}
+    if not clinical_table:  # verdict_tables calls run_fits even with no fit; if it did not
+        forkjoin.run_jobs(writes, workers)
+        clinical_table.append(clinical.clinical_table(points, seed))
+    out["clinical"] = clinical_table[0]
+    return out, first[5:]
 
 
-#: The order of :func:`_analyse`'s tables (as it was computed one after another).
-_FRAME_TABLE_ORDER = (
+#: The tables computed after the fits' round (so written after it): all small.
+_AFTER_FITS = ("clinical", "subjects", "agreement", "verdict", "effects")
+
+#: The order of :func:`_analyse`'s tables (as they were computed one after another).
+_TABLE_ORDER = (
+    "estimators",
+    "design",
     "repetitions",
     "repetition_means",
     "repetition_tests",
@@ -313,11 +353,12 @@ _FRAME_TABLE_ORDER = (
     "spm",
     "spm_statistic",
     "coverage",
+    "ess",
 )
 
 
 def _import_fitting() -> None:
-    """Import the mixed model's module before forking: each process would, otherwise."""
+    """Import the mixed model's module before the fits' fork: each process would, otherwise."""
     import statsmodels.regression.mixed_linear_model  # noqa: F401
 
 
@@ -354,18 +395,31 @@ def write_derived(out_dir: Path, tables: dict[str, Table], workers: int | None =
     ``workers``: processes writing the files, this one included (default
     :func:`.forkjoin.default_workers`); each file is written by one of them, whole.
     """
-    out_dir = Path(out_dir)
-    writes = []
+    _remove_stale(Path(out_dir), tables)
+    forkjoin.run_jobs(_write_jobs(out_dir, tables), workers)
+
+
+def _remove_stale(out_dir: Path, tables: Mapping[str, Table]) -> None:
+    """Remove the file of every derived table not in ``tables``."""
     for name, file in DERIVED_FILES.items():
         path = out_dir / file
-        if name in tables:
-            writes.append(partial(tables[name].to_csv, path))
-        elif path.is_file():
+        if name not in tables and path.is_file():
             path.unlink()  # e.g. frames.csv gone: no per-repetition table from old frames
-    # Formatting millions of cells is most of the cost; the largest tables come first,
-    # so that the small ones fill in around them.
-    writes.sort(key=lambda job: -len(job.func.__self__))
-    forkjoin.run_jobs(writes, workers)
+
+
+def _write_jobs(out_dir: Path, tables: Mapping[str, Table]) -> list[Callable[[], None]]:
+    """One job per derived table, writing its file; the largest tables first.
+
+    Formatting millions of cells is most of the cost; the largest come first so that
+    the small ones fill in around them.
+    """
+    jobs = [
+        partial(tables[name].to_csv, Path(out_dir) / file)
+        for name, file in DERIVED_FILES.items()
+        if name in tables
+    ]
+    jobs.sort(key=lambda job: -len(job.func.__self__))
+    return jobs
 
 
 def read_derived(out_dir: Path) -> dict[str, Table]:
@@ -474,17 +528,51 @@ def analyse_folder(
     StudyFolderError
         The folder lacks a primary table or one does not parse.
     """
+    return analyse_and_write(out_dir, frames, workers)[0]
+
+
+def analyse_and_write(
+    out_dir: Path,
+    frames: Table | None = None,
+    workers: int | None = None,
+    alongside: Sequence[Callable[[], object]] = (),
+) -> tuple[dict[str, Table], list]:
+    """:func:`analyse_folder`, with other jobs run beside the analysis' first round.
+
+    The derived tables are computed and written as :func:`analyse_folder` does, each
+    file as soon as its table is known: the first round's during the fits' round.
+    ``alongside`` are argument-free jobs that need none of the derived tables (the
+    report's time-series figures, which read the per-frame table only): they run in the
+    first round's processes (:func:`.forkjoin.run_jobs`), so the cores stay busy while
+    the analysis' longest steps end.
+
+    Returns
+    -------
+    tables : dict
+        The derived tables, as :func:`analyse_folder`.
+    alongside_results : list
+        The ``alongside`` jobs' results, in their order.
+
+    Raises
+    ------
+    StudyFolderError
+        The folder lacks a primary table or one does not parse.
+    BaseException
+        The first failing ``alongside`` job's error (after any failing analysis step's).
+    """
+    out_dir = Path(out_dir)
     primary = read_tables(out_dir, with_frames=frames is None)
-    tables = analyse(
-        frames if frames is not None else primary.get("frames"),
-        primary["trials"],
-        primary["comparisons"],
-        read_diagnostics(out_dir),
-        *settings(_resolved_config(out_dir)),
-        workers=workers,
-    )
-    write_derived(out_dir, tables, workers)
-    return tables
+    with frozen_heap():  # the per-frame table's cells are not revisited by each collection
+        return _analyse(
+            frames if frames is not None else primary.get("frames"),
+            primary["trials"],
+            primary["comparisons"],
+            read_diagnostics(out_dir),
+            *settings(_resolved_config(out_dir)),
+            workers=workers,
+            out_dir=out_dir,
+            alongside=alongside,
+        )
 
 
 def settings(resolved: dict) -> tuple[str, int, dict[str, float]]:

@@ -61,7 +61,11 @@ def can_fork() -> bool:
     return "fork" in multiprocessing.get_all_start_methods()
 
 
-def run_jobs(jobs: Sequence[Callable[[], R]], workers: int | None = None) -> list[R]:
+def run_jobs(
+    jobs: Sequence[Callable[[], R]],
+    workers: int | None = None,
+    first_here: Callable[[], object] | None = None,
+) -> list[R]:
     """Run every job once and return their results in job order.
 
     Parameters
@@ -72,6 +76,12 @@ def run_jobs(jobs: Sequence[Callable[[], R]], workers: int | None = None) -> lis
     workers : int, optional
         Processes in all, this one included (default :func:`default_workers`). 1 runs the
         jobs here, one after another.
+    first_here : callable, optional
+        Run once in this process, and only here, before it takes its first job (the
+        helpers are already at work meanwhile): preparation that this process needs
+        afterwards, such as importing what its next round of jobs uses, done while the
+        other cores run jobs. Its result is dropped; its error is raised (the helpers are
+        ended first).
 
     Returns
     -------
@@ -89,11 +99,15 @@ def run_jobs(jobs: Sequence[Callable[[], R]], workers: int | None = None) -> lis
         raise ValueError(f"workers must be at least 1, got {workers}")
     helpers = min(workers, len(jobs)) - 1
     if helpers <= 0 or not can_fork():
+        if first_here is not None:
+            first_here()
         return [job() for job in jobs]
-    return _run_forked(jobs, helpers)
+    return _run_forked(jobs, helpers, first_here)
 
 
-def _run_forked(jobs: list[Callable[[], Any]], helpers: int) -> list[Any]:
+def _run_forked(
+    jobs: list[Callable[[], Any]], helpers: int, first_here: Callable[[], object] | None
+) -> list[Any]:
     ctx = multiprocessing.get_context("fork")
     # The next job to start, shared by every process: a process takes a job when it is
     # free, so a long job does not hold up the ones queued behind it.
@@ -121,6 +135,8 @@ def _run_forked(jobs: list[Callable[[], Any]], helpers: int) -> list[Any]:
             )
             reader.start()
             readers.append(reader)
+        if first_here is not None:
+            first_here()
         while (i := _next(counter, n)) is not None:
             try:
                 done[i] = jobs[i]()
