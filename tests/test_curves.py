@@ -93,3 +93,23 @@ def test_ensemble_mean_and_sd_over_repetitions():
     np.testing.assert_allclose(a["sd"].astype(float), y.std(axis=0, ddof=1))
     assert set(a["n"].tolist()) == {6}
     assert "gold" in set(ens["estimator"].tolist())
+
+
+def test_spm_tables_of_many_pairs_are_those_of_each_pair_alone():
+    """The per-group selections shared by the pairs (issue 16) change no pair's result:
+    a third estimator shares both baselines, and the pairs run in one call or alone."""
+    rng = np.random.default_rng(7)
+    table = _curves_table(6, 4.0, rng)
+    third = table.take(table["estimator"] == "a")
+    shifted = third["abs_error"].astype(float) + rng.normal(0.0, 0.5, len(third))
+    third = third.with_column("estimator", np.full(len(third), "c", dtype=object))
+    table = Table.concat([table, third.with_column("abs_error", shifted)])
+    pairs = [("b", "a"), ("b", "c"), ("a", "c"), ("b", "missing")]
+    together = curves.spm_tables(table, pairs)
+    alone = [curves.spm_tables(table, [pair]) for pair in pairs]
+    assert len(together[0]) == 3  # the pair with no rows is left out, as alone
+    for k, part in enumerate(together):
+        expected = Table.concat([a[k] for a in alone if len(a[k])])
+        assert part.columns == expected.columns
+        for name in part.columns:
+            assert part[name].tolist() == expected[name].tolist(), name

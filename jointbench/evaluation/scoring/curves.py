@@ -200,20 +200,21 @@ def spm_tables(curves: Table, pairs: list[tuple[str, str]]) -> tuple[Table, Tabl
     text = ("baseline", "estimator", "joint", "component", "unit", "clusters")
     s_cols: dict[str, list] = {k: [] for k in (*text[:5], "n", "zstar", "reject", "clusters")}
     parts = []
+    # Each joint × component's rows, subjects and per-estimator curves are the same for
+    # every pair: selected once, not once per pair.
+    groups = [
+        _SpmGroup(key, curves.take(idx)) for key, idx in curves.groups(["joint", "component"])
+    ]
     for baseline, estimator in pairs if len(curves) else []:
-        for (joint, component), idx in curves.groups(["joint", "component"]):
-            sub = curves.take(idx)
+        for group in groups:
+            joint, component = group.key
             # Sides averaged within a repetition, then per subject with enough subjects.
-            kb, yb = _matrix(sub.take(sub["estimator"] == baseline), "abs_error", ["trial", "side"])
-            ke, ye = _matrix(
-                sub.take(sub["estimator"] == estimator), "abs_error", ["trial", "side"]
-            )
-            if len(kb) == 0 or len(ke) == 0:
+            by_b = group.side_means(baseline)
+            by_e = group.side_means(estimator)
+            if by_b is None or by_e is None:
                 continue
-            by_b = _side_mean(kb, yb)
-            by_e = _side_mean(ke, ye)
             trials = [t for t in by_b if t in by_e]
-            subject_of = dict(zip(sub["trial"].tolist(), sub["subject"].tolist(), strict=True))
+            subject_of = group.subject_of()
             subjects = list(dict.fromkeys(subject_of[t] for t in trials))
             if len(subjects) >= MIN_SUBJECTS:
                 unit = "subject"
@@ -289,6 +290,37 @@ def spm_tables(curves: Table, pairs: list[tuple[str, str]]) -> tuple[Table, Tabl
             }
         )
     return summary, stat
+
+
+class _SpmGroup:
+    """One joint × component of the curves table, for :func:`spm_tables`: its rows, and
+    each estimator's side-mean curves and the trials' subjects, computed on first use."""
+
+    def __init__(self, key: tuple, rows: Table) -> None:
+        self.key = key
+        self._rows = rows
+        self._means: dict[str, dict[str, np.ndarray] | None] = {}
+        self._subjects: dict[str, str] | None = None
+
+    def side_means(self, estimator: str) -> dict[str, np.ndarray] | None:
+        """Trial -> the estimator's |error| curve, shape (N_POINTS,), averaged over its
+        sides; None when the estimator has no row here."""
+        if estimator not in self._means:
+            rows = self._rows
+            keys, y = _matrix(
+                rows.take(rows["estimator"] == estimator), "abs_error", ["trial", "side"]
+            )
+            self._means[estimator] = _side_mean(keys, y) if len(keys) else None
+        return self._means[estimator]
+
+    def subject_of(self) -> dict[str, str]:
+        """Trial -> subject."""
+        if self._subjects is None:
+            rows = self._rows
+            self._subjects = dict(
+                zip(rows["trial"].tolist(), rows["subject"].tolist(), strict=True)
+            )
+        return self._subjects
 
 
 def _side_mean(keys: list[tuple], y: np.ndarray) -> dict[str, np.ndarray]:
