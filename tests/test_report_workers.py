@@ -295,6 +295,22 @@ def test_the_pipelined_report_writes_the_two_step_bytes(study, tmp_path, monkeyp
     assert _no_helpers_left()
 
 
+def test_the_report_never_imports_numba(study, tmp_path):
+    """``jointbench report`` compiles nothing: numba (0.1-0.3 s to import) stays unloaded."""
+    target = tmp_path / "copy"
+    shutil.copytree(study, target)
+    code = (
+        "import sys; from pathlib import Path\n"
+        "from jointbench.evaluation.pipeline import report_folder\n"
+        f"report_folder(Path({str(target)!r}))\n"
+        "print(sorted(m for m in sys.modules if m == 'numba' or m.startswith('numba.')))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True
+    )
+    assert done.stdout.strip().splitlines()[-1] == "[]"
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_a_failing_figure_gives_the_serial_error(study, tmp_path, monkeypatch, workers):
     """Every Figure 2 fails, each with its own message: the first one's is raised."""

@@ -19,7 +19,7 @@ estimator carries its intervals:
   unit; issue 12), next to the frame-pooled fraction.
 
 The interval builders live in :mod:`jointbench.estimators.intervals` (the filters use
-them on their own beliefs) and are re-exported here.
+them on their own beliefs) and are re-exported here (imported on first use).
 
 Angles are radians everywhere here; an interval array has shape ``(T, C, 2)`` (lower,
 upper) with ``C`` the components (flexion, abduction, rotation of one joint, or any
@@ -30,12 +30,19 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from jointbench.estimators.intervals import angle_jacobian, gaussian_intervals, particle_intervals
 from jointbench.evaluation.tables import Table
 from jointbench.types.contract import INTERVAL_LEVEL
+
+if TYPE_CHECKING:  # re-exported on first use (__getattr__ below)
+    from jointbench.estimators.intervals import (
+        angle_jacobian,
+        gaussian_intervals,
+        particle_intervals,
+    )
 
 #: The level the issue asks every filter to report.
 DEFAULT_LEVEL = INTERVAL_LEVEL
@@ -65,6 +72,8 @@ def covariance_intervals(
     array, shape (T, K, 2)
         Radians; NaN rows where the state or its covariance is not finite.
     """
+    from jointbench.estimators.intervals import angle_jacobian, gaussian_intervals
+
     states = np.asarray(states, float)
     covariances = np.asarray(covariances, float)
     centre = np.asarray(angle_fn(states), float)
@@ -259,6 +268,20 @@ def _table(sums: dict[tuple[str, str, str, str], list[float]], level: float) -> 
             wsum / total if total else float("nan"),
         )
     return Table({k: np.asarray(v) for k, v in rows.items()})
+
+
+#: Interval builders re-exported from :mod:`jointbench.estimators.intervals`, imported on
+#: first use (PEP 562): that module loads numba (0.1-0.3 s), which the report's coverage
+#: table, read from the per-frame table, never needs.
+_FROM_INTERVALS = ("angle_jacobian", "gaussian_intervals", "particle_intervals")
+
+
+def __getattr__(name: str) -> object:
+    if name in _FROM_INTERVALS:
+        from jointbench.estimators import intervals
+
+        return getattr(intervals, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = [

@@ -27,11 +27,14 @@ Every array is radians; the study converts to degrees for its tables.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from jointbench.models import rotations
-from jointbench.models.kernels.anatomical import AnatomicalMap
+
+if TYPE_CHECKING:
+    from jointbench.models.kernels.anatomical import AnatomicalMap
 
 #: Joints the harness can score, with their side and anatomical name.
 SCORABLE_JOINTS: dict[str, tuple[str, str]] = {
@@ -115,6 +118,10 @@ def anatomical_map(joints: tuple[str, ...]) -> AnatomicalMap:
         ``estimated_angles(states, joint)`` over ``joints`` (to 1e-12 rad, tested);
         NaN rows for non-finite states.
     """
+    # Imported here: its module loads numba (0.1-0.3 s), which the tables' readers (the
+    # report) never need; the scoring that calls this compiles the map anyway.
+    from jointbench.models.kernels.anatomical import AnatomicalMap
+
     joints = tuple(joints)
     pairs = [anatomical_frame(j) for j in joints]
     frames = np.array([f for f, _ in pairs]).reshape(len(joints), 3, 3)
