@@ -1,9 +1,10 @@
 """CPU and wall seconds of each stage of ``jointbench report DIR``, and the frames file size.
 
-What `jointbench report` runs (:func:`jointbench.evaluation.pipeline.report_folder`),
+What `jointbench report` runs (:func:`jointbench.evaluation.reporting.report.render_folder`),
 timed stage by stage: imports, reading the per-frame table (whichever format the folder
-has), the analysis (derived tables) and the rendering (figures and report.md). It
-re-renders DIR in place, as ``jointbench report DIR`` does.
+has), the analysis (derived tables, written as they are known, with the time-series
+figures drawn beside its first round) and the rendering (the other figures and
+report.md). It re-renders DIR in place, as ``jointbench report DIR`` does.
 
 With ``--steps``, also the wall seconds of the analysis' costliest steps and of each kind
 of figure (summed over its figures; the wrapping costs microseconds a call). The steps are
@@ -17,9 +18,11 @@ Run from the repository root:
 python benchmarks/report_stages.py results/ui-prmd [--steps] [--workers N]
 """
 
+import argparse
 import collections
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 
@@ -70,7 +73,9 @@ def _wrap_steps() -> tuple[dict[str, float], collections.Counter]:
 
 
 def main(out: Path, steps: bool = False, workers: int | None = None) -> None:
+    """Re-render ``out`` as ``jointbench report`` does, printing each stage's seconds."""
     cpu0, wall0 = time.process_time(), time.time()
+    from jointbench.evaluation.reporting import figures as plots
     from jointbench.evaluation.reporting import report
     from jointbench.evaluation.studies import analysis, frames_io
 
@@ -79,9 +84,16 @@ def main(out: Path, steps: bool = False, workers: int | None = None) -> None:
     path = frames_io.find_frames(out)
     frames = analysis.read_tables(out)["frames"]
     cpu, wall = _lap("read", cpu, wall)
-    analysis.analyse_folder(out, frames, workers=workers)
+    # As report.render_folder: the time series beside the analysis, the rest after it.
+    output = report.read_provenance(out).get("resolved_config", {}).get("output", {})
+    early = report.timeseries_jobs(out, frames, output) if output.get("figures", True) else []
+    with plots.reusing_figures():
+        _tables, paths = analysis.analyse_and_write(
+            out, frames, workers, alongside=[partial(_collected, plots, job) for _t, job in early]
+        )
     cpu, wall = _lap("analysis", cpu, wall)
-    report.render(out, frames, workers=workers)
+    drawn = {title: p for (title, _job), p in zip(early, paths, strict=True)}
+    report.render(out, frames, workers=workers, drawn=drawn)
     _lap("render", cpu, wall)
     _lap("total", cpu0, wall0)
     if path is not None:
@@ -90,7 +102,35 @@ def main(out: Path, steps: bool = False, workers: int | None = None) -> None:
         print(f"  {name:30s} {calls[name]:3d} call(s)  wall {seconds:6.2f} s")
 
 
+def _collected(plots, job):
+    """A time-series job as render_folder runs it (one young collection per figure)."""
+    with plots.collected_per_figure():
+        return job()
+
+
+def _parse(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="report_stages.py",
+        description="Seconds of each stage of `jointbench report DIR` (re-renders DIR).",
+    )
+    parser.add_argument("dir", type=Path, help="a study output folder (rewritten in place)")
+    parser.add_argument(
+        "--steps", action="store_true", help="also the costliest steps and figure kinds"
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="processes, this one included (default: the usable cores, at most 2)",
+    )
+    args = parser.parse_args(argv)
+    if not args.dir.is_dir():
+        parser.error(f"{args.dir}: no such folder")
+    if args.workers is not None and args.workers < 1:
+        parser.error(f"--workers must be at least 1, got {args.workers}")
+    return args
+
+
 if __name__ == "__main__":
-    rest = sys.argv[2:]
-    n = int(rest[rest.index("--workers") + 1]) if "--workers" in rest else None
-    main(Path(sys.argv[1]), "--steps" in rest, n)
+    args = _parse(sys.argv[1:])
+    main(args.dir, args.steps, args.workers)

@@ -18,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -309,6 +310,34 @@ def test_the_report_never_imports_numba(study, tmp_path):
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True
     )
     assert done.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_report_stages_has_a_command_line_and_renders_as_the_report(study, tmp_path):
+    """``benchmarks/report_stages.py``: --help is help (not a folder), a bad folder is one
+    error line (exit 2), and a run writes what ``jointbench report`` writes."""
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "report_stages.py"
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, str(script), *args], capture_output=True, text=True, timeout=300
+        )
+
+    help_ = run("--help")
+    assert help_.returncode == 0 and "--workers" in help_.stdout and "--steps" in help_.stdout
+    missing = run(str(tmp_path / "nowhere"))
+    assert missing.returncode == 2 and "no such folder" in missing.stderr
+    assert "Traceback" not in missing.stderr
+    _rerender(study, tmp_path / "two-step", workers=1)
+    target = tmp_path / "stages"
+    shutil.copytree(study, target)
+    shutil.rmtree(target / "figures")
+    done = run(str(target), "--steps", "--workers", "2")
+    assert done.returncode == 0, done.stderr
+    stages = [line.split()[0] for line in done.stdout.splitlines() if " cpu " in line]
+    assert stages == ["imports", "read", "analysis", "render", "total"]
+    expected, got = _outputs(tmp_path / "two-step"), _outputs(target)
+    assert expected.keys() == got.keys()
+    assert [n for n in expected if expected[n] != got[n]] == []
 
 
 @pytest.mark.parametrize("workers", [1, 2])
