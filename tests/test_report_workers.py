@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -338,6 +339,23 @@ def test_report_stages_has_a_command_line_and_renders_as_the_report(study, tmp_p
     expected, got = _outputs(tmp_path / "two-step"), _outputs(target)
     assert expected.keys() == got.keys()
     assert [n for n in expected if expected[n] != got[n]] == []
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_report_md_lists_only_the_figures_drawn(study, tmp_path, monkeypatch, workers):
+    """report.md is composed while the figures are drawn, listing the files they are to
+    write: a figure that draws nothing after all is not listed (the text is recomposed)."""
+    _rerender(study, tmp_path / "plain", workers=1)
+    plain = (tmp_path / "plain" / "report.md").read_text()
+    assert "**Bland–Altman" in plain
+    monkeypatch.setattr(plots, "bland_altman", lambda *args: None)
+    _rerender(study, tmp_path / "none", workers=workers)
+    text = (tmp_path / "none" / "report.md").read_text()
+    assert "**Bland–Altman" not in text
+    # Each figure's entry is its title, a blank line, its image and a blank line.
+    entry = re.compile(r"\*\*Bland–Altman[^\n]*\*\*\n\n!\[[^\n]*\n\n")
+    assert len(entry.findall(plain)) >= 1
+    assert text == entry.sub("", plain)
 
 
 @pytest.mark.parametrize("workers", [1, 2])

@@ -304,24 +304,45 @@ def render(
             )
         )
     drawn = drawn or {}
+
+    def markdown(paths: Sequence[Path | None]) -> str:
+        figures = [
+            (title, str(Path(path).relative_to(out_dir)))
+            for (title, _job), path in zip(jobs, paths, strict=True)
+            if path
+        ]
+        extra = _repetitions_md(derived, bool(_pairs(comparisons)))
+        extra += _diagnostics_md(ess)
+        tables = (summary, comparisons, trials)
+        return _markdown(prov, frames, *tables, figures, out_dir, extra, derived)
+
+    # report.md's text is composed here while the helpers draw, listing the file each job
+    # is to write (its last argument); composed again after them if one drew nothing.
+    intended = [drawn[title] if title in drawn else _intended_path(job) for title, job in jobs]
+    early: list[str] = []
     with plots.collected_per_figure(), plots.reusing_figures():
         # Each figure is drawn from tables alone into its own file: independent jobs,
         # spread over the cores by forked processes (the tables stay in memory).
-        done = iter(forkjoin.run_jobs([job for title, job in jobs if title not in drawn], workers))
+        done = iter(
+            forkjoin.run_jobs(
+                [job for title, job in jobs if title not in drawn],
+                workers,
+                first_here=lambda: early.append(markdown(intended)),
+            )
+        )
     paths = [drawn[title] if title in drawn else next(done) for title, _job in jobs]
-    figures = [
-        (title, str(Path(path).relative_to(out_dir)))
-        for (title, _job), path in zip(jobs, paths, strict=True)
-        if path
-    ]
-    extra = _repetitions_md(derived, bool(_pairs(comparisons)))
-    extra += _diagnostics_md(ess)
-    text = _markdown(prov, frames, summary, comparisons, trials, figures, out_dir, extra, derived)
+    text = early[0] if early and paths == intended else markdown(paths)
     path = out_dir / "report.md"
     tmp = path.with_name(".report.md.tmp")
     tmp.write_text(text)
     tmp.replace(path)
     return path
+
+
+def _intended_path(job: Callable[[], Path | None]) -> Path | None:
+    """The file a figure job writes when it draws: its last argument (None if unknown)."""
+    args = getattr(job, "args", ())
+    return args[-1] if args and isinstance(args[-1], Path) else None
 
 
 def _ess_bins(ess: Table) -> list[str]:

@@ -261,7 +261,8 @@ def _analyse(
         # With the per-frame table, all but the last few were written during the fits.
         rest = out if frames is None else {k: out[k] for k in _AFTER_FITS if k in out}
         _remove_stale(out_dir, out)
-        forkjoin.run_jobs(_write_jobs(out_dir, rest), workers)
+        # The last few are small (kB): written here, not worth a fork.
+        forkjoin.run_jobs(_write_jobs(out_dir, rest), workers if frames is None else 1)
     return out, extra
 
 
