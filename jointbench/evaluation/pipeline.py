@@ -8,12 +8,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from jointbench.evaluation.reporting import report
-from jointbench.evaluation.studies import analysis, outdir, runner
-from jointbench.evaluation.studies.config import StudyConfig
-from jointbench.evaluation.studies.executors import ExecutorSettings
-from jointbench.evaluation.studies.runner import Progress, StudyOutcome
+from jointbench.evaluation.studies import analysis, outdir
+
+if TYPE_CHECKING:
+    from jointbench.evaluation.studies.config import StudyConfig
+    from jointbench.evaluation.studies.executors import ExecutorSettings
+    from jointbench.evaluation.studies.runner import Progress, StudyOutcome
 
 
 def run_study(
@@ -40,6 +43,10 @@ def run_study(
     force : bool
         Take the output folder whatever it holds (see :mod:`.studies.outdir`).
     """
+    # The runner (configs, estimators, readers) imported here: `jointbench report`,
+    # which imports this module too, never runs a unit (issue 16: its imports are serial).
+    from jointbench.evaluation.studies import runner
+
     # one lock over running and rendering, so no other process writes between.
     with outdir.locked(config.output.dir):
         outcome = runner.run_study(

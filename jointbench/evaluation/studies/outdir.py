@@ -49,8 +49,8 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from jointbench.estimators.registry import ConfigError
 from jointbench.evaluation.studies import frames_io
+from jointbench.types.errors import ConfigError
 
 LOCK_FILE = ".jointbench.lock"
 MARKER_FILE = ".jointbench-study.json"

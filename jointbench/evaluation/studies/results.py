@@ -25,13 +25,16 @@ lag, offsets, frame counts, run time and mean diagnostics.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from jointbench.evaluation.scoring import metrics
-from jointbench.evaluation.studies.units import UnitResult
 from jointbench.evaluation.tables import Table
 from jointbench.models import limits
+
+if TYPE_CHECKING:
+    from jointbench.evaluation.studies.units import UnitResult
 
 IDENTITY_COLUMNS = ("trial", "subject", "exercise", "estimator", "family", "params", "seed")
 
