@@ -659,7 +659,10 @@ def check_tables(
                     f"{path}: truncated (its last line is incomplete); re-run the study "
                     f"with --resume"
                 )
-            header = data.split(b"\n", 1)[0].decode(errors="replace").strip().split(",")
+            # The first line only: split(b"\n", 1) would also copy the rest (88 MB, 0.1 s).
+            end = data.find(b"\n")
+            first = data if end < 0 else data[:end]
+            header = first.decode(errors="replace").strip().split(",")
             rows, size = max(_csv_records(data) - 1, 0), len(data)
         missing = [c for c in columns if c not in header]
         if missing and header != [""]:  # a table with no columns is empty, not incomplete
