@@ -289,3 +289,22 @@ def test_save_writes_fast_compressed_png_with_the_same_pixels(tmp_path):
     a = np.asarray(Image.open(io.BytesIO(default.getvalue())))
     b = np.asarray(Image.open(path))
     assert a.shape == b.shape and np.array_equal(a, b)
+
+
+def test_save_lays_out_and_renders_on_one_kept_renderer(tmp_path):
+    """The layout pass and the file share the figure's own Agg renderer, kept for the
+    figure's next save (its text measurements are cached per renderer)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = Figure(figsize=(4.0, 3.0), layout="constrained")
+    ax = fig.subplots()
+    ax.plot([0, 1], [0, 1])
+    ax.set_title("a title")
+    assert not isinstance(fig.canvas, FigureCanvasAgg)  # matplotlib's default
+    figures.save(fig, tmp_path / "a.png")
+    assert isinstance(fig.canvas, FigureCanvasAgg)
+    renderer = fig.canvas.get_renderer()
+    figures.save(fig, tmp_path / "b.png")
+    assert fig.canvas.get_renderer() is renderer
+    a = np.asarray(Image.open(tmp_path / "a.png"))
+    assert np.array_equal(a, np.asarray(Image.open(tmp_path / "b.png")))

@@ -20,6 +20,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullLocator
 
@@ -58,6 +59,7 @@ def save(fig: Figure, path: Path) -> Path:
     then switched off, so the one draw is the rendering one; the pixels are the same.
     """
     path.parent.mkdir(parents=True, exist_ok=True)
+    _agg_canvas(fig)  # one renderer for the layout and the file (and the next reuse)
     engine = fig.get_layout_engine()
     if engine is not None and fig.axes:
         fig.set_dpi(DPI)
@@ -69,6 +71,19 @@ def save(fig: Figure, path: Path) -> Path:
     if not gc.isenabled():  # within collected_per_figure: free this figure's cycles now
         gc.collect(0)
     return path
+
+
+def _agg_canvas(fig: Figure) -> FigureCanvasAgg:
+    """The figure's Agg canvas, attached first if it has none.
+
+    Without one, matplotlib makes a new Agg canvas, and so a new renderer, for each
+    layout pass and again for ``savefig``; text measurements (tick labels, titles: most
+    of a figure's cost) are cached per renderer, so each started cold. Attached, the
+    layout and the rendering share one, and a reused figure (:func:`reusing_figures`)
+    keeps it for the next: the same pixels (a renderer is cleared before each draw).
+    """
+    canvas = fig.canvas
+    return canvas if isinstance(canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
 
 
 @contextlib.contextmanager
@@ -219,9 +234,7 @@ def _scatter_margins(fig: Figure, n_panels: int) -> None:
 def _labels_fit(fig: Figure, suptitle) -> bool:
     """Whether every axis label and title fits along its axes, and the figure's title
     across the figure (else fixed margins would let them overrun their neighbours)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    renderer = FigureCanvasAgg(fig).get_renderer()
+    renderer = _agg_canvas(fig).get_renderer()
     for ax in fig.axes:
         box = ax.get_window_extent(renderer)
         if ax.xaxis.label.get_window_extent(renderer).width > box.width:
