@@ -293,7 +293,7 @@ def render(
     output = prov.get("resolved_config", {}).get("output", {})
     draw = output.get("figures", True)
     ess = derived.get("ess")
-    jobs = _figure_jobs(out_dir, frames, derived, comparisons, output) if draw else []
+    jobs = figure_jobs(out_dir, frames, derived, comparisons, output) if draw else []
     if ess is not None and len(ess) and draw:
         jobs.append(
             (
@@ -363,7 +363,7 @@ def _pairs(comparisons: Table) -> list[tuple[str, str]]:
 FigureJob = tuple[str, Callable[[], "Path | None"]]
 
 
-def _figure_jobs(
+def figure_jobs(
     out_dir: Path,
     frames: Table | None,
     derived: Mapping[str, Table],
