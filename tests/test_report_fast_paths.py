@@ -227,6 +227,19 @@ def test_the_collection_contexts_restore_the_collector():
     assert gc.isenabled() and gc.get_freeze_count() == 0
 
 
+def test_a_nested_frozen_heap_keeps_the_outer_one_frozen():
+    """An inner exit (a figure drawn within the analysis) must not unfreeze the tables."""
+    with tables.frozen_heap():
+        table = Table({"label": np.array(["a", "b"] * 2000, dtype=object)})
+        with tables.frozen_heap():  # freezes the table too
+            pass
+        assert gc.get_freeze_count() > 0  # still frozen: the outer context is open
+        with figures.collected_per_figure():
+            pass
+        assert gc.get_freeze_count() > 0 and gc.isenabled()
+    assert gc.get_freeze_count() == 0 and len(table) == 4000
+
+
 def _engine_at_save(monkeypatch, estimator: str, tmp_path) -> object:
     seen = []
     real = figures.save
@@ -252,3 +265,46 @@ def test_figure2_uses_fixed_margins_unless_a_label_needs_more(monkeypatch, tmp_p
     long = "pf[particles=2048,resampling=systematic,proposal=fit,rom=anatomical]"
     engine = _engine_at_save(monkeypatch, long, tmp_path)
     assert type(engine).__name__ == "ConstrainedLayoutEngine"
+
+
+def _zlib_level_class(png: bytes) -> int:
+    """FLEVEL of a PNG's first IDAT chunk (its zlib header): 0 for level 1, 2 for 6."""
+    at = png.index(b"IDAT") + 4  # the chunk type, then its data: the zlib stream
+    return png[at + 1] >> 6
+
+
+def test_save_writes_fast_compressed_png_with_the_same_pixels(tmp_path):
+    """The figures are zlib level 1 (faster to encode), and decode to the pixels of a
+    default-level (6) savefig."""
+    fig = Figure(figsize=(4.0, 3.0))
+    ax = fig.subplots()
+    ax.plot(np.linspace(0, 1, 200), np.sin(np.linspace(0, 30, 200)))
+    ax.set_title("a title")
+    default = io.BytesIO()
+    fig.savefig(default, dpi=figures.DPI)
+    path = figures.save(fig, tmp_path / "fig.png")
+    written = path.read_bytes()
+    assert _zlib_level_class(default.getvalue()) == 2  # Pillow's default, level 6
+    assert figures.PNG_COMPRESS_LEVEL == 1 and _zlib_level_class(written) == 0
+    a = np.asarray(Image.open(io.BytesIO(default.getvalue())))
+    b = np.asarray(Image.open(path))
+    assert a.shape == b.shape and np.array_equal(a, b)
+
+
+def test_save_lays_out_and_renders_on_one_kept_renderer(tmp_path):
+    """The layout pass and the file share the figure's own Agg renderer, kept for the
+    figure's next save (its text measurements are cached per renderer)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = Figure(figsize=(4.0, 3.0), layout="constrained")
+    ax = fig.subplots()
+    ax.plot([0, 1], [0, 1])
+    ax.set_title("a title")
+    assert not isinstance(fig.canvas, FigureCanvasAgg)  # matplotlib's default
+    figures.save(fig, tmp_path / "a.png")
+    assert isinstance(fig.canvas, FigureCanvasAgg)
+    renderer = fig.canvas.get_renderer()
+    figures.save(fig, tmp_path / "b.png")
+    assert fig.canvas.get_renderer() is renderer
+    a = np.asarray(Image.open(tmp_path / "a.png"))
+    assert np.array_equal(a, np.asarray(Image.open(tmp_path / "b.png")))

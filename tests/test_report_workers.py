@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import re
 import shutil
 import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -48,6 +50,38 @@ def _busy(i: int, seconds: float = 0.05):
         return i, os.getpid()
 
     return job
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_first_here_runs_once_here_before_this_process_takes_a_job(workers):
+    events: list = []  # this process's memory: a helper's appends stay in the helper
+
+    def job(i):
+        def run():
+            events.append(("job", i))
+            return _busy(i)()
+
+        return run
+
+    out = forkjoin.run_jobs(
+        [job(i) for i in range(8)], workers, first_here=lambda: events.append("first")
+    )
+    assert [i for i, _pid in out] == list(range(8))
+    assert events[0] == "first" and events.count("first") == 1
+    here = [i for i, pid in out if pid == os.getpid()]
+    assert [e for e in events[1:]] == [("job", i) for i in here]
+    if workers == 2 and forkjoin.can_fork():
+        assert len(here) < 8  # the helper ran the others: first_here was not run there
+
+
+@needs_fork
+def test_an_error_in_first_here_is_raised_and_ends_the_helpers():
+    def fail():
+        raise RuntimeError("prelude failed")
+
+    with pytest.raises(RuntimeError, match="prelude failed"):
+        forkjoin.run_jobs([_busy(i, 0.2) for i in range(6)], workers=2, first_here=fail)
+    assert _no_helpers_left()
 
 
 @needs_fork
@@ -233,6 +267,95 @@ def test_one_and_two_workers_write_the_same_bytes(study, tmp_path):
     assert serial.keys() == forked.keys()
     assert [n for n in serial if serial[n] != forked[n]] == []
     assert _no_helpers_left()
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_the_pipelined_report_writes_the_two_step_bytes(study, tmp_path, monkeypatch, workers):
+    """``render_folder`` (time series drawn beside the analysis, tables written during
+    the fits) writes what the analysis then the rendering wrote, one process each."""
+    _rerender(study, tmp_path / "two-step", workers=1)
+    target = tmp_path / "pipelined"
+    shutil.copytree(study, target)
+    shutil.rmtree(target / "figures")
+    (target / "ensemble.csv").unlink()  # rewritten, as every derived table
+    stale = target / analysis.DERIVED_FILES["coverage"]
+    stale.write_text("a,b\n1,2\n")  # the study has no filter: no coverage table
+    alongside: list[int] = []
+    original = analysis.analyse_and_write
+
+    def spy(*args, **kwargs):
+        alongside.append(len(kwargs.get("alongside", ())))
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(analysis, "analyse_and_write", spy)
+    report.render_folder(target, workers=workers)
+    assert alongside == [2]  # the 2 time series went with the analysis' first round
+    assert not stale.exists()
+    two_step, pipelined = _outputs(tmp_path / "two-step"), _outputs(target)
+    assert two_step.keys() == pipelined.keys()
+    assert [n for n in two_step if two_step[n] != pipelined[n]] == []
+    assert _no_helpers_left()
+
+
+def test_the_report_never_imports_numba(study, tmp_path):
+    """``jointbench report`` compiles nothing: numba (0.1-0.3 s to import) stays unloaded."""
+    target = tmp_path / "copy"
+    shutil.copytree(study, target)
+    code = (
+        "import sys; from pathlib import Path\n"
+        "from jointbench.evaluation.pipeline import report_folder\n"
+        f"report_folder(Path({str(target)!r}))\n"
+        "print(sorted(m for m in sys.modules if m == 'numba' or m.startswith('numba.')))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True
+    )
+    assert done.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_report_stages_has_a_command_line_and_renders_as_the_report(study, tmp_path):
+    """``benchmarks/report_stages.py``: --help is help (not a folder), a bad folder is one
+    error line (exit 2), and a run writes what ``jointbench report`` writes."""
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "report_stages.py"
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, str(script), *args], capture_output=True, text=True, timeout=300
+        )
+
+    help_ = run("--help")
+    assert help_.returncode == 0 and "--workers" in help_.stdout and "--steps" in help_.stdout
+    missing = run(str(tmp_path / "nowhere"))
+    assert missing.returncode == 2 and "no such folder" in missing.stderr
+    assert "Traceback" not in missing.stderr
+    _rerender(study, tmp_path / "two-step", workers=1)
+    target = tmp_path / "stages"
+    shutil.copytree(study, target)
+    shutil.rmtree(target / "figures")
+    done = run(str(target), "--steps", "--workers", "2")
+    assert done.returncode == 0, done.stderr
+    stages = [line.split()[0] for line in done.stdout.splitlines() if " cpu " in line]
+    assert stages == ["imports", "read", "analysis", "render", "total"]
+    expected, got = _outputs(tmp_path / "two-step"), _outputs(target)
+    assert expected.keys() == got.keys()
+    assert [n for n in expected if expected[n] != got[n]] == []
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_report_md_lists_only_the_figures_drawn(study, tmp_path, monkeypatch, workers):
+    """report.md is composed while the figures are drawn, listing the files they are to
+    write: a figure that draws nothing after all is not listed (the text is recomposed)."""
+    _rerender(study, tmp_path / "plain", workers=1)
+    plain = (tmp_path / "plain" / "report.md").read_text()
+    assert "**Bland–Altman" in plain
+    monkeypatch.setattr(plots, "bland_altman", lambda *args: None)
+    _rerender(study, tmp_path / "none", workers=workers)
+    text = (tmp_path / "none" / "report.md").read_text()
+    assert "**Bland–Altman" not in text
+    # Each figure's entry is its title, a blank line, its image and a blank line.
+    entry = re.compile(r"\*\*Bland–Altman[^\n]*\*\*\n\n!\[[^\n]*\n\n")
+    assert len(entry.findall(plain)) >= 1
+    assert text == entry.sub("", plain)
 
 
 @pytest.mark.parametrize("workers", [1, 2])

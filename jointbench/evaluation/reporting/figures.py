@@ -20,6 +20,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullLocator
 
@@ -38,6 +39,10 @@ MAX_POINTS = 3000
 #: Floor of the log axes, degrees (an error of exactly 0 has no logarithm).
 LOG_FLOOR = 0.01
 DPI = 110
+#: zlib level of the PNG files (Pillow's default is 6). Level 1 encodes a report's 37
+#: figures in 0.66 CPU-s instead of 1.12 s, for files 5% larger (6.81 MB instead of
+#: 6.48 MB on the UI-PRMD study); the decoded pixels are the same (lossless either way).
+PNG_COMPRESS_LEVEL = 1
 
 
 def slug(text: str) -> str:
@@ -46,7 +51,7 @@ def slug(text: str) -> str:
 
 
 def save(fig: Figure, path: Path) -> Path:
-    """Write ``fig`` as PNG at :data:`DPI`, laid out once.
+    """Write ``fig`` as PNG at :data:`DPI`, laid out once, zlib level :data:`PNG_COMPRESS_LEVEL`.
 
     ``savefig`` on a figure with a layout engine first draws it without rendering, only
     to run the engine, then draws it again to render: as costly as the rendering itself.
@@ -54,6 +59,7 @@ def save(fig: Figure, path: Path) -> Path:
     then switched off, so the one draw is the rendering one; the pixels are the same.
     """
     path.parent.mkdir(parents=True, exist_ok=True)
+    _agg_canvas(fig)  # one renderer for the layout and the file (and the next reuse)
     engine = fig.get_layout_engine()
     if engine is not None and fig.axes:
         fig.set_dpi(DPI)
@@ -61,10 +67,23 @@ def save(fig: Figure, path: Path) -> Path:
         fig.set_layout_engine("none")
     for ax in fig.axes:
         _pin_title(ax)
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     if not gc.isenabled():  # within collected_per_figure: free this figure's cycles now
         gc.collect(0)
     return path
+
+
+def _agg_canvas(fig: Figure) -> FigureCanvasAgg:
+    """The figure's Agg canvas, attached first if it has none.
+
+    Without one, matplotlib makes a new Agg canvas, and so a new renderer, for each
+    layout pass and again for ``savefig``; text measurements (tick labels, titles: most
+    of a figure's cost) are cached per renderer, so each started cold. Attached, the
+    layout and the rendering share one, and a reused figure (:func:`reusing_figures`)
+    keeps it for the next: the same pixels (a renderer is cleared before each draw).
+    """
+    canvas = fig.canvas
+    return canvas if isinstance(canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
 
 
 @contextlib.contextmanager
@@ -215,9 +234,7 @@ def _scatter_margins(fig: Figure, n_panels: int) -> None:
 def _labels_fit(fig: Figure, suptitle) -> bool:
     """Whether every axis label and title fits along its axes, and the figure's title
     across the figure (else fixed margins would let them overrun their neighbours)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    renderer = FigureCanvasAgg(fig).get_renderer()
+    renderer = _agg_canvas(fig).get_renderer()
     for ax in fig.axes:
         box = ax.get_window_extent(renderer)
         if ax.xaxis.label.get_window_extent(renderer).width > box.width:
