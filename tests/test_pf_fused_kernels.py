@@ -331,6 +331,36 @@ def test_weighted_mean_covariance_without_the_covariance_and_with_zero_weights()
     )
 
 
+def test_weighted_mean_covariance_of_a_sharp_likelihood_keeps_its_bits() -> None:
+    """Weights as a sharp likelihood leaves them (most below 1e-200, many subnormal,
+    some exactly 0): counting the negligible ones as 0 (the kernel's speed, issue 16)
+    leaves the estimate the unflushed compiled kernels' bit for bit."""
+    rng = np.random.default_rng(11)
+    thetas = _spread_cloud(rng, 512, 0.4)
+    log_w = rng.normal(0.0, 300.0, 512)
+    weights = np.exp(log_w - log_w.max())
+    tiny = weights < estimate.NEGLIGIBLE_WEIGHT
+    assert np.count_nonzero(tiny & (weights > 0)) >= 20  # the premise: there are some
+    mean, cov = estimate.weighted_mean_covariance(thetas, weights)
+    compiled_mean = manifold.weighted_mean(thetas, weights)
+    assert np.array_equal(mean, compiled_mean)
+    assert np.array_equal(cov, manifold.tangent_covariance(thetas, compiled_mean, weights))
+
+
+def test_a_negligible_weight_counts_as_zero(monkeypatch) -> None:
+    """A particle weighing under NEGLIGIBLE_WEIGHT of the total moves nothing, even an
+    entry that is exactly 0 without it (which a weight of 1e-250 would otherwise make
+    about 1e-250)."""
+    thetas = np.zeros((2, N_DOF))
+    thetas[1] = 0.7  # every joint rotated: the null posture's zero moments would move
+    weights = np.array([1.0, 1e-250])
+    alone = estimate.weighted_mean_covariance(thetas[:1], weights[:1])
+    both = estimate.weighted_mean_covariance(thetas, weights)
+    assert np.array_equal(both[0], alone[0]) and np.array_equal(both[1], alone[1])
+    monkeypatch.setattr(estimate, "NEGLIGIBLE_WEIGHT", 0.0)  # the premise: it would move
+    assert not np.array_equal(estimate.weighted_mean_covariance(thetas, weights)[0], alone[0])
+
+
 def test_weighted_mean_covariance_refuses_mismatched_weights() -> None:
     with pytest.raises(ValueError, match="weights must have shape"):
         estimate.weighted_mean_covariance(np.zeros((4, N_DOF)), np.ones(3))

@@ -186,10 +186,21 @@ def _estimate_kernel(thetas, weights, with_covariance, mean, cov):
         add_chunk_covariance(used, d, dw, cov)
 
 
+#: Normalised weights below this count as 0. A sharp likelihood leaves particles with
+#: subnormal weights (or products), and each subnormal operation costs about a hundred
+#: normal ones on x86: five such weights of 512 doubled this kernel's time (91 -> 185 µs,
+#: issue 16). 512 of them add under 1e-197 to a sum, below half an ulp of any moment or
+#: covariance entry above 1e-181, so the result keeps its bits unless an entry is that
+#: small (the 336 reference arrays are unchanged).
+NEGLIGIBLE_WEIGHT = 1e-200
+
+
 def weighted_mean_covariance(
     thetas: np.ndarray, weights: np.ndarray, covariance: bool = True
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """The weighted mean posture and (optionally) the tangent covariance around it.
+
+    Weights below :data:`NEGLIGIBLE_WEIGHT` of the total count as 0 (see there).
 
     Parameters
     ----------
@@ -212,7 +223,8 @@ def weighted_mean_covariance(
     weights = np.asarray(weights, dtype=np.float64)
     if weights.shape != (n,):
         raise ValueError(f"weights must have shape ({n},), got {weights.shape}")
-    weights = np.ascontiguousarray(weights / weights.sum())
+    weights = weights / weights.sum()
+    weights = np.ascontiguousarray(np.where(weights < NEGLIGIBLE_WEIGHT, 0.0, weights))
     mean = np.empty(N_DOF)
     cov = np.empty((N_DOF, N_DOF))
     _estimate_kernel(thetas, weights, bool(covariance), mean, cov)
