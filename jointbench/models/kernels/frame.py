@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit
 
 from jointbench.models.kernels.draws import handle
-from jointbench.models.kernels.points import KEEP_TRUNK, READ_TRUNK
+from jointbench.models.kernels.points import COMPUTE_TRUNK, KEEP_TRUNK, READ_TRUNK
 from jointbench.models.kernels.resampling import systematic_index
 from jointbench.models.kernels.scalar import CACHE
 from jointbench.models.kernels.stage import (
@@ -87,7 +87,7 @@ def _frame_kernel(
         resample = not last
         stage_dofs = dofs[dof_offsets[k] : dof_offsets[k + 1]]
         stage_points = points[point_offsets[k] : point_offsets[k + 1]]
-        trunk_mode = 0
+        trunk_mode = COMPUTE_TRUNK
         trunk_in = trunk
         if carry:
             trunk_mode = KEEP_TRUNK if k == 0 else READ_TRUNK

@@ -23,11 +23,7 @@ import math
 import numpy as np
 from numba import njit
 
-from jointbench.models.kernels.kinematics import (
-    block_limb_points,
-    block_points_some,
-    block_trunk_rotations,
-)
+from jointbench.models.kernels.kinematics import block_limb_points, block_trunk_rotations
 from jointbench.models.kernels.scalar import BLOCK, CACHE, as_states, load_block
 from jointbench.models.skeleton import N_OBS, N_POINTS
 
@@ -114,27 +110,6 @@ def _likelihood_arguments(y, points, whitening, log_norm, density, nu) -> tuple:
 # --- the stage's forward kinematics fused with its likelihood (issue 16) ---------------
 
 
-@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
-def _fk_log_g_kernel(thetas, chain, limbs, y, points, whitening, log_norm, density, nu, out):
-    """``_point_log_g_kernel`` of ``kinematics._fk_some_kernel``'s points, per block.
-
-    The FK is ``_fk_some_kernel``'s (the same ``block_points_some``; its points stay in the
-    block's structure of arrays, row ``3k + c`` the coordinate c of point k, instead of
-    going through an (N, 36) array), and the sum ``_point_log_g_kernel``'s: the result
-    is theirs bit for bit.
-    """
-    b = BLOCK
-    states = np.empty(19 * b)
-    rts = np.empty(9 * b)
-    pts = np.empty(36 * b)
-    n = thetas.shape[0]
-    for start in range(0, n, b):
-        count = min(b, n - start)
-        load_block(thetas, start, count, states)
-        block_points_some(states, count, chain, limbs, rts, pts)
-        _block_log_g(pts, start, count, y, points, whitening, log_norm, density, nu, out)
-
-
 @njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
 def _block_log_g(pts, start, count, y, points, whitening, log_norm, density, nu, out) -> None:
     """``_point_log_g_kernel``'s sum for a block's points (``pts``, structure of arrays)."""
@@ -158,20 +133,31 @@ def _block_log_g(pts, start, count, y, points, whitening, log_norm, density, nu,
         out[start + i] = -np.inf if math.isnan(total) else total
 
 
-#: ``trunk_mode`` of :func:`_fk_log_g_carried_kernel`: compute the trunk's rotations and
-#: keep them, or read the ones kept.
-KEEP_TRUNK, READ_TRUNK = 1, 2
+#: ``trunk_mode`` of :func:`_fk_log_g_kernel`: compute the trunk's rotations (and keep
+#: nothing), compute and keep them, or read the ones kept.
+COMPUTE_TRUNK, KEEP_TRUNK, READ_TRUNK = 0, 1, 2
+
+#: ``trunk`` of :func:`_fk_log_g_kernel` with :data:`COMPUTE_TRUNK`: nothing kept.
+NO_TRUNK = np.empty((0, 9))
 
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
-def _fk_log_g_carried_kernel(
+def _fk_log_g_kernel(
     thetas, trunk, trunk_mode, chain, limbs, y, points, whitening, log_norm, density, nu, out
 ):
-    """``_fk_log_g_kernel`` with the trunk's rotation of each particle carried (issue 16,
-    round 4): ``trunk`` (N, 9) is written (:data:`KEEP_TRUNK`: the trunk's stage) or read
+    """``_point_log_g_kernel`` of ``kinematics._fk_some_kernel``'s points, per block.
+
+    The FK is ``_fk_some_kernel``'s (the same ``block_points_some`` steps; its points stay
+    in the block's structure of arrays, row ``3k + c`` the coordinate c of point k,
+    instead of going through an (N, 36) array), and the sum ``_point_log_g_kernel``'s:
+    the result is theirs bit for bit.
+
+    The trunk's rotation of each particle can be carried (issue 16, round 4): ``trunk``
+    (N, 9) is written (:data:`KEEP_TRUNK`: the trunk's stage) or read
     (:data:`READ_TRUNK`: a limb's stage, whose particles kept the trunk of the stage that
     wrote them, gathered through each resampling) instead of each limb's stage
-    recomputing it. The same ``rotmat`` of the same trunk values, so the same bits.
+    recomputing it; :data:`COMPUTE_TRUNK` uses it not at all (:data:`NO_TRUNK`). The
+    same ``rotmat`` of the same trunk values, so the same bits.
     """
     b = BLOCK
     states = np.empty(19 * b)
@@ -181,15 +167,16 @@ def _fk_log_g_carried_kernel(
     for start in range(0, n, b):
         count = min(b, n - start)
         load_block(thetas, start, count, states)
-        if trunk_mode == KEEP_TRUNK:
-            block_trunk_rotations(states, count, rts)
-            for i in range(count):
-                for j in range(9):
-                    trunk[start + i, j] = rts[j * b + i]
-        else:
+        if trunk_mode == READ_TRUNK:
             for i in range(count):
                 for j in range(9):
                     rts[j * b + i] = trunk[start + i, j]
+        else:
+            block_trunk_rotations(states, count, rts)
+            if trunk_mode == KEEP_TRUNK:
+                for i in range(count):
+                    for j in range(9):
+                        trunk[start + i, j] = rts[j * b + i]
         block_limb_points(states, count, chain, limbs, rts, pts)
         _block_log_g(pts, start, count, y, points, whitening, log_norm, density, nu, out)
 
@@ -237,5 +224,6 @@ def fk_point_log_g(
         raise ValueError("limbs must have shape (4,) and chain (4, 12)")
     arguments = _likelihood_arguments(y, points, whitening, log_norm, density, nu)
     out = np.empty(thetas.shape[0])
-    _fk_log_g_kernel(thetas, np.ascontiguousarray(chain, dtype=np.float64), limbs, *arguments, out)
+    chain = np.ascontiguousarray(chain, dtype=np.float64)
+    _fk_log_g_kernel(thetas, NO_TRUNK, COMPUTE_TRUNK, chain, limbs, *arguments, out)
     return out

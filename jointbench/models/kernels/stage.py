@@ -31,7 +31,7 @@ from numba import njit
 
 from jointbench.models.kernels.draws import generator, handle
 from jointbench.models.kernels.manifold import _moved_flags
-from jointbench.models.kernels.points import _fk_log_g_carried_kernel, _fk_log_g_kernel
+from jointbench.models.kernels.points import COMPUTE_TRUNK, NO_TRUNK, _fk_log_g_kernel
 from jointbench.models.kernels.proposal import (
     Decide,
     _fit_draws_kernel,
@@ -43,9 +43,6 @@ from jointbench.models.kernels.weighing import _weigh_kernel
 
 #: The kernel's return: the stage is done, or it stopped for numpy after the walk or the fit.
 DONE, AFTER_WALK, AFTER_FIT = 0, 1, 2
-
-#: No carried trunk rotations (``_stage_kernel``'s ``trunk`` with ``trunk_mode`` 0).
-_NO_TRUNK = np.empty((0, 9))
 
 #: ``clamp(thetas (M, 19)) -> (M, 19)``: the stage's clamp onto the ranges (its DOFs read).
 Clamp = Callable[[np.ndarray], np.ndarray]
@@ -66,7 +63,7 @@ def _stage_kernel(
     Done: ``values = (total, ess, u)``, ``log_g``, ``out_log_weights``, ``index`` and
     ``taken`` (the particles at ``index``) written.
 
-    ``trunk_mode`` 0: the FK computes the trunk's rotations; ``points.KEEP_TRUNK`` /
+    ``trunk_mode`` ``points.COMPUTE_TRUNK``: the FK computes the trunk's rotations; ``KEEP_TRUNK`` /
     ``READ_TRUNK``: it writes them to / reads them from ``trunk`` (N, 9), and the
     resampling gathers them into ``trunk_taken`` (``kernels.frame``'s carried trunk).
     """
@@ -95,13 +92,10 @@ def _stage_kernel(
             counts[3], counts[4] = undecided, outside
             return AFTER_FIT
     proposed = walked
-    if trunk_mode == 0:
-        _fk_log_g_kernel(proposed, chain, limbs, y, points, whitening, log_norm, density, nu, log_g)
-    else:
-        _fk_log_g_carried_kernel(
-            proposed, trunk, trunk_mode, chain, limbs, y, points, whitening, log_norm, density,
-            nu, log_g,
-        )  # fmt: skip
+    _fk_log_g_kernel(
+        proposed, trunk, trunk_mode, chain, limbs, y, points, whitening, log_norm, density,
+        nu, log_g,
+    )  # fmt: skip
     u = 0.0
     if resample:
         rng = generator(h)
@@ -113,7 +107,7 @@ def _stage_kernel(
             src = index[i]
             for j in range(19):
                 taken[i, j] = proposed[src, j]
-            if trunk_mode != 0:
+            if trunk_mode != COMPUTE_TRUNK:
                 for j in range(9):
                     trunk_taken[i, j] = trunk[src, j]
     return DONE
@@ -249,7 +243,7 @@ def stage_step(
             phase, previous, log_weights, dofs, step_sd, moved, lower, upper, joints, redraws,
             centre, fit_scale, chain, limbs, y, points, whitening, log_norm, density, nu,
             resample, h, walked, rows, codes, fit_index, fit_codes, log_g, out_log_weights,
-            index, taken, counts, values, _NO_TRUNK, 0, _NO_TRUNK,
+            index, taken, counts, values, NO_TRUNK, COMPUTE_TRUNK, NO_TRUNK,
         )  # fmt: skip
 
     clamped = 0
