@@ -27,7 +27,7 @@ import pytest
 
 from jointbench import cli
 from jointbench.evaluation.tables import Table
-from jointbench.testing.processes import STUDY_TOML, wait_for_units, worker_doc
+from jointbench.testing.processes import STUDY_TOML, start_study, wait_for_units, worker_doc
 
 pytestmark = pytest.mark.usefixtures("standin_estimators", "self_killing_estimator")
 
@@ -118,24 +118,11 @@ def _kill_group(pgid: int) -> None:
         pass
 
 
-def _start_study(config: Path, *extra: str) -> subprocess.Popen:
-    """``jointbench study`` in a new session (its group: it and its workers), with Ctrl-C
-    live: a shell's background job ignores SIGINT, and Python keeps an inherited SIG_IGN."""
-    return subprocess.Popen(
-        [sys.executable, "-m", "jointbench.cli", "study", str(config), "--quiet", *extra],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
-
-
 def _busy_study(tmp_path: Path) -> subprocess.Popen:
     """``jointbench study`` (2 local workers) started and running its units."""
     config = tmp_path / "slow.toml"
     config.write_text(SLOW_TOML.format(out=tmp_path / "out"))
-    proc = _start_study(config)
+    proc = start_study(config)
     wait_for_units(tmp_path / "out" / "units", proc, at_least=1)
     assert len(_group(proc.pid)) >= 3, "the study and its two workers"
     return proc
@@ -259,10 +246,10 @@ def test_a_stale_lock_of_a_dead_process_is_taken(tmp_path):
 def test_the_loser_of_two_identical_concurrent_studies_gets_the_lock_message(tmp_path):
     config = tmp_path / "slow.toml"
     config.write_text(SLOW_TOML.format(out=tmp_path / "out"))
-    first = _start_study(config)
+    first = start_study(config)
     try:
         wait_for_units(tmp_path / "out" / "units", first, at_least=1)
-        second = _start_study(config)
+        second = start_study(config)
         _, err = second.communicate(timeout=60)
     finally:
         _kill_group(first.pid)
@@ -314,7 +301,7 @@ def test_the_same_study_again_needs_resume_and_resume_of_another_plan_is_refused
 def test_staggered_studies_report_line_points_at_its_own_run(tmp_path):
     config = tmp_path / "slow.toml"
     config.write_text(SLOW_TOML.format(out=tmp_path / "out").replace("[0, 1, 2]", "[0]"))
-    first = _start_study(config)
+    first = start_study(config)
     try:
         wait_for_units(tmp_path / "out" / "units", first, at_least=1)
         code, err = _study(tmp_path, tmp_path / "out", 7)  # the second, meanwhile

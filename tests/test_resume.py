@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -28,7 +26,7 @@ from jointbench.evaluation.studies.config import load_study, parse_study
 from jointbench.evaluation.studies.executors import ExecutorSettings
 from jointbench.evaluation.studies.units import load_unit
 from jointbench.evaluation.tables import Table
-from jointbench.testing.processes import STUDY_TOML, wait_for_units, worker_doc
+from jointbench.testing.processes import STUDY_TOML, start_study, wait_for_units, worker_doc
 from jointbench.testing.study_outputs import assert_same_study_tables
 
 pytestmark = pytest.mark.usefixtures("standin_estimators", "self_killing_estimator")
@@ -47,17 +45,6 @@ def reference(tmp_path_factory) -> Path:
     return out
 
 
-def _start_study(config: Path, *extra: str) -> subprocess.Popen:
-    """``jointbench study`` in a new session: its group holds it and its pool workers."""
-    return subprocess.Popen(
-        [sys.executable, "-m", "jointbench.cli", "study", str(config), "--quiet"] + list(extra),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
-
-
 def _saved(units: Path) -> list[Path]:
     return sorted(units.glob("*.npz"))
 
@@ -65,7 +52,7 @@ def _saved(units: Path) -> list[Path]:
 def test_sigkilled_study_resumes_to_the_uninterrupted_tables(reference, tmp_path):
     config = tmp_path / "killme.toml"
     config.write_text(STUDY_TOML.format(out=tmp_path))
-    proc = _start_study(config)
+    proc = start_study(config)
     try:
         wait_for_units(tmp_path / "units", proc, at_least=3)
     finally:
@@ -91,7 +78,7 @@ def test_sigkilled_study_resumes_to_the_uninterrupted_tables(reference, tmp_path
 def test_ctrl_c_exits_130_with_a_resume_hint_and_resumes(reference, tmp_path):
     config = tmp_path / "killme.toml"
     config.write_text(STUDY_TOML.format(out=tmp_path))
-    proc = _start_study(config)
+    proc = start_study(config)
     try:
         wait_for_units(tmp_path / "units", proc, at_least=2)
         os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole group

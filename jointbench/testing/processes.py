@@ -1,9 +1,10 @@
 """Stand-ins and documents for tests that stop, kill and resume real study processes.
 
 :class:`SelfKillingEstimator` kills the worker process it runs in; :data:`STUDY_TOML` is a
-small study whose units take long enough to be interrupted; :func:`wait_for_units` waits
-for a running study to save some units; :func:`worker_doc` is a study with the stand-ins
-and a self-killing estimator.
+small study whose units take long enough to be interrupted; :func:`start_study` starts
+``jointbench study`` as a process group to stop; :func:`wait_for_units` waits for a
+running study to save some units; :func:`worker_doc` is a study with the stand-ins and a
+self-killing estimator.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -83,6 +85,19 @@ def self_killing_registered() -> Iterator[None]:
         yield
     finally:
         registry.unregister(SelfKillingEstimator.name)
+
+
+def start_study(config: Path, *extra: str) -> subprocess.Popen:
+    """``jointbench study`` in a new session (its group: it and its workers), with Ctrl-C
+    live: a shell's background job ignores SIGINT, and Python keeps an inherited SIG_IGN."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "jointbench.cli", "study", str(config), "--quiet", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
 
 
 def wait_for_units(units: Path, proc: subprocess.Popen, at_least: int) -> None:
