@@ -6,7 +6,9 @@ path still draws with its own uniform from its target's CDF. It must give the pa
 ``deduplicate=False`` (every path's row on its own) bit for bit:
 
 * with many repeated targets (collapsed paths) and with none (every path distinct);
-* compiled and numpy;
+* compiled and numpy (compiled, the whole exact pass is
+  :func:`jointbench.models.kernels.backward.exact_backward_pass`: two kernel calls a
+  frame, numpy's ``exp`` between them, every uniform drawn up front);
 * when a target no particle reaches falls back on the filtering weights (dead rows,
   compiled);
 * for the blocked kernel (whole joints: one row per distinct particle of each block;
@@ -32,6 +34,7 @@ from jointbench.estimators.pf.ffbsi import (
 )
 from jointbench.estimators.pf.ffbsi_filter import FFBSiParticleFilter
 from jointbench.models import rotations
+from jointbench.models.kernels import backward
 from jointbench.models.skeleton import N_DOF
 from jointbench.testing.recordings import noiseless_recording
 
@@ -184,3 +187,46 @@ def test_exp_underflowing_is_numpys_exp_bit_for_bit() -> None:
     np.testing.assert_array_equal(
         exp_underflowing(grid).view(np.uint64), np.exp(grid).view(np.uint64)
     )
+
+
+def test_the_compiled_deduplicated_pass_is_the_kernels(monkeypatch) -> None:
+    """The comparisons above test the kernel only if the compiled deduplicated pass
+    takes it; the other passes (numpy, per-path rows, blocks) must not."""
+    calls: list[int] = []
+    real = backward.exact_backward_pass
+
+    def counted(*args):
+        calls.append(1)
+        return real(*args)
+
+    monkeypatch.setattr(backward, "exact_backward_pass", counted)
+    rng = np.random.default_rng(10)
+    particles, log_weights = _forward_record(rng, 5, 64, 6.0)
+    step_sd = np.full(N_DOF, np.deg2rad(2.0))
+    _both(particles, log_weights, step_sd, 16, True)
+    assert calls == [1]
+    _both(particles, log_weights, step_sd, 16, False)
+    _both(particles, log_weights, step_sd, 16, True, joint_block_starts())
+    assert calls == [1]
+
+
+def test_a_uniform_on_a_running_sum_entry_draws_as_the_count_below_it() -> None:
+    """Ties (a scaled uniform equal to a running sum, as with zero weights) resolve as the
+    numpy draw's ``(cdf < u).sum()``: the binary search is the left insertion point."""
+    n = 6
+    weights = np.array([0.0, 0.25, 0.25, 0.0, 0.0, 0.5])
+    positions = np.flatnonzero(weights).astype(np.int64)
+    cdf = np.cumsum(weights)
+    uniforms = np.array([0.0, 0.25, 0.5, 0.75, 1.0, 0.6])  # the total is 1: u is cdf's scale
+    rows = np.zeros(len(uniforms), dtype=np.int64)
+    particles = np.arange(n * N_DOF, dtype=float).reshape(n, N_DOF)
+    index = np.empty(len(uniforms), dtype=np.int64)
+    out = np.empty((len(uniforms), N_DOF))
+    distinct = backward._exact_draws(
+        weights[positions], positions, 1, rows, uniforms, particles, np.empty((1, n)), index, out
+    )
+    want = np.minimum((cdf[None, :] < uniforms[:, None]).sum(axis=1), n - 1)
+    np.testing.assert_array_equal(index, want)
+    assert list(want) == [0, 1, 2, 5, 5, 5]  # the premise: ties at 0.25, 0.5 and 1
+    np.testing.assert_array_equal(out, particles[want])
+    assert distinct == len(np.unique(want))

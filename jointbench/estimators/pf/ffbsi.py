@@ -508,6 +508,23 @@ def backward_simulation(
         block_index = np.repeat(index[:, None], len(bounds), axis=1)
         # A block's density depends on its own DOFs alone only if it holds whole joints.
         deduplicate = deduplicate and set(starts.tolist()) <= set(joint_block_starts().tolist())
+    if compiled and deduplicate and bounds is None:
+        # The same draws in two compiled calls a frame (numpy's exp between them): one
+        # uniform per path and frame, drawn up front in the loop's order (a Generator's
+        # doubles are the same drawn at once or frame by frame).
+        from jointbench.models.kernels import backward
+
+        counts = backward.exact_backward_pass(
+            [np.ascontiguousarray(p, dtype=np.float64) for p in particles],
+            [np.ascontiguousarray(w, dtype=np.float64) for w in log_weights],
+            1.0 / np.maximum(np.asarray(step_sd, float), MIN_STEP_SD),
+            index,
+            rng.random((n_frames - 1, n_trajectories)),
+            EXP_ZERO_BELOW,
+            out,
+        )
+        distinct[:-1] = counts[:-1]
+        return BackwardPaths(out, distinct, accepted)
     unique, rows = np.unique(index, return_inverse=True)
     for t in range(n_frames - 2, -1, -1):
         logw = np.asarray(log_weights[t], float)

@@ -21,12 +21,19 @@ import numpy as np
 from numba import njit
 
 from jointbench.models.kernels.scalar import (
+    BLOCK,
     CACHE,
     REV,
     SPH,
     quat_from_rotvec,
     quat_product,
     rotvec_from_quat,
+)
+from jointbench.models.kernels.transition import (
+    log_density,
+    pair_terms,
+    particle_tables,
+    target_quaternions,
 )
 from jointbench.models.skeleton import N_DOF
 
@@ -297,3 +304,212 @@ def mcmc_backward_pass(
         accepted,
     )
     return index, accepted
+
+
+# --- the exact backward kernel, once per distinct target ----------------------------------
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _exact_logits(
+    source, index, particles, logw, inv_sd, zero_below, rows, logits, positions, values
+):
+    """Frame t's backward log-weights, less each row's maximum, for the distinct targets.
+
+    The targets are ``source[index]`` (frame t+1's particles on the paths): one row per
+    distinct index, in ascending order (``np.unique``'s), and ``rows[j]`` path j's row.
+    Row k is ``logw + log f(target_k | particles)`` (the numpy steps' sum); a row whose
+    maximum is not finite (no particle reaches the target) is ``logw`` instead; then the
+    row's maximum (NaN if any entry is) is subtracted, into ``logits[k]``. The entries
+    ``exp`` does not take to exactly 0 (not below ``zero_below``) are listed, flat index
+    in ``positions`` and value in ``values``.
+
+    Returns
+    -------
+    (int, int)
+        The distinct targets K and the listed entries.
+    """
+    n = particles.shape[0]
+    mark = np.full(source.shape[0], -1, dtype=np.int64)
+    for j in range(index.shape[0]):
+        mark[index[j]] = 0
+    n_rows = 0
+    order = np.empty(index.shape[0], dtype=np.int64)
+    for p in range(source.shape[0]):
+        if mark[p] == 0:
+            mark[p] = n_rows
+            order[n_rows] = p
+            n_rows += 1
+    for j in range(index.shape[0]):
+        rows[j] = mark[index[j]]
+    states, table = particle_tables(particles)
+    quats = np.empty((5, 4))
+    terms = np.empty((19, BLOCK))
+    listed = 0
+    for k in range(n_rows):
+        origin = source[order[k]]
+        target_quaternions(origin, quats)
+        row = logits[k]
+        for c in range(states.shape[0]):
+            start = c * BLOCK
+            count = min(BLOCK, n - start)
+            pair_terms(quats, origin, states[c], table[c], count, inv_sd, terms)
+            for i in range(count):
+                row[start + i] = logw[start + i] + log_density(terms, i)
+        top = _nan_max(row, n)
+        if not np.isfinite(top):
+            for i in range(n):
+                row[i] = logw[i]
+            top = _nan_max(row, n)
+        for i in range(n):
+            value = row[i] - top
+            row[i] = value
+            if not (value < zero_below):  # NaN is listed, as numpy's exp takes it
+                positions[listed] = k * n + i
+                values[listed] = value
+                listed += 1
+    return n_rows, listed
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def _nan_max(row, n: int) -> float:
+    """``np.max(row[:n])``: NaN if any entry is."""
+    top = -np.inf
+    for i in range(n):
+        value = row[i]
+        if value != value:
+            return value
+        if value > top:
+            top = value
+    return top
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _exact_draws(
+    exp_values, positions, n_rows, rows, uniforms, particles, cumulative, index, out
+) -> int:
+    """Each path's index ∝ its row's weights (inverse CDF), its state, the distinct count.
+
+    The weights are 0 but at ``positions`` (``exp_values`` there); each row's running sum
+    (``np.cumsum``'s order) is scaled by path j's uniform, and the index is the number of
+    entries below it (a binary search where the row's sum is finite, so never decreasing),
+    at most N - 1: the numpy steps' draw. ``out[j] = particles[index[j]]``.
+    """
+    n = particles.shape[0]
+    for k in range(n_rows):
+        for i in range(n):
+            cumulative[k, i] = 0.0
+    for e in range(exp_values.shape[0]):
+        p = positions[e]
+        cumulative[p // n, p % n] = exp_values[e]
+    for k in range(n_rows):
+        running = cumulative[k, 0]
+        for i in range(1, n):
+            running += cumulative[k, i]
+            cumulative[k, i] = running
+    seen = np.zeros(n, dtype=np.bool_)
+    distinct = 0
+    for j in range(rows.shape[0]):
+        cdf = cumulative[rows[j]]
+        total = cdf[n - 1]
+        u = uniforms[j] * total
+        if np.isfinite(total):
+            lo = 0
+            hi = n
+            while lo < hi:  # the first entry >= u: the count of those below
+                mid = (lo + hi) // 2
+                if cdf[mid] < u:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            below = lo
+        else:
+            below = 0
+            for i in range(n):
+                if cdf[i] < u:
+                    below += 1
+        chosen = min(below, n - 1)
+        index[j] = chosen
+        if not seen[chosen]:
+            seen[chosen] = True
+            distinct += 1
+        for d in range(particles.shape[1]):
+            out[j, d] = particles[chosen, d]
+    return distinct
+
+
+def exact_backward_pass(
+    particles: list[np.ndarray],
+    log_weights: list[np.ndarray],
+    inv_sd: np.ndarray,
+    last: np.ndarray,
+    uniforms: np.ndarray,
+    zero_below: float,
+    out: np.ndarray,
+) -> np.ndarray:
+    """The exact FFBSi backward draws for t = T-2 .. 0, two compiled calls a frame.
+
+    The same draws, bit for bit, as :func:`jointbench.estimators.pf.ffbsi.backward_simulation`'s
+    numpy steps with ``deduplicate``: per frame, the densities and backward CDF once per
+    distinct target, each path then inverting its target's CDF at its own uniform.
+    Between the two calls numpy's ``exp`` exponentiates the listed entries (numpy's own
+    exponentials, whose bits a compiled ``exp`` does not always match).
+
+    Parameters
+    ----------
+    particles : list of T arrays, shape (N, 19), C-contiguous float64
+        Every frame's weighted particles, radians.
+    log_weights : list of T arrays, shape (N,), float64
+        Their normalised log-weights.
+    inv_sd : array, shape (19,)
+        ``1 / step_sd``, 1/rad.
+    last : array of int, shape (M,)
+        The paths' particle indices at the last frame.
+    uniforms : array, shape (T-1, M)
+        Uniforms on [0, 1); row ``s`` is frame ``T-2-s``'s (the order the frames are drawn).
+    zero_below : float
+        Log-weights (less their row's maximum) below this have ``exp`` exactly 0.
+    out : array, shape (T, M, 19)
+        Filled at frames 0 .. T-2 with the paths' states.
+
+    Returns
+    -------
+    array of int, shape (T,)
+        The distinct particles among the M paths at each frame (the last frame's left 0).
+    """
+    n_frames = len(particles)
+    m = len(last)
+    inv_sd = np.ascontiguousarray(inv_sd, dtype=np.float64)
+    distinct = np.zeros(n_frames, dtype=np.int64)
+    n_max = max((len(p) for p in particles), default=0)
+    logits = np.empty((m, n_max))
+    cumulative = np.empty((m, n_max))
+    positions = np.empty(m * n_max, dtype=np.int64)
+    values = np.empty(m * n_max)
+    rows = np.empty(m, dtype=np.int64)
+    index = np.ascontiguousarray(last, dtype=np.int64)
+    for t in range(n_frames - 2, -1, -1):
+        n_rows, listed = _exact_logits(
+            particles[t + 1],
+            index,
+            particles[t],
+            log_weights[t],
+            inv_sd,
+            zero_below,
+            rows,
+            logits,
+            positions,
+            values,
+        )
+        index = np.empty(m, dtype=np.int64)
+        distinct[t] = _exact_draws(
+            np.exp(values[:listed]),
+            positions[:listed],
+            n_rows,
+            rows,
+            uniforms[n_frames - 2 - t],
+            particles[t],
+            cumulative,
+            index,
+            out[t],
+        )
+    return distinct

@@ -29,6 +29,12 @@ from jointbench.models.kernels.scalar import (
     select_float,
     store_block,
 )
+from jointbench.models.kernels.transition import (
+    log_density,
+    pair_terms,
+    particle_tables,
+    target_quaternions,
+)
 from jointbench.models.skeleton import (
     N_DOF,
 )
@@ -314,80 +320,30 @@ def _transition_kernel(targets, particles, inv_sd, block_of, n_blocks, out):
     """``out[j, i, b] = -½ Σ_{k in b} (difference(targets[j], particles[i])_k inv_sd_k)²``.
 
     The tangent vectors are ``difference``'s (the same quaternion formulas; the
-    particles' quaternions computed once instead of once per target), and the additions
-    in numpy's order, so the result is ``transition_log_density``'s numpy steps bit for
-    bit: one block (``n_blocks`` 1) is numpy's pairwise sum of 19 terms (eight running
-    sums, combined pairwise, then the last three added); several blocks are
+    particles' quaternions computed once instead of once per target,
+    :mod:`jointbench.models.kernels.transition`), and the additions in numpy's order, so
+    the result is ``transition_log_density``'s numpy steps bit for bit: one block
+    (``n_blocks`` 1) is numpy's pairwise sum of 19 terms; several blocks are
     ``np.add.reduceat``'s per block: its first term plus the running sum of the others
     (blocks of fewer than 8 DOFs, where numpy's pairwise sum is a running sum).
     """
     n = particles.shape[0]
-    # SoA per block of particles: quaternion component c of joint q at [(4q + c) B + i]
-    n_chunks = (n + BLOCK - 1) // BLOCK
-    pq = np.empty((n_chunks, 20 * BLOCK))
-    for c in range(n_chunks):
-        for i in range(min(BLOCK, n - c * BLOCK)):
-            row = particles[c * BLOCK + i]
-            for q in range(5):
-                sph = SPH[q]
-                x, y, z, w = quat_from_rotvec(row[sph], row[sph + 1], row[sph + 2])
-                pq[c, (4 * q) * BLOCK + i] = x
-                pq[c, (4 * q + 1) * BLOCK + i] = y
-                pq[c, (4 * q + 2) * BLOCK + i] = z
-                pq[c, (4 * q + 3) * BLOCK + i] = w
+    states, pq = particle_tables(particles)
     quats = np.empty((5, 4))
     terms = np.empty((19, BLOCK))
     sums = np.empty(n_blocks)
     heads = np.empty(n_blocks)
     started = np.zeros(n_blocks, dtype=np.bool_)
-    b = BLOCK
     for j in range(targets.shape[0]):
         origin = targets[j]
-        for q in range(5):
-            sph = SPH[q]
-            quat = quat_from_rotvec(origin[sph], origin[sph + 1], origin[sph + 2])
-            for k in range(4):
-                quats[q, k] = quat[k]
-        for c in range(n_chunks):
+        target_quaternions(origin, quats)
+        for c in range(states.shape[0]):
             start = c * BLOCK
             count = min(BLOCK, n - start)
-            block = pq[c]
-            for q in range(5):
-                sph = SPH[q]
-                ax, ay, az, aw = quats[q, 0], quats[q, 1], quats[q, 2], quats[q, 3]
-                s0, s1, s2 = inv_sd[sph], inv_sd[sph + 1], inv_sd[sph + 2]
-                for i in range(count):
-                    o = 4 * q * b + i
-                    bx, by, bz, bw = block[o], block[o + b], block[o + 2 * b], block[o + 3 * b]
-                    x, y, z, w = quat_product(-ax, -ay, -az, aw, bx, by, bz, bw)
-                    c0, c1, c2 = rotvec_from_quat(x, y, z, w)
-                    v0 = c0 * s0
-                    v1 = c1 * s1
-                    v2 = c2 * s2
-                    terms[sph, i] = v0 * v0
-                    terms[sph + 1, i] = v1 * v1
-                    terms[sph + 2, i] = v2 * v2
-            for r in REV:
-                origin_r = origin[r]
-                sr = inv_sd[r]
-                for i in range(count):
-                    v = (particles[start + i, r] - origin_r) * sr
-                    terms[r, i] = v * v
+            pair_terms(quats, origin, states[c], pq[c], count, inv_sd, terms)
             for i in range(count):
                 if n_blocks == 1:
-                    r0 = terms[0, i] + terms[8, i]
-                    r1 = terms[1, i] + terms[9, i]
-                    r2 = terms[2, i] + terms[10, i]
-                    r3 = terms[3, i] + terms[11, i]
-                    r4 = terms[4, i] + terms[12, i]
-                    r5 = terms[5, i] + terms[13, i]
-                    r6 = terms[6, i] + terms[14, i]
-                    r7 = terms[7, i] + terms[15, i]
-                    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-                    total += terms[16, i]
-                    total += terms[17, i]
-                    total += terms[18, i]
-                    out[j, start + i, 0] = -0.5 * total
+                    out[j, start + i, 0] = log_density(terms, i)
                 else:
                     # reduceat: a block's first term plus the running sum of the others
                     for m in range(n_blocks):
