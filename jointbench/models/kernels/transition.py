@@ -79,6 +79,30 @@ def target_quaternions(origin: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def _ball_terms(target_quats, table, inv_sd, terms, i: int, q: int, s: int) -> None:
+    """``terms[s:s+3, i]``: ball joint q (first DOF s) of one pair."""
+    b = BLOCK
+    o = 4 * q * b + i
+    x, y, z, w = quat_product(
+        -target_quats[q, 0],
+        -target_quats[q, 1],
+        -target_quats[q, 2],
+        target_quats[q, 3],
+        table[o],
+        table[o + b],
+        table[o + 2 * b],
+        table[o + 3 * b],
+    )
+    c0, c1, c2 = rotvec_from_quat(x, y, z, w)
+    v0 = c0 * inv_sd[s]
+    v1 = c1 * inv_sd[s + 1]
+    v2 = c2 * inv_sd[s + 2]
+    terms[s, i] = v0 * v0
+    terms[s + 1, i] = v1 * v1
+    terms[s + 2, i] = v2 * v2
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
 def pair_terms(
     target_quats: np.ndarray,
     origin: np.ndarray,
@@ -90,29 +114,21 @@ def pair_terms(
 ) -> None:
     """``terms[k, i] = (difference(origin, particle_i)_k · inv_sd_k)²`` for a block's
     ``count`` particles (``block``, ``table``: one row of :func:`particle_tables`);
-    ``target_quats`` from :func:`target_quaternions`; terms (19, BLOCK)."""
+    ``target_quats`` from :func:`target_quaternions`; terms (19, BLOCK).
+
+    The five ball joints of a particle in one iteration, not one joint at a time: their
+    arctangent polynomials are independent chains the processor overlaps (the loop is
+    latency-bound otherwise). Each entry's operations are the same.
+    """
     b = BLOCK
-    for q in range(5):
-        sph = SPH[q]
-        ax, ay = target_quats[q, 0], target_quats[q, 1]
-        az, aw = target_quats[q, 2], target_quats[q, 3]
-        s0, s1, s2 = inv_sd[sph], inv_sd[sph + 1], inv_sd[sph + 2]
-        for i in range(count):
-            o = 4 * q * b + i
-            bx, by, bz, bw = table[o], table[o + b], table[o + 2 * b], table[o + 3 * b]
-            x, y, z, w = quat_product(-ax, -ay, -az, aw, bx, by, bz, bw)
-            c0, c1, c2 = rotvec_from_quat(x, y, z, w)
-            v0 = c0 * s0
-            v1 = c1 * s1
-            v2 = c2 * s2
-            terms[sph, i] = v0 * v0
-            terms[sph + 1, i] = v1 * v1
-            terms[sph + 2, i] = v2 * v2
-    for r in REV:
-        origin_r = origin[r]
-        sr = inv_sd[r]
-        for i in range(count):
-            v = (block[r * b + i] - origin_r) * sr
+    for i in range(count):
+        _ball_terms(target_quats, table, inv_sd, terms, i, 0, 0)
+        _ball_terms(target_quats, table, inv_sd, terms, i, 1, 3)
+        _ball_terms(target_quats, table, inv_sd, terms, i, 2, 7)
+        _ball_terms(target_quats, table, inv_sd, terms, i, 3, 11)
+        _ball_terms(target_quats, table, inv_sd, terms, i, 4, 15)
+        for r in REV:
+            v = (block[r * b + i] - origin[r]) * inv_sd[r]
             terms[r, i] = v * v
 
 
