@@ -223,7 +223,7 @@ def test_a_uniform_on_a_running_sum_entry_draws_as_the_count_below_it() -> None:
     index = np.empty(len(uniforms), dtype=np.int64)
     out = np.empty((len(uniforms), N_DOF))
     distinct = backward._exact_draws(
-        weights[positions], positions, 1, rows, uniforms, particles, np.empty((1, n)), index, out
+        weights[positions], positions, 1, rows, uniforms, particles, np.empty(n), index, out
     )
     want = np.minimum((cdf[None, :] < uniforms[:, None]).sum(axis=1), n - 1)
     np.testing.assert_array_equal(index, want)

@@ -310,18 +310,16 @@ def mcmc_backward_pass(
 
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
-def _exact_logits(
-    source, index, particles, logw, inv_sd, zero_below, rows, logits, positions, values
-):
+def _exact_logits(source, index, particles, logw, inv_sd, zero_below, rows, row, positions, values):
     """Frame t's backward log-weights, less each row's maximum, for the distinct targets.
 
     The targets are ``source[index]`` (frame t+1's particles on the paths): one row per
     distinct index, in ascending order (``np.unique``'s), and ``rows[j]`` path j's row.
     Row k is ``logw + log f(target_k | particles)`` (the numpy steps' sum); a row whose
     maximum is not finite (no particle reaches the target) is ``logw`` instead; then the
-    row's maximum (NaN if any entry is) is subtracted, into ``logits[k]``. The entries
-    ``exp`` does not take to exactly 0 (not below ``zero_below``) are listed, flat index
-    in ``positions`` and value in ``values``.
+    row's maximum (NaN if any entry is) is subtracted (``row`` (N,) is the scratch). The
+    entries ``exp`` does not take to exactly 0 (not below ``zero_below``) are listed,
+    flat index ``k N + i`` in ``positions`` and value in ``values``.
 
     Returns
     -------
@@ -348,7 +346,6 @@ def _exact_logits(
     for k in range(n_rows):
         origin = source[order[k]]
         target_quaternions(origin, quats)
-        row = logits[k]
         for c in range(states.shape[0]):
             start = c * BLOCK
             count = min(BLOCK, n - start)
@@ -389,27 +386,27 @@ def _exact_draws(
 ) -> int:
     """Each path's index ∝ its row's weights (inverse CDF), its state, the distinct count.
 
-    The weights are 0 but at ``positions`` (``exp_values`` there); each row's running sum
-    (``np.cumsum``'s order) is scaled by path j's uniform, and the index is the number of
-    entries below it (a binary search where the row's sum is finite, so never decreasing),
-    at most N - 1: the numpy steps' draw. ``out[j] = particles[index[j]]``.
+    The weights (K rows of N, flat in ``cumulative``) are 0 but at ``positions``
+    (``exp_values`` there); each row's running sum (``np.cumsum``'s order) is scaled by
+    path j's uniform, and the index is the number of entries below it (a binary search
+    where the row's sum is finite, so never decreasing), at most N - 1: the numpy steps'
+    draw. ``out[j] = particles[index[j]]``.
     """
     n = particles.shape[0]
-    for k in range(n_rows):
-        for i in range(n):
-            cumulative[k, i] = 0.0
+    for e in range(n_rows * n):
+        cumulative[e] = 0.0
     for e in range(exp_values.shape[0]):
-        p = positions[e]
-        cumulative[p // n, p % n] = exp_values[e]
+        cumulative[positions[e]] = exp_values[e]
     for k in range(n_rows):
-        running = cumulative[k, 0]
+        o = k * n
+        running = cumulative[o]
         for i in range(1, n):
-            running += cumulative[k, i]
-            cumulative[k, i] = running
+            running += cumulative[o + i]
+            cumulative[o + i] = running
     seen = np.zeros(n, dtype=np.bool_)
     distinct = 0
     for j in range(rows.shape[0]):
-        cdf = cumulative[rows[j]]
+        cdf = cumulative[rows[j] * n : (rows[j] + 1) * n]
         total = cdf[n - 1]
         u = uniforms[j] * total
         if np.isfinite(total):
@@ -481,8 +478,8 @@ def exact_backward_pass(
     inv_sd = np.ascontiguousarray(inv_sd, dtype=np.float64)
     distinct = np.zeros(n_frames, dtype=np.int64)
     n_max = max((len(p) for p in particles), default=0)
-    logits = np.empty((m, n_max))
-    cumulative = np.empty((m, n_max))
+    row = np.empty(n_max)
+    cumulative = np.empty(m * n_max)
     positions = np.empty(m * n_max, dtype=np.int64)
     values = np.empty(m * n_max)
     rows = np.empty(m, dtype=np.int64)
@@ -496,7 +493,7 @@ def exact_backward_pass(
             inv_sd,
             zero_below,
             rows,
-            logits,
+            row,
             positions,
             values,
         )
