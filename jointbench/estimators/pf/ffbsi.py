@@ -22,8 +22,9 @@ the ranges, below 1 only for particles at a limit). Neither changes a draw's sup
 Memory and cost: ``T × N × 19`` floats for the particles and ``T × N`` for the weights
 (about 19 MB for 240 frames of 512 particles), ``O(T · K · N)`` for the backward pass
 with ``K <= M`` the distinct particles the trajectories pass through at a frame (the
-densities and backward CDF once per distinct target, one compiled call a frame; the
-same draws as one row per trajectory, bit for bit). Offline use only.
+densities and backward CDF once per distinct target, in two compiled calls a frame
+with numpy's ``exp`` between them, :func:`jointbench.models.kernels.backward.exact_backward_pass`;
+the same draws as one row per trajectory, bit for bit). Offline use only.
 
 MCMC backward kernel (``mcmc_steps = K >= 1``; Bunch & Godsill 2013, "Improved particle
 approximations to the joint smoothing distribution using Markov chain Monte Carlo",
