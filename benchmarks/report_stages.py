@@ -89,10 +89,10 @@ def main(out: Path, steps: bool = False, workers: int | None = None) -> None:
     early = report.timeseries_jobs(out, frames, output) if output.get("figures", True) else []
     with plots.reusing_figures():
         _tables, paths = analysis.analyse_and_write(
-            out, frames, workers, alongside=[partial(_collected, plots, job) for _t, job in early]
+            out, frames, workers, alongside=[partial(_collected, plots, job.draw) for job in early]
         )
     cpu, wall = _lap("analysis", cpu, wall)
-    drawn = {title: p for (title, _job), p in zip(early, paths, strict=True)}
+    drawn = {job.title: p for job, p in zip(early, paths, strict=True)}
     report.render(out, frames, workers=workers, drawn=drawn)
     _lap("render", cpu, wall)
     _lap("total", cpu0, wall0)

@@ -24,10 +24,10 @@ def main(folder: Path) -> None:
     spent: dict[str, float] = collections.defaultdict(float)
     count: collections.Counter = collections.Counter()
     with figures.collected_per_figure(), figures.reusing_figures():
-        for title, job in report.figure_jobs(folder, frames, derived, comparisons, output):
-            kind = title.split(":")[0]
+        for job in report.figure_jobs(folder, frames, derived, comparisons, output):
+            kind = job.title.split(":")[0]
             cpu = time.process_time()
-            job()
+            job.draw()
             spent[kind] += time.process_time() - cpu
             count[kind] += 1
     for kind, seconds in spent.items():

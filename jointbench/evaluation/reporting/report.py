@@ -43,7 +43,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -244,9 +244,9 @@ def render_folder(out_dir: Path, workers: int | None = None) -> Path:
     early = timeseries_jobs(out_dir, frames, output) if output.get("figures", True) else []
     with plots.reusing_figures():  # each process draws its next time series on the last
         _tables, paths = analysis.analyse_and_write(
-            out_dir, frames, workers, alongside=[partial(_collected, job) for _t, job in early]
+            out_dir, frames, workers, alongside=[partial(_collected, job.draw) for job in early]
         )
-    drawn = {title: path for (title, _job), path in zip(early, paths, strict=True)}
+    drawn = {job.title: path for job, path in zip(early, paths, strict=True)}
     return render(out_dir, frames, workers, drawn=drawn)
 
 
@@ -296,19 +296,19 @@ def render(
     jobs = figure_jobs(out_dir, frames, derived, comparisons, output) if draw else []
     if ess is not None and len(ess) and draw:
         jobs.append(
-            (
+            _figure_job(
                 "Effective sample size over time",
-                partial(
-                    plots.ess_over_time, _ess_series(ess), out_dir / "figures" / "ess_over_time.png"
-                ),
+                out_dir / "figures" / "ess_over_time.png",
+                plots.ess_over_time,
+                _ess_series(ess),
             )
         )
     drawn = drawn or {}
 
     def markdown(paths: Sequence[Path | None]) -> str:
         figures = [
-            (title, str(Path(path).relative_to(out_dir)))
-            for (title, _job), path in zip(jobs, paths, strict=True)
+            (job.title, str(Path(path).relative_to(out_dir)))
+            for job, path in zip(jobs, paths, strict=True)
             if path
         ]
         extra = _repetitions_md(derived, bool(_pairs(comparisons)))
@@ -317,32 +317,26 @@ def render(
         return _markdown(prov, frames, *tables, figures, out_dir, extra, derived)
 
     # report.md's text is composed here while the helpers draw, listing the file each job
-    # is to write (its last argument); composed again after them if one drew nothing.
-    intended = [drawn[title] if title in drawn else _intended_path(job) for title, job in jobs]
+    # is to write; composed again after them if one drew nothing.
+    intended = [drawn.get(job.title, job.path) for job in jobs]
     early: list[str] = []
     with plots.collected_per_figure(), plots.reusing_figures():
         # Each figure is drawn from tables alone into its own file: independent jobs,
         # spread over the cores by forked processes (the tables stay in memory).
         done = iter(
             forkjoin.run_jobs(
-                [job for title, job in jobs if title not in drawn],
+                [job.draw for job in jobs if job.title not in drawn],
                 workers,
                 first_here=lambda: early.append(markdown(intended)),
             )
         )
-    paths = [drawn[title] if title in drawn else next(done) for title, _job in jobs]
+    paths = [drawn[job.title] if job.title in drawn else next(done) for job in jobs]
     text = early[0] if early and paths == intended else markdown(paths)
     path = out_dir / "report.md"
     tmp = path.with_name(".report.md.tmp")
     tmp.write_text(text)
     tmp.replace(path)
     return path
-
-
-def _intended_path(job: Callable[[], Path | None]) -> Path | None:
-    """The file a figure job writes when it draws: its last argument (None if unknown)."""
-    args = getattr(job, "args", ())
-    return args[-1] if args and isinstance(args[-1], Path) else None
 
 
 def _ess_bins(ess: Table) -> list[str]:
@@ -358,9 +352,28 @@ def _pairs(comparisons: Table) -> list[tuple[str, str]]:
     return analysis.comparison_pairs(comparisons)
 
 
-#: A figure to draw: its title in report.md, and the call that draws it (returns its
-#: path, or None when there is nothing to draw).
-FigureJob = tuple[str, Callable[[], "Path | None"]]
+class FigureJob(NamedTuple):
+    """A figure to draw, not yet drawn.
+
+    Attributes
+    ----------
+    title : str
+        Its title in report.md.
+    path : Path
+        The file it writes when it draws (report.md lists it while the job runs).
+    draw : callable
+        ``() -> Path | None``: draws it into ``path`` and returns ``path``, or returns None
+        when there is nothing to draw.
+    """
+
+    title: str
+    path: Path
+    draw: Callable[[], Path | None]
+
+
+def _figure_job(title: str, path: Path, plot: Callable[..., Path | None], *args: Any) -> FigureJob:
+    """The job that draws ``plot(*args, path)``."""
+    return FigureJob(title, path, partial(plot, *args, path))
 
 
 def figure_jobs(
@@ -383,15 +396,13 @@ def figure_jobs(
         derived["figure2_points"]
         for baseline, estimator in _pairs(comparisons):
             jobs.append(
-                (
+                _figure_job(
                     f"Figure 2 analogue: {estimator} against {baseline}",
-                    partial(
-                        _error_scatter,
-                        derived,
-                        baseline,
-                        estimator,
-                        fig_dir / f"figure2_{plots.slug(estimator)}_vs_{plots.slug(baseline)}.png",
-                    ),
+                    fig_dir / f"figure2_{plots.slug(estimator)}_vs_{plots.slug(baseline)}.png",
+                    _error_scatter,
+                    derived,
+                    baseline,
+                    estimator,
                 )
             )
     verdict = derived.get("verdict")
@@ -399,42 +410,39 @@ def figure_jobs(
     for baseline, family, parameter in sweeps:
         name = f"figure3_{plots.slug(family)}_{plots.slug(parameter)}_vs_{plots.slug(baseline)}"
         jobs.append(
-            (
+            _figure_job(
                 f"Figure 3 analogue: Δε of {family} against {baseline} by {parameter}",
-                partial(
-                    plots.delta_vs_parameter,
-                    comparisons,
-                    verdict,
-                    baseline,
-                    family,
-                    parameter,
-                    fig_dir / f"{name}.png",
-                ),
+                fig_dir / f"{name}.png",
+                plots.delta_vs_parameter,
+                comparisons,
+                verdict,
+                baseline,
+                family,
+                parameter,
             )
         )
     points, limits = derived.get("clinical_points"), derived.get("clinical")
     if points is not None and limits is not None and len(points):
         for joint in points.unique("joint"):
             jobs.append(
-                (
+                _figure_job(
                     f"Bland–Altman: {joint} flexion range of motion",
-                    partial(
-                        plots.bland_altman,
-                        points,
-                        limits,
-                        joint,
-                        fig_dir / f"bland_altman_{plots.slug(joint)}.png",
-                    ),
+                    fig_dir / f"bland_altman_{plots.slug(joint)}.png",
+                    plots.bland_altman,
+                    points,
+                    limits,
+                    joint,
                 )
             )
     ens = derived.get("ensemble")
     for exercise in ens.unique("exercise") if ens is not None and len(ens) else []:
         jobs.append(
-            (
+            _figure_job(
                 f"Ensemble curves: {exercise}",
-                partial(
-                    plots.ensemble, ens, exercise, fig_dir / f"ensemble_{plots.slug(exercise)}.png"
-                ),
+                fig_dir / f"ensemble_{plots.slug(exercise)}.png",
+                plots.ensemble,
+                ens,
+                exercise,
             )
         )
     spm = derived.get("spm_statistic")
@@ -444,15 +452,13 @@ def figure_jobs(
         )
         for baseline, estimator in pairs:
             jobs.append(
-                (
+                _figure_job(
                     f"SPM: {estimator} against {baseline}",
-                    partial(
-                        plots.spm_statistic,
-                        spm,
-                        baseline,
-                        estimator,
-                        fig_dir / f"spm_{plots.slug(estimator)}_vs_{plots.slug(baseline)}.png",
-                    ),
+                    fig_dir / f"spm_{plots.slug(estimator)}_vs_{plots.slug(baseline)}.png",
+                    plots.spm_statistic,
+                    spm,
+                    baseline,
+                    estimator,
                 )
             )
     return jobs + timeseries_jobs(out_dir, frames, output)
@@ -470,16 +476,14 @@ def timeseries_jobs(out_dir: Path, frames: Table | None, output: dict) -> list[F
     by_trial = _trial_rows(frames)
     for trial in _spread_trials(frames, by_trial)[:n_series]:
         jobs.append(
-            (
+            _figure_job(
                 f"Time series: {trial}",
-                partial(
-                    _trial_timeseries,
-                    frames,
-                    by_trial[trial],
-                    trial,
-                    estimators,
-                    Path(out_dir) / "figures" / "timeseries" / f"{plots.slug(trial)}.png",
-                ),
+                Path(out_dir) / "figures" / "timeseries" / f"{plots.slug(trial)}.png",
+                _trial_timeseries,
+                frames,
+                by_trial[trial],
+                trial,
+                estimators,
             )
         )
     return jobs
