@@ -23,8 +23,8 @@ import math
 import numpy as np
 from numba import njit
 
-from jointbench.models.kernels.kinematics import block_limb_points, block_trunk_rotations
-from jointbench.models.kernels.scalar import BLOCK, CACHE, as_states, load_block
+from jointbench.models.kernels.kinematics import WHOLE, block_limb_points, block_trunk_rotations
+from jointbench.models.kernels.scalar import BLOCK, CACHE, as_states, load_columns
 from jointbench.models.skeleton import N_OBS, N_POINTS
 
 #: ``density`` codes of :func:`point_log_g`.
@@ -115,21 +115,46 @@ def _block_log_g(pts, start, count, y, points, whitening, log_norm, density, nu,
     """``_point_log_g_kernel``'s sum for a block's points (``pts``, structure of arrays)."""
     b = BLOCK
     half_nu3 = 0.5 * (nu + 3.0)
-    for i in range(count):
-        total = 0.0
-        for m in range(points.shape[0]):
-            k = points[m]
-            r0 = y[3 * k] - pts[(3 * k) * b + i]
-            r1 = y[3 * k + 1] - pts[(3 * k + 1) * b + i]
-            r2 = y[3 * k + 2] - pts[(3 * k + 2) * b + i]
-            q = 0.0
-            for j in range(3):
-                w = whitening[k, j, 0] * r0 + whitening[k, j, 1] * r1 + whitening[k, j, 2] * r2
+    # Points outer, particles inner (issue 16, round 5): each particle's sum still adds
+    # its points' terms in ``points`` order from 0.0, the same operations on the same
+    # values, but the inner loop now runs over the block's lanes without a branch.
+    totals = np.zeros(b)
+    for m in range(points.shape[0]):
+        k = points[m]
+        y0, y1, y2 = y[3 * k], y[3 * k + 1], y[3 * k + 2]
+        w00, w01, w02 = whitening[k, 0, 0], whitening[k, 0, 1], whitening[k, 0, 2]
+        w10, w11, w12 = whitening[k, 1, 0], whitening[k, 1, 1], whitening[k, 1, 2]
+        w20, w21, w22 = whitening[k, 2, 0], whitening[k, 2, 1], whitening[k, 2, 2]
+        norm = log_norm[k]
+        o = 3 * k * b
+        if density == 0:
+            for i in range(count):
+                r0 = y0 - pts[o + i]
+                r1 = y1 - pts[o + b + i]
+                r2 = y2 - pts[o + 2 * b + i]
+                q = 0.0
+                w = w00 * r0 + w01 * r1 + w02 * r2
                 q += w * w
-            if density == 0:
-                total += log_norm[k] - 0.5 * q
-            else:
-                total += log_norm[k] - half_nu3 * math.log1p(q / nu)
+                w = w10 * r0 + w11 * r1 + w12 * r2
+                q += w * w
+                w = w20 * r0 + w21 * r1 + w22 * r2
+                q += w * w
+                totals[i] += norm - 0.5 * q
+        else:
+            for i in range(count):
+                r0 = y0 - pts[o + i]
+                r1 = y1 - pts[o + b + i]
+                r2 = y2 - pts[o + 2 * b + i]
+                q = 0.0
+                w = w00 * r0 + w01 * r1 + w02 * r2
+                q += w * w
+                w = w10 * r0 + w11 * r1 + w12 * r2
+                q += w * w
+                w = w20 * r0 + w21 * r1 + w22 * r2
+                q += w * w
+                totals[i] += norm - half_nu3 * math.log1p(q / nu)
+    for i in range(count):
+        total = totals[i]
         out[start + i] = -np.inf if math.isnan(total) else total
 
 
@@ -164,9 +189,26 @@ def _fk_log_g_kernel(
     rts = np.empty(9 * b)
     pts = np.empty(36 * b)
     n = thetas.shape[0]
+    # Only the columns the FK reads are loaded (issue 16, round 5): the trunk's unless
+    # its rotations are read, and each whole limb's four (its 3-DOF joint, then 1-DOF).
+    m = 0 if trunk_mode == READ_TRUNK else 3
+    for k in range(4):
+        if limbs[k] == WHOLE:
+            m += 4
+    columns = np.empty(m, dtype=np.int64)
+    m = 0
+    if trunk_mode != READ_TRUNK:
+        for j in range(3):
+            columns[m] = j
+            m += 1
+    for k in range(4):
+        if limbs[k] == WHOLE:
+            for j in range(4):
+                columns[m] = 3 + 4 * k + j
+                m += 1
     for start in range(0, n, b):
         count = min(b, n - start)
-        load_block(thetas, start, count, states)
+        load_columns(thetas, start, count, states, columns)
         if trunk_mode == READ_TRUNK:
             for i in range(count):
                 for j in range(9):

@@ -30,6 +30,7 @@ from jointbench.models.kernels.scalar import (
     as_states,
     atan2_nonneg,
     load_block,
+    load_columns,
     rodrigues_coefficients,
     select_float,
 )
@@ -247,6 +248,28 @@ def _fast_block_some(states, count: int, lower, upper, joints, inside, sure) -> 
                 inside[i] *= select_float(_fast_range1(states, i, r, lower, upper), 1.0, 0.0)
 
 
+#: First DOF and DOF count of each joint, skeleton order (``skeleton.JOINT_SLICES``).
+_JOINT_START = np.array([s.start for s in JOINT_SLICES.values()], dtype=np.int64)
+_JOINT_WIDTH = np.array([s.stop - s.start for s in JOINT_SLICES.values()], dtype=np.int64)
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def _joint_columns(joints):
+    """The state columns of the joints flagged in ``joints`` (9,), ascending (int64)."""
+    m = 0
+    for joint in range(9):
+        if joints[joint] != 0:
+            m += _JOINT_WIDTH[joint]
+    columns = np.empty(m, dtype=np.int64)
+    m = 0
+    for joint in range(9):
+        if joints[joint] != 0:
+            for c in range(_JOINT_WIDTH[joint]):
+                columns[m] = _JOINT_START[joint] + c
+                m += 1
+    return columns
+
+
 @njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
 def _anatomical_codes_some_kernel(thetas, lower, upper, joints, out) -> int:
     """:func:`_anatomical_codes_kernel` on the flagged joints only."""
@@ -254,10 +277,11 @@ def _anatomical_codes_some_kernel(thetas, lower, upper, joints, out) -> int:
     states = np.empty(19 * BLOCK)
     inside = np.empty(BLOCK)
     sure = np.empty(BLOCK)
+    columns = _joint_columns(joints)  # _fast_block_some reads only the flagged joints'
     n = thetas.shape[0]
     for start in range(0, n, BLOCK):
         count = min(BLOCK, n - start)
-        load_block(thetas, start, count, states)
+        load_columns(thetas, start, count, states, columns)
         _fast_block_some(states, count, lower, upper, joints, inside, sure)
         undecided += _store_codes(inside, sure, start, count, out)
     return undecided

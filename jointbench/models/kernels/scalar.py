@@ -336,6 +336,18 @@ def load_block(rows: np.ndarray, start: int, count: int, soa: np.ndarray) -> Non
 
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
+def load_columns(rows: np.ndarray, start: int, count: int, soa: np.ndarray, columns) -> None:
+    """:func:`load_block` of ``columns`` (int array) only; the other rows of ``soa`` are
+    left as they were (issue 16, round 5: a partitioned stage's check and FK read three
+    to seven of the 19 columns, and the strided load of all 19 was a large part of them).
+    """
+    for i in range(count):
+        for c in range(columns.shape[0]):
+            j = columns[c]
+            soa[j * BLOCK + i] = rows[start + i, j]
+
+
+@njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
 def store_block(soa: np.ndarray, start: int, count: int, rows: np.ndarray) -> None:
     """``rows[start + i, j] = soa[j * B + i]`` for the block's ``count`` rows."""
     width = rows.shape[1]
