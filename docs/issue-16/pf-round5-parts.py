@@ -5,7 +5,8 @@ Runs pf-real (512 particles, the trained noise model) on the bench's recording
 ``frame_step`` (``--at``), then times, by ``time.process_time`` over ``--calls`` calls
 each with the generator's state restored: the whole ``_frame_kernel`` and, stage by
 stage, the sub-kernels it runs (walk rounds, fit draws, FK + likelihood, weighing).
-Sub-kernels are called from Python, so each includes numba's dispatch (``noop`` line).
+Sub-kernels are called from Python, so each includes numba's dispatch (a few µs; the
+``dispatch only`` line times the frame kernel's with no stage to run).
 Run from the repository root::
 
     PYTHONPATH=$PWD python docs/issue-16/pf-round5-parts.py [--at 200] [--calls 300]
@@ -90,59 +91,80 @@ def main() -> None:
             b.index, b.counts, b.values, b.totals, b.esses, plan.carry, b.trunk, b.trunk_ping,
         )  # fmt: skip
 
+    def empty():  # the dispatch alone: start past the last stage, nothing runs
+        return frame._frame_kernel(
+            plan.stages, 0, thetas, log_weights, b.uniform, plan.dofs, plan.dof_offsets,
+            plan.moved, plan.joints, plan.limbs, plan.points, plan.point_offsets, plan.step_sd,
+            plan.lower, plan.upper, plan.redraws, centre, plan.fit_scale, plan.chain, y,
+            plan.whitening, plan.log_norm, plan.density, plan.nu, h, b.ping, b.walked, final,
+            b.rows, b.codes, b.fit_index, b.fit_codes, b.log_g, b.log_weights, final_lw,
+            b.index, b.counts, b.values, b.totals, b.esses, plan.carry, b.trunk, b.trunk_ping,
+        )  # fmt: skip
+
+    timed("_frame_kernel dispatch only (no stage)", empty)
     restore()
     status = whole()
     print(f"frame {args.at}: status {status} (0 = done in one call)")
     timed("_frame_kernel (whole frame)", whole)
-    # per stage, on the particles the whole frame's stages start from
-    starts = [thetas]
-    restore()
-    whole()
-    # stage k > 0 starts from ping[(k-1)%2]; re-run stage by stage to capture them
-    noop = np.empty(0)
-    timed("noop dispatch (numba, 1 array)", lambda: weighing._weigh_kernel.py_func if False else np.sum(noop))
+    # stage by stage, each on the particles the previous one resampled (offset 0.5)
+    fit_rows = b.fit_index.shape[0]
+    sums: dict[str, float] = {}
+    previous = thetas
+    for k in range(plan.stages):
+        previous = _stage_parts(k, previous, plan, b, log_weights, centre, y, h, n, fit_rows,
+                                timed, restore, sums)  # fmt: skip
+    print("sums over stages (µs, dispatch included):", {k: round(v, 1) for k, v in sums.items()})
+
+
+def _stage_parts(k, previous, plan, b, log_weights, centre, y, h, n, fit_rows, timed, restore,
+                 sums):  # fmt: skip
+    """Time stage ``k``'s sub-kernels; returns its resampled particles (the next start)."""
+    dofs = plan.stage_dofs(k)
     walked = np.empty((n, 19))
     rows = np.empty(n, dtype=np.int64)
     codes = np.empty(n, dtype=np.int8)
-    sums = {}
-    for k in range(plan.stages):
-        dofs = plan.stage_dofs(k)
-        prev = starts[k]
-        out_walk = walked.copy()
-        t = timed(f"stage {k} walk round ({len(dofs)} dofs)", lambda: proposal._stage_rounds_kernel(
-            prev, dofs, plan.step_sd, plan.moved[k], plan.lower, plan.upper, plan.joints[k],
-            True, plan.redraws + 1, h, out_walk, rows, n, codes))  # fmt: skip
-        sums["walk"] = sums.get("walk", 0.0) + t
-        restore()
-        proposal._stage_rounds_kernel(prev, dofs, plan.step_sd, plan.moved[k], plan.lower,
-                                      plan.upper, plan.joints[k], True, plan.redraws + 1, h,
-                                      out_walk, rows, n, codes)  # fmt: skip
-        fit_index = np.empty(b.fit_index.shape[0], dtype=np.int64)
-        fit_codes = np.empty(b.fit_index.shape[0], dtype=np.int8)
-        w2 = out_walk.copy()
-        t = timed(f"stage {k} fit draws", lambda: proposal._fit_draws_kernel(
-            w2, centre, dofs, plan.fit_scale, plan.moved[k], plan.lower, plan.upper,
-            plan.joints[k], h, w2, fit_index, fit_codes))  # fmt: skip
-        sums["fit"] = sums.get("fit", 0.0) + t
-        pts = plan.points[plan.point_offsets[k] : plan.point_offsets[k + 1]]
-        log_g = np.empty(n)
-        trunk = np.empty((n, 9))
-        t = timed(f"stage {k} FK + likelihood ({len(pts)} points)", lambda: points._fk_log_g_kernel(
-            w2, trunk, points.COMPUTE_TRUNK, plan.chain, plan.limbs[k], y, pts, plan.whitening,
-            plan.log_norm, plan.density, plan.nu, log_g))  # fmt: skip
-        sums["fk"] = sums.get("fk", 0.0) + t
-        points._fk_log_g_kernel(w2, trunk, points.COMPUTE_TRUNK, plan.chain, plan.limbs[k], y,
-                                pts, plan.whitening, plan.log_norm, plan.density, plan.nu,
-                                log_g)  # fmt: skip
-        lw_in = log_weights if k == 0 else b.uniform
-        out_lw = np.empty(n)
-        index = np.empty(n, dtype=np.int64)
-        t = timed(f"stage {k} weighing", lambda: weighing._weigh_kernel(
-            lw_in, log_g, 0.5, True, out_lw, index))  # fmt: skip
-        sums["weigh"] = sums.get("weigh", 0.0) + t
-        weighing._weigh_kernel(lw_in, log_g, 0.5, True, out_lw, index)
-        starts.append(np.ascontiguousarray(w2[index]))
-    print("sums over stages (µs, dispatch included):", {k: round(v, 1) for k, v in sums.items()})
+
+    def walk():
+        return proposal._stage_rounds_kernel(
+            previous, dofs, plan.step_sd, plan.moved[k], plan.lower, plan.upper,
+            plan.joints[k], True, plan.redraws + 1, h, walked, rows, n, codes,
+        )  # fmt: skip
+
+    sums["walk"] = sums.get("walk", 0.0) + timed(f"stage {k} walk ({len(dofs)} dofs)", walk)
+    restore()
+    walk()
+    fit_index = np.empty(fit_rows, dtype=np.int64)
+    fit_codes = np.empty(fit_rows, dtype=np.int8)
+    drawn = walked.copy()
+
+    def fit():
+        return proposal._fit_draws_kernel(
+            drawn, centre, dofs, plan.fit_scale, plan.moved[k], plan.lower, plan.upper,
+            plan.joints[k], h, drawn, fit_index, fit_codes,
+        )  # fmt: skip
+
+    sums["fit"] = sums.get("fit", 0.0) + timed(f"stage {k} fit draws", fit)
+    pts = plan.points[plan.point_offsets[k] : plan.point_offsets[k + 1]]
+    log_g = np.empty(n)
+
+    def fk():
+        return points._fk_log_g_kernel(
+            drawn, points.NO_TRUNK, points.COMPUTE_TRUNK, plan.chain, plan.limbs[k], y, pts,
+            plan.whitening, plan.log_norm, plan.density, plan.nu, log_g,
+        )  # fmt: skip
+
+    sums["fk"] = sums.get("fk", 0.0) + timed(f"stage {k} FK + likelihood ({len(pts)} pts)", fk)
+    fk()
+    weights_in = log_weights if k == 0 else b.uniform
+    out_log_weights = np.empty(n)
+    index = np.empty(n, dtype=np.int64)
+
+    def weigh():
+        return weighing._weigh_kernel(weights_in, log_g, 0.5, True, out_log_weights, index)
+
+    sums["weigh"] = sums.get("weigh", 0.0) + timed(f"stage {k} weighing", weigh)
+    weigh()
+    return np.ascontiguousarray(drawn[index])
 
 
 if __name__ == "__main__":
