@@ -25,8 +25,12 @@ from numba import njit
 from scipy import stats
 
 from jointbench.models import rotations
+from jointbench.models.kernels import cache
 from jointbench.models.kernels.scalar import CACHE
 from jointbench.types.contract import INTERVAL_LEVEL, IntervalMap
+
+# Its kernels inline the kernels' scalar math: cached against those sources too.
+cache.drop_stale(__file__)
 
 
 def normal_quantile(level: float) -> float:

@@ -12,8 +12,12 @@ import math
 import numpy as np
 from numba import njit
 
+from jointbench.models.kernels import cache
 from jointbench.models.kernels.matrices import quat_from_matrix, twist_angle
 from jointbench.models.kernels.scalar import CACHE, rotvec_from_quat
+
+# Its kernels inline the kernels' scalar math: cached against those sources too.
+cache.drop_stale(__file__)
 
 
 @njit(cache=CACHE, fastmath=False, error_model="numpy")

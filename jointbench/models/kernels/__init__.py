@@ -90,3 +90,9 @@ exceptions in the loops): the results must equal the references, not approximate
 The kernels release the GIL (threaded executors can run filters side by side); none is
 parallel (one core per filter).
 """
+
+from jointbench.models.kernels import cache as _cache
+
+# Before any kernel loads from numba's cache: a kernel compiled from older sources of
+# this package (or the skeleton) is dropped, not run (see :mod:`.cache`).
+_cache.drop_stale_package()
