@@ -110,6 +110,24 @@ def _likelihood_arguments(y, points, whitening, log_norm, density, nu) -> tuple:
 # --- the stage's forward kinematics fused with its likelihood (issue 16) ---------------
 
 
+@njit(cache=CACHE, fastmath=False, error_model="numpy", forceinline=True)
+def _whitened_square(y0: float, y1: float, y2: float, pts, o: int, i: int, w) -> float:
+    """``|W (y - p_i)|²`` of one point of lane i (``pts`` from offset ``o``, lanes of
+    ``BLOCK``), ``w`` its 3x3 whitening factor row-major: the squares added in row order."""
+    b = BLOCK
+    r0 = y0 - pts[o + i]
+    r1 = y1 - pts[o + b + i]
+    r2 = y2 - pts[o + 2 * b + i]
+    q = 0.0
+    u = w[0] * r0 + w[1] * r1 + w[2] * r2
+    q += u * u
+    u = w[3] * r0 + w[4] * r1 + w[5] * r2
+    q += u * u
+    u = w[6] * r0 + w[7] * r1 + w[8] * r2
+    q += u * u
+    return q
+
+
 @njit(cache=CACHE, fastmath=False, error_model="numpy", inline="always")
 def _block_log_g(pts, start, count, y, points, whitening, log_norm, density, nu, out) -> None:
     """``_point_log_g_kernel``'s sum for a block's points (``pts``, structure of arrays)."""
@@ -122,36 +140,26 @@ def _block_log_g(pts, start, count, y, points, whitening, log_norm, density, nu,
     for m in range(points.shape[0]):
         k = points[m]
         y0, y1, y2 = y[3 * k], y[3 * k + 1], y[3 * k + 2]
-        w00, w01, w02 = whitening[k, 0, 0], whitening[k, 0, 1], whitening[k, 0, 2]
-        w10, w11, w12 = whitening[k, 1, 0], whitening[k, 1, 1], whitening[k, 1, 2]
-        w20, w21, w22 = whitening[k, 2, 0], whitening[k, 2, 1], whitening[k, 2, 2]
+        w = (
+            whitening[k, 0, 0],
+            whitening[k, 0, 1],
+            whitening[k, 0, 2],
+            whitening[k, 1, 0],
+            whitening[k, 1, 1],
+            whitening[k, 1, 2],
+            whitening[k, 2, 0],
+            whitening[k, 2, 1],
+            whitening[k, 2, 2],
+        )
         norm = log_norm[k]
         o = 3 * k * b
         if density == 0:
             for i in range(count):
-                r0 = y0 - pts[o + i]
-                r1 = y1 - pts[o + b + i]
-                r2 = y2 - pts[o + 2 * b + i]
-                q = 0.0
-                w = w00 * r0 + w01 * r1 + w02 * r2
-                q += w * w
-                w = w10 * r0 + w11 * r1 + w12 * r2
-                q += w * w
-                w = w20 * r0 + w21 * r1 + w22 * r2
-                q += w * w
+                q = _whitened_square(y0, y1, y2, pts, o, i, w)
                 totals[i] += norm - 0.5 * q
         else:
             for i in range(count):
-                r0 = y0 - pts[o + i]
-                r1 = y1 - pts[o + b + i]
-                r2 = y2 - pts[o + 2 * b + i]
-                q = 0.0
-                w = w00 * r0 + w01 * r1 + w02 * r2
-                q += w * w
-                w = w10 * r0 + w11 * r1 + w12 * r2
-                q += w * w
-                w = w20 * r0 + w21 * r1 + w22 * r2
-                q += w * w
+                q = _whitened_square(y0, y1, y2, pts, o, i, w)
                 totals[i] += norm - half_nu3 * math.log1p(q / nu)
     for i in range(count):
         total = totals[i]
