@@ -47,7 +47,7 @@ from jointbench.models.kernels.manifold import (
     _within_kernel,
 )
 from jointbench.models.kernels.resampling import _without_replacement_kernel
-from jointbench.models.kernels.rom import UNDECIDED, _anatomical_codes_some_kernel
+from jointbench.models.kernels.rom import INSIDE, UNDECIDED, _anatomical_codes_some_kernel
 from jointbench.models.kernels.scalar import CACHE, as_states
 from jointbench.models.skeleton import N_DOF
 
@@ -293,16 +293,27 @@ def stage_walk_reject(
         first = False
         if not undecided:
             return out, rows[:m]
-        # the reference decides what the polynomials could not (within_anatomical_joints)
-        round_rows = rows[:m]
-        inside = codes[:m] == 1
-        unsure = np.flatnonzero(codes[:m] == UNDECIDED)
-        inside[unsure] = decide(out[round_rows[unsure]])
-        left = round_rows[~inside]
-        m = len(left)
-        rows[:m] = left
+        m = keep_outside(rows, codes, m, out, decide)
         if rounds == 0 or m == 0:
             return out, rows[:m]
+
+
+def keep_outside(
+    rows: np.ndarray, codes: np.ndarray, m: int, states: np.ndarray, decide: Decide
+) -> int:
+    """The round's rows still outside, first in ``rows``; returns how many.
+
+    ``rows[:m]`` are the round's rows of ``states`` and ``codes[:m]`` the kernel's
+    decisions on them (``rom.INSIDE``, ``UNDECIDED`` or outside): the reference
+    (``decide``, ``within_anatomical_joints``) decides what the polynomials could not.
+    """
+    round_rows = rows[:m]
+    inside = codes[:m] == INSIDE
+    unsure = np.flatnonzero(codes[:m] == UNDECIDED)
+    inside[unsure] = decide(states[round_rows[unsure]])
+    left = round_rows[~inside]
+    rows[: len(left)] = left
+    return len(left)
 
 
 # --- the fit proposal's draws on a stage --------------------------------------------------

@@ -36,6 +36,7 @@ from jointbench.models.kernels.proposal import (
     Decide,
     _fit_draws_kernel,
     _stage_rounds_kernel,
+    keep_outside,
 )
 from jointbench.models.kernels.rom import INSIDE, UNDECIDED
 from jointbench.models.kernels.scalar import CACHE, as_states
@@ -329,13 +330,7 @@ def finish_walk(
     m, rounds, undecided = counts[:3].tolist()
     while True:  # proposal.stage_walk_reject's loop, from where the kernel stopped
         if undecided:
-            round_rows = rows[:m]
-            inside = codes[:m] == INSIDE
-            unsure = np.flatnonzero(codes[:m] == UNDECIDED)
-            inside[unsure] = decide(walked[round_rows[unsure]])
-            left = round_rows[~inside]
-            m = len(left)
-            rows[:m] = left
+            m = keep_outside(rows, codes, m, walked, decide)
         if rounds == 0 or m == 0:
             break
         m, rounds, undecided = _stage_rounds_kernel(
