@@ -18,30 +18,14 @@ from jointbench.estimators.pf.state import Cloud
 from jointbench.models.kernels import frame as frame_kernels
 from jointbench.models.kernels import stage as stage_kernels
 from jointbench.models.skeleton import N_DOF
+from jointbench.testing.filters import pf_real_like, reset_components
 
 N = 300
 
 
 def _components(fit: bool, step_scale: float):
     """A reset pf-real-like filter's components (partitioned, anatomical, fused stages)."""
-    from jointbench.estimators.noise import NoiseModel
-    from jointbench.estimators.pf import ParticleFilter
-    from jointbench.testing.recordings import noiseless_recording
-
-    obs, cal, _truth = noiseless_recording(4)
-    params = {
-        "particles": N,
-        "resampling": "systematic",
-        "rom_space": "anatomical",
-        "likelihood": "gaussian-blockdiag",
-        "sampling": "partitioned",
-        "step_scale": step_scale,
-    }
-    if fit:
-        params.update(fit_fraction=0.3, fit_source="geometric", fit_spread=3.0)
-    pf = ParticleFilter(**params)
-    pf.reset(cal.skeleton, cal, NoiseModel.paper(), np.random.default_rng(0))
-    return pf.components_, obs, cal
+    return reset_components(pf_real_like(N, fit, step_scale), 4)
 
 
 def _stage_by_stage(c, stages, cloud, rng, context, y, mask):
@@ -242,14 +226,7 @@ def test_no_in_kernel_draws_falls_back_to_the_numpy_path(config: str, monkeypatc
 
 def _joint_components(step_scale: float):
     """A reset ``pf`` (joint sampling, attitude box, full-Σy Gaussian) and a recording."""
-    from jointbench.estimators.noise import NoiseModel
-    from jointbench.estimators.pf import ParticleFilter
-    from jointbench.testing.recordings import noiseless_recording
-
-    obs, cal, _truth = noiseless_recording(4)
-    pf = ParticleFilter(particles=N, step_scale=step_scale)
-    pf.reset(cal.skeleton, cal, NoiseModel.paper(), np.random.default_rng(0))
-    return pf.components_, obs, cal
+    return reset_components({"particles": N, "step_scale": step_scale}, 4)
 
 
 @pytest.mark.parametrize("tracking", ["all", "no-left-hand"])

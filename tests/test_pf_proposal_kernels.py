@@ -32,6 +32,7 @@ from jointbench.models.kernels import joint as joint_kernels
 from jointbench.models.kernels import resampling as resampling_kernels
 from jointbench.models.kernels import stage as stage_kernels
 from jointbench.models.skeleton import N_DOF
+from jointbench.testing.filters import pf_real_like, reset_components
 
 
 @njit(cache=True)
@@ -319,24 +320,7 @@ def test_a_run_is_the_same_with_and_without_the_fused_proposal(params, monkeypat
 
 def _stage_components(fit: bool, step_scale: float):
     """A reset pf-real-like filter's components (partitioned, anatomical, fused stages)."""
-    from jointbench.estimators.noise import NoiseModel
-    from jointbench.estimators.pf import ParticleFilter
-    from jointbench.testing.recordings import noiseless_recording
-
-    obs, cal, _truth = noiseless_recording(3)
-    params = {
-        "particles": 300,
-        "resampling": "systematic",
-        "rom_space": "anatomical",
-        "likelihood": "gaussian-blockdiag",
-        "sampling": "partitioned",
-        "step_scale": step_scale,
-    }
-    if fit:
-        params.update(fit_fraction=0.3, fit_source="geometric", fit_spread=3.0)
-    pf = ParticleFilter(**params)
-    pf.reset(cal.skeleton, cal, NoiseModel.paper(), np.random.default_rng(0))
-    return pf.components_, obs, cal
+    return reset_components(pf_real_like(300, fit, step_scale), 3)
 
 
 @pytest.mark.parametrize("impossible", [False, True])

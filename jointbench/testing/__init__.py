@@ -5,6 +5,7 @@
 - :mod:`.recordings`: the noiseless synthetic recording the checks use, and holes in it.
 - :mod:`.standins`: trivial estimators and a tiny study document for harness tests.
 - :mod:`.study_outputs`: two study output folders hold the same results.
+- :mod:`.filters`: a reset particle filter's components, for the compiled paths' tests.
 - :mod:`.linear_gaussian`: a random linear-Gaussian problem, its Kalman filter and RTS
   smoother (the closed form the UKF and its smoother are tested against).
 
