@@ -359,7 +359,6 @@ def _exact_logits(source, index, particles, logw, inv_sd, zero_below, rows, row,
             top = _nan_max(row, n)
         for i in range(n):
             value = row[i] - top
-            row[i] = value
             if not (value < zero_below):  # NaN is listed, as numpy's exp takes it
                 positions[listed] = k * n + i
                 values[listed] = value
