@@ -17,6 +17,12 @@ import jointbench.models.kernels  # noqa: F401 - runs the package's own check
 from jointbench.models.kernels import cache
 
 
+def _forget() -> None:
+    """Read the sources again (the digests are kept for the process)."""
+    cache._digest.cache_clear()
+    cache._file_digest.cache_clear()
+
+
 def _entries(folder: Path, stem: str) -> set[str]:
     return {p.name for p in folder.glob(f"{stem}.*.nb?")}
 
@@ -31,9 +37,9 @@ def _write_entries(folder: Path, stem: str) -> None:
 def module(tmp_path: Path):
     source = tmp_path / "scratch_kernels.py"
     source.write_text("X = 1\n")
-    cache._digest.cache_clear()
+    _forget()
     yield source
-    cache._digest.cache_clear()
+    _forget()
 
 
 def test_entries_without_a_digest_are_dropped_and_the_digest_written(module: Path) -> None:
@@ -51,7 +57,7 @@ def test_unchanged_sources_keep_the_entries(module: Path) -> None:
     cache.drop_stale(module)
     folder = cache._cache_dir(module)
     _write_entries(folder, module.stem)
-    cache._digest.cache_clear()
+    _forget()
     cache.drop_stale(module)
     assert len(_entries(folder, module.stem)) == 2
 
@@ -61,7 +67,7 @@ def test_a_changed_module_drops_its_entries(module: Path) -> None:
     folder = cache._cache_dir(module)
     _write_entries(folder, module.stem)
     module.write_text("X = 2\n")
-    cache._digest.cache_clear()
+    _forget()
     cache.drop_stale(module)
     assert _entries(folder, module.stem) == set()
 
@@ -76,13 +82,13 @@ def test_a_changed_shared_source_drops_the_entries(
     folder = cache._cache_dir(module)
     _write_entries(folder, module.stem)
     shared.write_text("Y = 2\n")  # the module itself unchanged: numba alone would keep them
-    cache._digest.cache_clear()
+    _forget()
     cache.drop_stale(module)
     assert _entries(folder, module.stem) == set()
 
 
 def test_the_package_checked_its_own_kernels_on_import() -> None:
-    cache._digest.cache_clear()
+    _forget()
     kernels = [p for p in cache._SHARED_SOURCES if p.parent == cache._PACKAGE]
     digest = cache._digest(tuple(kernels))
     assert kernels and any(p.name == "scalar.py" for p in kernels)

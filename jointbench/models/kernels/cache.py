@@ -16,7 +16,6 @@ that fails (another numba's internals), the file's ``__pycache__`` is the one ch
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import hashlib
 from pathlib import Path
@@ -31,11 +30,17 @@ def _digest(extra: tuple[Path, ...]) -> str:
     """SHA-256 of the shared sources and ``extra``, each by name and contents."""
     digest = hashlib.sha256()
     for path in sorted({*_SHARED_SOURCES, *extra}):
-        digest.update(path.name.encode() + b"\0")
-        with contextlib.suppress(OSError):
-            digest.update(path.read_bytes())
-        digest.update(b"\0")
+        digest.update(path.name.encode() + b"\0" + _file_digest(path) + b"\0")
     return digest.hexdigest()
+
+
+@functools.cache
+def _file_digest(path: Path) -> bytes:
+    """SHA-256 of one file's contents (read once a process; empty if unreadable)."""
+    try:
+        return hashlib.sha256(path.read_bytes()).digest()
+    except OSError:
+        return b""
 
 
 def _cache_dir(source: Path) -> Path:
@@ -64,8 +69,11 @@ def drop_stale(*sources: str | Path) -> None:
     """
     files = tuple(Path(s).resolve() for s in sources)
     digest = _digest(files)
+    folders: dict[Path, Path] = {}  # numba's cache directory depends on the folder alone
     for source in files:
-        folder = _cache_dir(source)
+        if source.parent not in folders:
+            folders[source.parent] = _cache_dir(source)
+        folder = folders[source.parent]
         stamp = folder / f"{source.stem}.jointbench-sources"
         try:
             if stamp.read_text() == digest:
